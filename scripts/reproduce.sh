@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Install reverb-twin into .venv (CPU torch pinned by constraints.txt) and run the paper's
+# reproduction. Extra arguments go to `reverb-twin reproduce`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 -m venv .venv
+.venv/bin/pip install --quiet --upgrade pip
+.venv/bin/pip install --quiet -c constraints.txt -e .
+.venv/bin/reverb-twin reproduce "$@"

@@ -1,0 +1,130 @@
+"""The batched extended Kalman filter of the twin (paper Sec. IV-B). Arrays carry a batch axis B.
+
+Prediction (eq. prior_error, mu_prior):
+    s_pr = f(s_{t-1}) + B a_{t-1},        Psi_pr = P Psi_{t-1} P^T + C_u,   P = J_f(s_{t-1}).
+Update with the scheduled set Q (eq. H_compute, Cw_compute, pos_variance, pos_update):
+    H_t = [H_m; m in Q],  C_w = blkdiag(C_w_m; m in Q),
+    K_t = Psi_pr H_t^T (C_w + H_t Psi_pr H_t^T)^{-1},
+    s_pos = s_pr + K_t (o_t - H_t s_pr),
+    Psi_pos = (I - K_t H_t) Psi_pr (I - K_t H_t)^T + K_t C_w K_t^T    (Joseph form).
+The Joseph form equals eq. pos_variance in exact arithmetic and stays symmetric PSD in floating
+point. An episode with nobody scheduled keeps its prior. Since C_w is block-diagonal, the SAs of
+Q are folded in one at a time, which is the same update (the sequential form of the Kalman filter).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reverb_twin.gaussian import symmetrize
+from reverb_twin.plants import Plant
+
+
+def predict(
+    mean: np.ndarray, cov: np.ndarray, plant: Plant, force: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """EKF prior (eq. mu_prior, prior_error): (B, K) mean and (B, K, K) covariance."""
+    jac = plant.jacobian(mean, force)
+    prior_cov = jac @ cov @ jac.swapaxes(1, 2) + plant.process_noise_cov
+    return plant.step(mean, force), symmetrize(prior_cov)
+
+
+# The kernels below hold the batch on the LAST axis: a covariance is (K, K, B). For the tiny
+# matrices of a twin, numpy's matmul loops over the batch one small matrix at a time; contracting
+# over the small axis instead makes every term one vector operation over the whole batch
+# (3-5x faster at B = 1000, benchmarks/bench_twin.py). Public functions take and return (B, ...).
+def batch_last(array: np.ndarray) -> np.ndarray:
+    """(B, ...) -> (..., B), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(array, 0, -1))
+
+
+def batch_first(array: np.ndarray) -> np.ndarray:
+    """(..., B) -> (B, ...), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(array, -1, 0))
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batch-last matrix product: (I, L, B) x (L, J, B) -> (I, J, B)."""
+    out = a[:, 0, None] * b[None, 0]
+    for j in range(1, a.shape[1]):
+        out = out + a[:, j, None] * b[None, j]
+    return out
+
+
+def _t(a: np.ndarray) -> np.ndarray:
+    """Batch-last transpose."""
+    return a.swapaxes(0, 1)
+
+
+def joseph_step(
+    mean: np.ndarray | None, cov: np.ndarray, H: np.ndarray, R: np.ndarray, z: np.ndarray | None
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Fold one reading per episode into the belief, batch last: mean (K, B), cov (K, K, B),
+    H (D, K, B), R (D, D, B), z (D, B). Joseph form of eq. pos_variance, eq. pos_update.
+
+    A padding entry with H = 0 leaves mean and covariance exactly as they were (zero gain).
+    """
+    HP = _mm(H, cov)
+    S = _mm(HP, _t(H)) + R
+    if S.shape[0] == 1:  # K = P H^T S^{-1}; for D = 1 the inverse is a division
+        gain = _t(HP / S)
+    else:
+        gain = _t(
+            np.moveaxis(np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(HP, -1, 0)), 0, -1)
+        )
+    I_KH = np.eye(cov.shape[0])[..., None] - _mm(gain, H)
+    post = _mm(_mm(I_KH, cov), _t(I_KH)) + _mm(_mm(gain, R), _t(gain))
+    if mean is not None:
+        innovation = z - _mm(H, mean[:, None])[:, 0]
+        mean = mean + _mm(gain, innovation[:, None])[:, 0]
+    return mean, 0.5 * (post + _t(post))
+
+
+def _fold_selected(
+    mean: np.ndarray | None,
+    cov: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+    z: np.ndarray | None,
+    mask: np.ndarray,
+):
+    """Fold in each episode's scheduled SAs one at a time, in index order.
+
+    Because C_w is block-diagonal (eq. Cw_compute), this sequential form gives the same posterior
+    as one update with the stacked H_t and C_w, without solving a (|Q| D)-sized system.
+    Episodes with fewer SAs than the largest |Q| are padded with H = 0, R = I (no-op steps).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    n = int(mask.sum(axis=1).max(initial=0))
+    index = np.argsort(~mask, axis=1, kind="stable")[:, :n]  # scheduled first, in index order
+    valid = np.take_along_axis(mask, index, axis=1)
+    rows = np.arange(len(mask))
+    H_t, R_t = batch_last(H), batch_last(R)  # (D, K, M), (D, D, M)
+    eye = np.eye(H.shape[1])[..., None]
+    mean = None if mean is None else batch_last(mean)
+    cov = batch_last(cov)
+    for j in range(n):
+        ok, m = valid[:, j], index[:, j]
+        H_j = np.where(ok, H_t[..., m], 0.0)
+        R_j = np.where(ok, R_t[..., m], eye)
+        z_j = None if z is None else np.where(ok, z[rows, m].T, 0.0)
+        mean, cov = joseph_step(mean, cov, H_j, R_j, z_j)
+    return (None if mean is None else batch_first(mean)), batch_first(cov)
+
+
+def update(
+    mean: np.ndarray, cov: np.ndarray, H: np.ndarray, R: np.ndarray, z: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """EKF posterior (eq. pos_update, Joseph form of eq. pos_variance) for any subset per episode.
+
+    mean (B, K), cov (B, K, K); H (M, D, K) and R (M, D, D) of the SA network; readings z
+    (B, M, D) (unscheduled entries are ignored, NaN allowed); mask (B, M) of the scheduled SAs.
+    """
+    return _fold_selected(mean, cov, H, R, z, mask)
+
+
+def update_covariance(
+    cov: np.ndarray, H: np.ndarray, R: np.ndarray, mask: np.ndarray
+) -> np.ndarray:
+    """The posterior covariance alone (eq. pos_variance), which a scheduler needs to plan."""
+    return _fold_selected(None, cov, H, R, None, mask)[1]

@@ -1,0 +1,89 @@
+"""Gymnasium's MountainCarContinuous-v0, batched over episodes.
+
+The paper's text writes f(s) = [v, -phi cos 3x]; the real plant (and so the twin's model) is
+Gymnasium's:  v' = clip(v + a * power - hill * cos(3x), +-v_max),  x' = clip(x + v', x_min, x_max),
+and v' = 0 when the car sits on the left wall moving left (DESIGN.md, 'inconsistencies').
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+
+class MountainCar:
+    """Batched MountainCarContinuous-v0 dynamics, reward and goal test, in float64."""
+
+    state_dim: ClassVar[int] = 2
+    feature_names: ClassVar[tuple[str, ...]] = ("position", "velocity")
+
+    power = 0.0015
+    hill = 0.0025
+    max_speed = 0.07
+    min_position = -1.2
+    max_position = 0.6
+    goal_position = 0.45
+    goal_velocity = 0.0
+    reset_low, reset_high = -0.6, -0.4
+
+    def __init__(self, process_noise_cov: np.ndarray | None = None) -> None:
+        """``process_noise_cov`` is C_u (2, 2); default: DESIGN.md's (std 1e-3, 1e-4, rho 0.5)."""
+        default = np.array([[1e-6, 5e-8], [5e-8, 1e-8]])
+        cov = default if process_noise_cov is None else np.asarray(process_noise_cov, float)
+        if cov.shape != (2, 2):
+            raise ValueError(f"process_noise_cov must have shape (2, 2), got {cov.shape}")
+        self.process_noise_cov = cov
+
+    @property
+    def low(self) -> np.ndarray:
+        return np.array([self.min_position, -self.max_speed])
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.array([self.max_position, self.max_speed])
+
+    def _velocity_and_position(self, state: np.ndarray, force: np.ndarray):
+        force = np.clip(force, -1.0, 1.0)
+        raw_velocity = state[:, 1] + force * self.power - self.hill * np.cos(3 * state[:, 0])
+        velocity = np.clip(raw_velocity, -self.max_speed, self.max_speed)
+        raw_position = state[:, 0] + velocity
+        position = np.clip(raw_position, self.min_position, self.max_position)
+        on_left_wall = (position == self.min_position) & (velocity < 0)
+        return raw_velocity, velocity, raw_position, position, on_left_wall
+
+    def step(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
+        """f(s) + B a for a batch: state (B, 2), force (B,) -> next state (B, 2)."""
+        _, velocity, _, position, on_left_wall = self._velocity_and_position(state, force)
+        return np.stack([position, np.where(on_left_wall, 0.0, velocity)], axis=1)
+
+    def jacobian(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
+        """P = d step / d state (B, 2, 2), the EKF's linearization (eq. prior_error).
+
+        Where a clip is active the clipped output no longer depends on the input, so its row is 0.
+        """
+        raw_v, _, raw_x, _, on_left_wall = self._velocity_and_position(state, force)
+        dv_dx = 3 * self.hill * np.sin(3 * state[:, 0])
+        v_free = np.abs(raw_v) < self.max_speed
+        x_free = (raw_x > self.min_position) & (raw_x < self.max_position)
+        jac = np.zeros((len(state), 2, 2))
+        jac[:, 1, 0] = np.where(v_free, dv_dx, 0.0)
+        jac[:, 1, 1] = np.where(v_free, 1.0, 0.0)
+        jac[:, 0, 0] = np.where(x_free, 1.0 + jac[:, 1, 0], 0.0)
+        jac[:, 0, 1] = np.where(x_free, jac[:, 1, 1], 0.0)
+        jac[on_left_wall, 1, :] = 0.0
+        return jac
+
+    def clip(self, state: np.ndarray) -> np.ndarray:
+        return np.clip(state, self.low, self.high)
+
+    def reached_goal(self, state: np.ndarray) -> np.ndarray:
+        return (state[:, 0] >= self.goal_position) & (state[:, 1] >= self.goal_velocity)
+
+    def initial_state(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Gymnasium's reset: position ~ U[-0.6, -0.4], velocity 0."""
+        return np.stack([rng.uniform(self.reset_low, self.reset_high, n), np.zeros(n)], axis=1)
+
+    def reward(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
+        """Gymnasium's reward: -0.1 a^2 per step, +100 on reaching the goal (a unclipped)."""
+        return np.where(self.reached_goal(state), 100.0, 0.0) - 0.1 * np.asarray(force) ** 2

@@ -1,0 +1,127 @@
+"""The sensing agents (SAs): o_{t,m} = H_m s_t + w_{t,m}, w_{t,m} ~ N(0, C_w_m) (paper Sec. II-A).
+
+A :class:`SensorNetwork` holds M SAs, each with its observation matrix H_m (D x K), its noise
+covariance C_w_m (D x D, not necessarily diagonal) and its distance d_m to the access point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from reverb_twin.config import Config, ConfigError, check_covariance
+from reverb_twin.gaussian import psd_factor
+
+
+@dataclass(frozen=True)
+class SensorNetwork:
+    """M sensing agents. H (M, D, K), noise_cov (M, D, D), distance (M,), all float64."""
+
+    H: np.ndarray
+    noise_cov: np.ndarray
+    distance: np.ndarray
+
+    def __post_init__(self) -> None:
+        H = np.asarray(self.H, dtype=np.float64)
+        cov = np.asarray(self.noise_cov, dtype=np.float64)
+        dist = np.asarray(self.distance, dtype=np.float64)
+        if H.ndim != 3 or H.shape[0] < 1:
+            raise ConfigError(
+                f"SensorNetwork.H must have shape (M, D, K) with M >= 1, got {H.shape}"
+            )
+        m, d, _ = H.shape
+        if cov.shape != (m, d, d):
+            raise ConfigError(
+                f"SensorNetwork.noise_cov must have shape {(m, d, d)}, got {cov.shape}"
+            )
+        for i in range(m):
+            check_covariance(f"SensorNetwork.noise_cov[{i}]", cov[i].tolist(), d)
+            if np.linalg.eigvalsh(cov[i]).min() <= 0:
+                raise ConfigError(f"SensorNetwork.noise_cov[{i}] must be positive definite")
+        if dist.shape != (m,) or not np.all(dist > 0):
+            raise ConfigError(f"SensorNetwork.distance must be {m} values in (0, inf), got {dist}")
+        for name, value in (("H", H), ("noise_cov", cov), ("distance", dist)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_sensors(self) -> int:
+        """M."""
+        return self.H.shape[0]
+
+    @property
+    def state_dim(self) -> int:
+        """K."""
+        return self.H.shape[2]
+
+    @cached_property
+    def information(self) -> np.ndarray:
+        """H_m^T C_w_m^{-1} H_m (M, K, K): what a reading of SA m adds to the inverse covariance."""
+        return self.H.swapaxes(1, 2) @ np.linalg.solve(self.noise_cov, self.H)
+
+    @cached_property
+    def measures(self) -> np.ndarray:
+        """Boolean (M, K): SA m measures feature k (SA_m -> s_k in eq. finding_state)."""
+        return np.any(self.H != 0, axis=1)
+
+    @cached_property
+    def feature_variance(self) -> np.ndarray:
+        """(M, K): SA m's error variance for feature k, 1 / [H_m^T C_w_m^{-1} H_m]_kk.
+
+        For a scalar reading o = h_k s_k + w this is var(w) / h_k^2; inf where m does not measure k.
+        """
+        diag = np.diagonal(self.information, axis1=1, axis2=2)
+        with np.errstate(divide="ignore"):
+            return np.where(self.measures & (diag > 0), 1.0 / diag, np.inf)
+
+    @cached_property
+    def _noise_factor(self) -> np.ndarray:
+        return psd_factor(self.noise_cov)
+
+    def observe(
+        self, true_state: np.ndarray, mask: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Readings o_m = H_m s + w_m (B, M, D); NaN where the SA was not scheduled.
+
+        Noise is drawn for every SA whatever the mask, so the random stream, and therefore every
+        other draw, is the same under any scheduler (common random numbers across schemes).
+        """
+        b = len(true_state)
+        clean = np.einsum("mdk,bk->bmd", self.H, true_state)
+        noise = np.einsum(
+            "mde,bme->bmd", self._noise_factor, rng.standard_normal((b, *self.H.shape[:2]))
+        )
+        return np.where(np.asarray(mask, dtype=bool)[:, :, None], clean + noise, np.nan)
+
+
+def random_network(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
+    """The paper's default network (DESIGN.md table): for each feature k, n_k scalar SAs with
+    H = e_k^T, noise std ~ U[low_k, high_k], placed uniformly over the disc of radius d_max
+    around the AP and at least d_min away. ``rng`` defaults to one seeded by network.layout_seed.
+    """
+    net = config.network
+    rng = rng if rng is not None else np.random.default_rng(net.layout_seed)
+    k = config.plant.state_dim
+    features = np.repeat(np.arange(k), net.sensors_per_feature)
+    m = len(features)
+    H = np.zeros((m, 1, k))
+    H[np.arange(m), 0, features] = 1.0
+    low, high = np.array(net.noise_std_range).T
+    std = rng.uniform(low[features], high[features])
+    # Uniform over the annulus d_min <= d <= d_max: the squared radius is uniform.
+    distance = np.sqrt(rng.uniform(net.min_distance**2, net.max_distance**2, m))
+    return SensorNetwork(H=H, noise_cov=(std**2)[:, None, None], distance=distance)
+
+
+def network_from_config(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
+    """The explicit SAs of ``network.sensors`` when given, else :func:`random_network`."""
+    specs = config.network.sensors
+    if not specs:
+        return random_network(config, rng)
+    return SensorNetwork(
+        H=np.array([s.H for s in specs]),
+        noise_cov=np.array([s.noise_cov for s in specs]),
+        distance=np.array([s.distance for s in specs]),
+    )

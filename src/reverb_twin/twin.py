@@ -1,0 +1,217 @@
+"""The digital twin: one query interval (QI) for a whole batch of episodes (DESIGN.md cycle).
+
+Order of a QI, for every episode at once:
+    1. predict   the EKF prior from the last belief and the applied force (eq. prior_error);
+    2. require   xi_bar^2 = min(xi^2, 1 / eta_t) (eq. glob_qos);
+    3. schedule  a scheduler picks at most C SAs (Algorithm 1 for REVERB);
+    4. observe   the scheduled SAs read the true state;
+    5. update    the EKF posterior with those readings (eq. pos_update);
+    6. power     each scheduled SA transmits at its Lemma 1 power (eq. power_require).
+
+How the twin turns readings into a belief depends on the scheme: ``ekf`` (the schemes with a
+filter), ``oracle`` (Perfect: the DT knows the true state) or ``raw`` (Traditional: no filter,
+the belief is the least-squares reading of the scheduled SAs alone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from reverb_twin import ekf
+from reverb_twin.channel import required_power
+from reverb_twin.config import Config
+from reverb_twin.plants import Plant, make_plant
+from reverb_twin.scheduling import get_scheduler
+from reverb_twin.sensors import SensorNetwork, network_from_config
+
+BeliefKind = Literal["ekf", "oracle", "raw"]
+
+BELIEF_OF_SCHEME: dict[str, BeliefKind] = {
+    "reverb": "ekf",
+    "cost": "ekf",
+    "error": "ekf",
+    "all": "ekf",
+    "perfect": "oracle",
+    "traditional": "raw",
+}
+
+
+@dataclass(frozen=True)
+class TwinStep:
+    """What one QI produced, per episode."""
+
+    mean: np.ndarray  # (B, K) belief mean after the update
+    cov: np.ndarray  # (B, K, K) belief covariance after the update
+    mask: np.ndarray  # (B, M) scheduled SAs
+    order: np.ndarray  # (B, C) order of choice, -1 padded
+    power: np.ndarray  # (B,) sum of the scheduled SAs' transmit powers [W]
+    xi2_bar: np.ndarray  # (B, K) the requirement of this QI
+    readings: np.ndarray  # (B, M, D) the SAs' readings, NaN where not scheduled
+
+
+@dataclass
+class Tallies:
+    """Running per-episode sums, zeroed by :meth:`DigitalTwin.reset`."""
+
+    steps: np.ndarray
+    power_sum: np.ndarray
+    energy: np.ndarray
+    sensors_sum: np.ndarray
+    squared_error: np.ndarray
+    requirement_met: np.ndarray
+
+    @classmethod
+    def zeros(cls, batch: int, k: int) -> Tallies:
+        return cls(
+            steps=np.zeros(batch, np.int64),
+            power_sum=np.zeros(batch),
+            energy=np.zeros(batch),
+            sensors_sum=np.zeros(batch, np.int64),
+            squared_error=np.zeros((batch, k)),
+            requirement_met=np.zeros(batch, np.int64),
+        )
+
+    def clear(self, index: np.ndarray) -> None:
+        for value in vars(self).values():
+            value[index] = 0
+
+
+class DigitalTwin:
+    """The DT of one scheme over a batch of B episodes.
+
+    >>> twin = DigitalTwin(load_config(), scheme="reverb", batch_size=8)
+    >>> out = twin.step(true_state, force, eta, rng)      # one QI for all 8 episodes
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        scheme: str = "reverb",
+        batch_size: int = 1,
+        network: SensorNetwork | None = None,
+        plant: Plant | None = None,
+    ) -> None:
+        if scheme not in BELIEF_OF_SCHEME:
+            raise ValueError(f"scheme {scheme!r} is unknown: allowed {sorted(BELIEF_OF_SCHEME)}")
+        self.config = config
+        self.scheme = scheme
+        self.belief_kind = BELIEF_OF_SCHEME[scheme]
+        self.scheduler = get_scheduler(scheme)
+        self.plant = plant or make_plant(config.plant.name, config.plant.process_noise_cov)
+        self.network = network or network_from_config(config)
+        if self.network.state_dim != self.plant.state_dim:
+            raise ValueError(
+                f"the network measures K = {self.network.state_dim} features but "
+                f"the plant has K = {self.plant.state_dim}"
+            )
+        if self.belief_kind == "raw" and not self.network.measures.any(axis=0).all():
+            raise ValueError("the traditional scheme needs every feature measured by some SA")
+        self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)
+        self.max_sensors = config.twin.max_sensors
+        self.sensor_power = required_power(self.network.distance, config.channel)  # (M,) [W]
+        self.slot_seconds = config.channel.max_latency_s
+        self.batch_size = batch_size
+        self.reset()
+
+    # ---------------------------------------------------------------------------------------
+    def initial_belief(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The configured initial belief, repeated n times."""
+        mean = np.tile(np.asarray(self.config.twin.initial_mean, dtype=np.float64), (n, 1))
+        cov = np.tile(np.diag(self.config.twin.initial_variance).astype(np.float64), (n, 1, 1))
+        return mean, cov
+
+    def reset(self, index: np.ndarray | None = None, true_state: np.ndarray | None = None) -> None:
+        """Start episodes ``index`` (all by default) afresh: initial belief, zero tallies.
+
+        Perfect's oracle belief starts at the true state when it is given.
+        """
+        k = self.plant.state_dim
+        if index is None:
+            self.mean, self.cov = self.initial_belief(self.batch_size)
+            self.tallies = Tallies.zeros(self.batch_size, k)
+            index = np.arange(self.batch_size)
+        else:
+            index = np.asarray(index)
+            self.mean[index], self.cov[index] = self.initial_belief(len(index))
+            self.tallies.clear(index)
+        if self.belief_kind == "oracle" and true_state is not None:
+            self.mean[index] = true_state
+            self.cov[index] = 0.0
+
+    def requirement(self, eta: np.ndarray | None) -> np.ndarray:
+        """eq. glob_qos: xi_bar^2 = min(xi^2, 1 / eta), per episode and feature (B, K)."""
+        xi2 = np.broadcast_to(self.xi2, (self.batch_size, len(self.xi2)))
+        if eta is None:
+            return xi2.copy()
+        return np.minimum(xi2, 1.0 / np.asarray(eta, dtype=np.float64))
+
+    def step(
+        self,
+        true_state: np.ndarray,
+        force: np.ndarray,
+        eta: np.ndarray | None,
+        rng: np.random.Generator,
+    ) -> TwinStep:
+        """Run one QI for the batch: predict, require, schedule, observe, update, power.
+
+        ``true_state`` (B, K) is the plant's state s_t after ``force`` a_{t-1} (B,) was applied;
+        ``eta`` (B, K) is the agent's requested accuracy (None for the schemes without it).
+        """
+        force = np.asarray(force, dtype=np.float64).reshape(self.batch_size)
+        prior_mean, prior_cov = ekf.predict(self.mean, self.cov, self.plant, force)
+        xi2_bar = self.requirement(eta)
+        schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
+        readings = self.network.observe(true_state, schedule.mask, rng)
+        if self.belief_kind == "ekf":
+            mean, cov = ekf.update(
+                prior_mean,
+                prior_cov,
+                self.network.H,
+                self.network.noise_cov,
+                readings,
+                schedule.mask,
+            )
+        elif self.belief_kind == "oracle":
+            mean, cov = np.array(true_state, dtype=np.float64), np.zeros_like(prior_cov)
+        else:
+            mean, cov = self._least_squares(readings, schedule.mask)
+        power = schedule.mask @ self.sensor_power
+        self.mean, self.cov = mean, cov
+        self._tally(true_state, schedule.mask, power, xi2_bar)
+        return TwinStep(
+            mean=mean,
+            cov=cov,
+            mask=schedule.mask,
+            order=schedule.order,
+            power=power,
+            xi2_bar=xi2_bar,
+            readings=readings,
+        )
+
+    def _least_squares(
+        self, readings: np.ndarray, mask: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Traditional's filter-free belief: the weighted least-squares estimate from this QI's
+        readings alone, (sum H^T R^-1 H)^-1 sum H^T R^-1 o, with that inverse as its covariance.
+        """
+        net = self.network
+        weight = np.linalg.solve(net.noise_cov, net.H).swapaxes(1, 2)  # (M, K, D): H^T R^-1
+        info = np.einsum("bm,mkl->bkl", mask.astype(float), net.information)
+        vector = np.einsum("bm,mkd,bmd->bk", mask.astype(float), weight, np.nan_to_num(readings))
+        cov = np.linalg.inv(info)
+        return (cov @ vector[..., None])[..., 0], cov
+
+    def _tally(
+        self, true_state: np.ndarray, mask: np.ndarray, power: np.ndarray, xi2_bar: np.ndarray
+    ) -> None:
+        t = self.tallies
+        t.steps += 1
+        t.power_sum += power
+        t.energy += power * self.slot_seconds
+        t.sensors_sum += mask.sum(axis=1)
+        t.squared_error += (self.mean - true_state) ** 2
+        variance = np.diagonal(self.cov, axis1=1, axis2=2)
+        t.requirement_met += np.all(variance <= xi2_bar, axis=1)
