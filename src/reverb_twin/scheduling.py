@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from reverb_twin import ekf
+from reverb_twin.gaussian import uniform
 from reverb_twin.sensors import SensorNetwork
 
 
@@ -202,7 +203,7 @@ def traditional_schedule(
     if rng is None:
         raise ValueError("traditional_schedule draws its SAs at random: pass rng")
     b, m = len(prior_cov), network.n_sensors
-    keys = rng.random((b, m))
+    keys = uniform(rng, b, (m,))
     mask = np.zeros((b, m), dtype=bool)
     order = np.full((b, max_sensors), -1, dtype=np.int64)
     for k in range(min(network.state_dim, max_sensors)):

@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 
 from reverb_twin.config import Config, ConfigError, check_covariance
-from reverb_twin.gaussian import psd_factor
+from reverb_twin.gaussian import RandomSource, psd_factor, standard_normal
 
 
 @dataclass(frozen=True)
@@ -80,9 +80,7 @@ class SensorNetwork:
     def _noise_factor(self) -> np.ndarray:
         return psd_factor(self.noise_cov)
 
-    def observe(
-        self, true_state: np.ndarray, mask: np.ndarray, rng: np.random.Generator
-    ) -> np.ndarray:
+    def observe(self, true_state: np.ndarray, mask: np.ndarray, rng: RandomSource) -> np.ndarray:
         """Readings o_m = H_m s + w_m (B, M, D); NaN where the SA was not scheduled.
 
         Noise is drawn for every SA whatever the mask, so the random stream, and therefore every
@@ -91,7 +89,7 @@ class SensorNetwork:
         b = len(true_state)
         clean = np.einsum("mdk,bk->bmd", self.H, true_state)
         noise = np.einsum(
-            "mde,bme->bmd", self._noise_factor, rng.standard_normal((b, *self.H.shape[:2]))
+            "mde,bme->bmd", self._noise_factor, standard_normal(rng, b, self.H.shape[:2])
         )
         return np.where(np.asarray(mask, dtype=bool)[:, :, None], clean + noise, np.nan)
 

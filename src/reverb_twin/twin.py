@@ -23,6 +23,7 @@ import numpy as np
 from reverb_twin import ekf
 from reverb_twin.channel import required_power
 from reverb_twin.config import Config
+from reverb_twin.gaussian import RandomSource
 from reverb_twin.plants import Plant, make_plant
 from reverb_twin.scheduling import get_scheduler
 from reverb_twin.sensors import SensorNetwork, network_from_config
@@ -153,7 +154,7 @@ class DigitalTwin:
         true_state: np.ndarray,
         force: np.ndarray,
         eta: np.ndarray | None,
-        rng: np.random.Generator,
+        rng: RandomSource,
     ) -> TwinStep:
         """Run one QI for the batch: predict, require, schedule, observe, update, power.
 

@@ -11,7 +11,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from reverb_twin.gaussian import psd_factor
+from reverb_twin.gaussian import RandomSource, psd_factor, standard_normal
 
 
 @runtime_checkable
@@ -39,7 +39,7 @@ class Plant(Protocol):
         """Boolean (B,): whether each episode has terminated successfully."""
         ...
 
-    def initial_state(self, n: int, rng: np.random.Generator) -> np.ndarray:
+    def initial_state(self, n: int, rng: RandomSource) -> np.ndarray:
         """Draw n initial states (n, K)."""
         ...
 
@@ -58,13 +58,11 @@ class Plant(Protocol):
         ...
 
 
-def noisy_step(
-    plant: Plant, state: np.ndarray, force: np.ndarray, rng: np.random.Generator
-) -> np.ndarray:
+def noisy_step(plant: Plant, state: np.ndarray, force: np.ndarray, rng: RandomSource) -> np.ndarray:
     """The physical world: s_t = clip(f(s_{t-1}) + B a_{t-1} + u_t), u_t ~ N(0, C_u).
 
     The clip keeps the noisy state inside the plant's bounds, as the real process would.
     """
     mean = plant.step(state, force)
-    noise = rng.standard_normal(mean.shape) @ psd_factor(plant.process_noise_cov).T
+    noise = standard_normal(rng, len(mean), mean.shape[1:]) @ psd_factor(plant.process_noise_cov).T
     return plant.clip(mean + noise)

@@ -11,6 +11,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from reverb_twin.gaussian import RandomSource, uniform
+
 
 class MountainCar:
     """Batched MountainCarContinuous-v0 dynamics, reward and goal test, in float64."""
@@ -80,9 +82,10 @@ class MountainCar:
     def reached_goal(self, state: np.ndarray) -> np.ndarray:
         return (state[:, 0] >= self.goal_position) & (state[:, 1] >= self.goal_velocity)
 
-    def initial_state(self, n: int, rng: np.random.Generator) -> np.ndarray:
+    def initial_state(self, n: int, rng: RandomSource) -> np.ndarray:
         """Gymnasium's reset: position ~ U[-0.6, -0.4], velocity 0."""
-        return np.stack([rng.uniform(self.reset_low, self.reset_high, n), np.zeros(n)], axis=1)
+        position = uniform(rng, n, (), self.reset_low, self.reset_high)
+        return np.stack([position, np.zeros(n)], axis=1)
 
     def reward(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
         """Gymnasium's reward: -0.1 a^2 per step, +100 on reaching the goal (a unclipped)."""
