@@ -168,7 +168,13 @@ class NetworkConfig:
             for i, c in enumerate(self.sensors_per_feature)
         )
         object.__setattr__(self, "sensors_per_feature", counts)
-        ranges = _matrix("network.noise_std_range", self.noise_std_range, (len(counts), 2))
+        ranges = _matrix("network.noise_std_range", self.noise_std_range)
+        if (len(ranges), len(ranges[0])) != (len(counts), 2):
+            raise ConfigError(
+                f"network.noise_std_range has shape {(len(ranges), len(ranges[0]))}, expected "
+                f"{(len(counts), 2)}: one [low, high] row per entry of network.sensors_per_feature "
+                f"= {list(counts)} (one entry per state feature)"
+            )
         for i, (lo, hi) in enumerate(ranges):
             if not 0 < lo <= hi:
                 raise ConfigError(
@@ -188,7 +194,10 @@ class NetworkConfig:
             self, "sensors", tuple(self._spec(i, s) for i, s in enumerate(self.sensors))
         )
         if self.n_sensors < 1:
-            raise ConfigError("the network has M = 0 sensing agents: allowed M >= 1")
+            raise ConfigError(
+                f"network.sensors_per_feature = {list(counts)} gives M = 0 sensing agents (and "
+                "network.sensors is empty): allowed M >= 1"
+            )
 
     @staticmethod
     def _spec(index: int, spec: Any) -> SensorSpec:
@@ -236,10 +245,15 @@ class ChannelConfig:
     def __post_init__(self) -> None:
         _positive("channel.bandwidth_hz", self.bandwidth_hz)
         _number("channel.noise_power_dbm", self.noise_power_dbm)
-        _positive(
-            "channel.rician_factor",
-            10 ** (_number("channel.rician_factor_db", self.rician_factor_db) / 10),
-        )
+        g_db = _number("channel.rician_factor_db", self.rician_factor_db)
+        try:
+            g = 10 ** (g_db / 10)
+        except OverflowError:  # Python floats raise rather than give inf
+            raise ConfigError(
+                f"channel.rician_factor_db = {g_db!r} is out of range: 10^(G/10) overflows "
+                "(allowed below about 3000 dB)"
+            ) from None
+        _positive("channel.rician_factor (10^(rician_factor_db/10))", g)
         _open_unit("channel.outage_probability", self.outage_probability)
         _positive("channel.max_latency_s", self.max_latency_s)
         _positive("channel.packet_bits", self.packet_bits)

@@ -1,0 +1,50 @@
+"""Shared fixtures for the digital-twin core tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+
+from reverb_twin.config import Config
+from reverb_twin.plants import MountainCar
+from reverb_twin.sensors import SensorNetwork, random_network
+
+# Hypothesis draws its examples from a fixed seed, so a run is reproducible like the rest.
+settings.register_profile(
+    "core",
+    derandomize=True,
+    deadline=None,
+    max_examples=40,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.load_profile("core")
+
+
+@pytest.fixture(scope="session")
+def cfg() -> Config:
+    return Config()
+
+
+@pytest.fixture(scope="session")
+def plant() -> MountainCar:
+    return MountainCar()
+
+
+@pytest.fixture(scope="session")
+def network(cfg: Config) -> SensorNetwork:
+    return random_network(cfg)
+
+
+def random_psd(rng: np.random.Generator, batch: int, k: int, floor: float = 1e-3) -> np.ndarray:
+    """Well-conditioned random covariances A A^T + floor I, (batch, k, k), exactly symmetric."""
+    a = rng.standard_normal((batch, k, k))
+    cov = a @ a.swapaxes(1, 2) + floor * np.eye(k)
+    return 0.5 * (cov + cov.swapaxes(1, 2))
+
+
+def correlated_network(rng: np.random.Generator, m: int, k: int = 2, d: int = 2) -> SensorNetwork:
+    """m SAs with dense H (d, k) and non-diagonal noise covariances."""
+    H = rng.standard_normal((m, d, k))
+    noise = random_psd(rng, m, d, floor=0.05) * 0.01
+    return SensorNetwork(H=H, noise_cov=noise, distance=rng.uniform(1.0, 20.0, m))
