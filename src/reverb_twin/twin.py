@@ -142,9 +142,9 @@ class DigitalTwin:
             self.mean[index] = true_state
             self.cov[index] = 0.0
 
-    def requirement(self, eta: np.ndarray | None) -> np.ndarray:
+    def requirement(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
         """eq. glob_qos: xi_bar^2 = min(xi^2, 1 / eta), per episode and feature (B, K)."""
-        xi2 = np.broadcast_to(self.xi2, (self.batch_size, len(self.xi2)))
+        xi2 = np.broadcast_to(self.xi2, (batch or self.batch_size, len(self.xi2)))
         if eta is None:
             return xi2.copy()
         return np.minimum(xi2, 1.0 / np.asarray(eta, dtype=np.float64))
@@ -155,15 +155,20 @@ class DigitalTwin:
         force: np.ndarray,
         eta: np.ndarray | None,
         rng: RandomSource,
+        index: np.ndarray | None = None,
     ) -> TwinStep:
         """Run one QI for the batch: predict, require, schedule, observe, update, power.
 
         ``true_state`` (B, K) is the plant's state s_t after ``force`` a_{t-1} (B,) was applied;
         ``eta`` (B, K) is the agent's requested accuracy (None for the schemes without it).
+        With ``index``, only those episodes take the QI (the arrays then hold just them): an
+        episode that has ended, or waits to be reset, neither changes nor draws random numbers.
         """
-        force = np.asarray(force, dtype=np.float64).reshape(self.batch_size)
-        prior_mean, prior_cov = ekf.predict(self.mean, self.cov, self.plant, force)
-        xi2_bar = self.requirement(eta)
+        rows = slice(None) if index is None else np.asarray(index)
+        batch = len(true_state)
+        force = np.asarray(force, dtype=np.float64).reshape(batch)
+        prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, force)
+        xi2_bar = self.requirement(eta, batch)
         schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
         readings = self.network.observe(true_state, schedule.mask, rng)
         if self.belief_kind == "ekf":
@@ -180,8 +185,8 @@ class DigitalTwin:
         else:
             mean, cov = self._least_squares(readings, schedule.mask)
         power = schedule.mask @ self.sensor_power
-        self.mean, self.cov = mean, cov
-        self._tally(true_state, schedule.mask, power, xi2_bar)
+        self.mean[rows], self.cov[rows] = mean, cov
+        self._tally(rows, true_state, mean, cov, schedule.mask, power, xi2_bar)
         return TwinStep(
             mean=mean,
             cov=cov,
@@ -205,14 +210,12 @@ class DigitalTwin:
         cov = np.linalg.inv(info)
         return (cov @ vector[..., None])[..., 0], cov
 
-    def _tally(
-        self, true_state: np.ndarray, mask: np.ndarray, power: np.ndarray, xi2_bar: np.ndarray
-    ) -> None:
+    def _tally(self, rows, true_state, mean, cov, mask, power, xi2_bar) -> None:
         t = self.tallies
-        t.steps += 1
-        t.power_sum += power
-        t.energy += power * self.slot_seconds
-        t.sensors_sum += mask.sum(axis=1)
-        t.squared_error += (self.mean - true_state) ** 2
-        variance = np.diagonal(self.cov, axis1=1, axis2=2)
-        t.requirement_met += np.all(variance <= xi2_bar, axis=1)
+        t.steps[rows] += 1
+        t.power_sum[rows] += power
+        t.energy[rows] += power * self.slot_seconds
+        t.sensors_sum[rows] += mask.sum(axis=1)
+        t.squared_error[rows] += (mean - true_state) ** 2
+        variance = np.diagonal(cov, axis1=1, axis2=2)
+        t.requirement_met[rows] += np.all(variance <= xi2_bar, axis=1)

@@ -1,0 +1,150 @@
+"""The batched engine behind every env: N episodes of the physical world and its digital twin.
+
+One step of the engine, for every episode at once (paper Sec. III, DESIGN.md cycle):
+    physical world  s_{t+1} = clip(f(s_t) + B a_t + u_t)      (the true plant with process noise)
+    digital twin    one QI: predict, require, schedule, observe, update, power
+    agent's view    the belief for the twin schemes, the true state for Perfect, raw readings for
+                    Traditional
+    reward          r_t - kappa * mean_k eta_{t,k}             (eq. reward_shaping, as a cost)
+
+The single env, the native vector env and the SB3 adapter all drive this class, so they cannot
+drift apart. Each episode draws from its own Generator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+
+from reverb_twin.config import SCHEMES, Config
+from reverb_twin.plants import noisy_step
+from reverb_twin.twin import DigitalTwin
+
+_LOG_STD_FLOOR = 1e-12  # Perfect's oracle belief has zero variance
+
+
+def check_scheme(scheme: str) -> str:
+    """A clear error for an unknown scheme."""
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme {scheme!r} is unknown: allowed {', '.join(SCHEMES)}")
+    return scheme
+
+
+@dataclass(frozen=True)
+class EngineStep:
+    """The batched result of one engine step."""
+
+    observation: np.ndarray  # (N, obs_dim) float32
+    reward: np.ndarray  # (N,) shaped reward
+    env_reward: np.ndarray  # (N,) the plant's own reward
+    terminated: np.ndarray  # (N,) bool, reached the goal
+    truncated: np.ndarray  # (N,) bool, hit the step limit
+    info: dict[str, np.ndarray]  # per-episode arrays, see :meth:`TwinEngine.info`
+
+
+class TwinEngine:
+    """N episodes of one scheme. ``rngs`` is a list of N Generators, one per episode."""
+
+    def __init__(self, config: Config, scheme: str, n_episodes: int) -> None:
+        self.config = config
+        self.scheme = check_scheme(scheme)
+        self.n = n_episodes
+        self.twin = DigitalTwin(config, scheme, batch_size=n_episodes)
+        self.plant = self.twin.plant
+        self.k = self.plant.state_dim
+        self.uses_eta = scheme == "reverb"
+        self.max_steps = config.plant.max_episode_steps
+        self.log_eta_min = np.log(config.agent.eta_min)
+        self.log_eta_max = np.log(config.agent.eta_max)
+        self.true_state = np.zeros((n_episodes, self.k))
+        self.steps = np.zeros(n_episodes, dtype=np.int64)
+        self._last: dict[str, np.ndarray] = {}
+
+    # --- spaces ------------------------------------------------------------------------------
+    @property
+    def action_space(self) -> spaces.Box:
+        """[force] or, for REVERB, [force, eta_1 .. eta_K], each in [-1, 1]."""
+        dim = 1 + (self.k if self.uses_eta else 0)
+        return spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        """Scaled state (K) and, for the filtering schemes, scaled log-std (K); about [-1, 1]."""
+        dim = self.k * (2 if self.twin.belief_kind == "ekf" else 1)
+        return spaces.Box(-5.0, 5.0, shape=(dim,), dtype=np.float32)
+
+    # --- the agent's interface ---------------------------------------------------------------
+    def eta_from_action(self, action: np.ndarray) -> np.ndarray | None:
+        """Map the policy's eta outputs in [-1, 1] log-scale onto [eta_min, eta_max]."""
+        if not self.uses_eta:
+            return None
+        u = np.clip(action[:, 1:], -1.0, 1.0)
+        return np.exp(self.log_eta_min + (u + 1.0) / 2.0 * (self.log_eta_max - self.log_eta_min))
+
+    def observation(self, index: np.ndarray | None = None) -> np.ndarray:
+        """What the agent sees, scaled to about [-1, 1] and clipped to the observation box."""
+        rows = slice(None) if index is None else index
+        low, high = self.plant.low, self.plant.high
+        seen = self.true_state if self.twin.belief_kind == "oracle" else self.twin.mean
+        parts = [2.0 * (seen[rows] - low) / (high - low) - 1.0]
+        if self.twin.belief_kind == "ekf":
+            variance = np.diagonal(self.twin.cov[rows], axis1=1, axis2=2)
+            std = np.sqrt(np.maximum(variance, 0.0))
+            ratio = np.maximum(std, _LOG_STD_FLOOR) / np.sqrt(self.twin.xi2)
+            parts.append((np.log10(ratio) + 1.5) / 1.5)  # std from xi/1000 to xi -> [-1, 1]
+        return np.clip(np.concatenate(parts, axis=1), -5.0, 5.0).astype(np.float32)
+
+    def reset(self, index: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """Start episodes ``index`` afresh and return their first observations."""
+        index = np.asarray(index, dtype=np.int64)
+        self.true_state[index] = self.plant.initial_state(len(index), list(rngs))
+        self.steps[index] = 0
+        self.twin.reset(index, self.true_state[index])
+        return self.observation(index)
+
+    def step(
+        self,
+        action: np.ndarray,
+        rngs: Sequence[np.random.Generator],
+        index: np.ndarray | None = None,
+    ) -> EngineStep:
+        """Advance episodes ``index`` (all by default) one QI under ``action`` (n, action_dim).
+
+        ``rngs`` are those episodes' Generators; the others neither change nor draw.
+        Every returned array holds just the stepped episodes, in ``index`` order.
+        """
+        index = np.arange(self.n) if index is None else np.asarray(index, dtype=np.int64)
+        action = np.asarray(action, dtype=np.float64).reshape(len(index), -1)
+        force = action[:, 0]
+        eta = self.eta_from_action(action)
+        rngs = list(rngs)
+        true_state = noisy_step(self.plant, self.true_state[index], force, rngs)
+        self.true_state[index] = true_state
+        out = self.twin.step(true_state, force, eta, rngs, index=index)
+        self.steps[index] += 1
+        env_reward = self.plant.reward(true_state, force)
+        cost = 0.0 if eta is None else self.config.agent.kappa * eta.mean(axis=1)
+        terminated = self.plant.reached_goal(true_state)
+        truncated = ~terminated & (self.steps[index] >= self.max_steps)
+        info = {
+            "true_state": true_state,
+            "belief_mean": out.mean,
+            "belief_variance": np.diagonal(out.cov, axis1=1, axis2=2).copy(),
+            "selected": out.mask,
+            "power": out.power,
+            "xi2_bar": out.xi2_bar,
+            "force": np.clip(force, -1.0, 1.0),
+        }
+        if eta is not None:
+            info["eta"] = eta
+        return EngineStep(
+            observation=self.observation(index),
+            reward=env_reward - cost,
+            env_reward=env_reward,
+            terminated=terminated,
+            truncated=truncated,
+            info=info,
+        )
