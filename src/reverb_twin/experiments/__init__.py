@@ -1,0 +1,1 @@
+"""Experiments: the Monte Carlo runner, result storage, metrics, figures and the report."""

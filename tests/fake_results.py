@@ -1,0 +1,196 @@
+"""A synthetic results folder in the runner's format, for tests of metrics, figures and report.
+
+``make_fake_results(tmp_path, rng)`` writes ``manifest.json``, ``episodes.csv``,
+``trajectories/<scheme>.npz`` and ``state_space.npz`` as the Monte Carlo runner does (see
+``reverb_twin.experiments.storage``). The episode rows come from per-scheme profiles chosen so
+that the report's acceptance checks pass (``passing=True``) or fail (``passing=False``) with a
+wide margin; the trajectories come from a small simulation of the mountain car with a
+bang-bang controller and a scalar Kalman filter per feature, so the figures look like real ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from reverb_twin.config import SCHEMES, Config
+from reverb_twin.experiments.metrics import EPISODE_COLUMNS
+from reverb_twin.experiments.storage import (
+    EPISODES,
+    STATE_SPACE,
+    TRAJECTORIES,
+    atomic_save_npz,
+    make_manifest,
+    write_csv,
+    write_manifest,
+)
+
+XI2 = np.array([0.01, 0.001])
+FEATURES = np.array(["position", "velocity"])
+M_PER_FEATURE = 10
+C = 10
+
+# scheme -> (steps mean, steps std, success prob., power per episode [W], rmse pos, rmse vel)
+PASSING = {
+    "reverb": (76.0, 3.0, 1.0, 1.1, 0.05, 0.01),
+    "perfect": (75.0, 3.0, 1.0, 0.0, 0.0, 0.0),
+    "cost": (78.0, 3.0, 1.0, 4.0, 0.02, 0.003),
+    "error": (77.0, 3.0, 1.0, 6.0, 0.015, 0.002),
+    "traditional": (140.0, 15.0, 1.0, 5.4, 0.06, 0.02),
+}
+FAILING = {
+    **PASSING,
+    "reverb": (110.0, 5.0, 0.9, 3.0, 0.15, 0.05),
+    "traditional": (115.0, 5.0, 1.0, 5.4, 0.06, 0.02),
+}
+
+
+def _episode_rows(
+    schemes: Sequence[str], runs: int, rng: np.random.Generator, passing: bool
+) -> list[dict]:
+    profiles = PASSING if passing else FAILING
+    rows = []
+    for scheme in schemes:
+        steps_mean, steps_std, p_success, power, rmse_p, rmse_v = profiles[scheme]
+        for run in range(runs):
+            success = bool(rng.random() < p_success) if p_success < 1 else True
+            steps = int(np.clip(rng.normal(steps_mean, steps_std), 50, 998)) if success else 999
+            power_sum = power * steps / steps_mean * rng.uniform(0.9, 1.1)
+            mean_eta = 1e4 if scheme == "reverb" else 0.0
+            env_return = (100.0 if success else 0.0) - 0.1 * 0.8 * steps
+            rows.append(
+                {
+                    "scheme": scheme,
+                    "run": run,
+                    "seed": 1000 + run,
+                    "success": int(success),
+                    "steps": steps,
+                    "power_sum_w": power_sum,
+                    "energy_j": power_sum * 5e-3,
+                    "sensors_per_qi": power_sum / steps / 0.02,
+                    "rmse_position": rmse_p * rng.uniform(0.8, 1.2),
+                    "rmse_velocity": rmse_v * rng.uniform(0.8, 1.2),
+                    "requirement_share": rng.uniform(0.9, 1.0),
+                    "env_return": env_return,
+                    "shaped_return": env_return - 5e-6 * mean_eta * steps,
+                }
+            )
+    return rows
+
+
+def _simulate(scheme: str, x0: float, rng: np.random.Generator, limit: int = 400) -> dict:
+    """One episode: the car, a bang-bang policy on the belief, and a scalar KF per feature."""
+    m = 2 * M_PER_FEATURE
+    sensor_std = np.concatenate(
+        [np.linspace(0.01, 0.1, M_PER_FEATURE), np.linspace(0.001, 0.01, M_PER_FEATURE)]
+    )
+    sensor_power = np.linspace(0.005, 0.05, m)
+    q = np.array([3e-4, 3e-6])  # larger than the config's, so that sensors are needed
+    x, v = x0, 0.0
+    var = np.array([0.0033, 1e-8])
+    out = {k: [] for k in ("true_state", "mean", "variance", "xi2_bar", "force", "eta", "mask")}
+    out["power"] = []
+    for _ in range(limit):
+        var = var + q
+        if scheme == "reverb":
+            progress = (x + 1.2) / 1.8
+            eta = 10 ** (1.0 + 4.0 * progress + rng.normal(0, 0.3, 2)) * np.array([1.0, 10.0])
+            xi2_bar = np.minimum(XI2, 1.0 / eta)
+        else:
+            eta = np.full(2, np.nan)
+            xi2_bar = XI2.copy()
+        mask = np.zeros(m, bool)
+        if scheme == "perfect":
+            var = np.zeros(2)
+        elif scheme == "traditional":
+            for k in range(2):
+                mask[k * M_PER_FEATURE + rng.integers(M_PER_FEATURE)] = True
+            var = np.array([sensor_std[mask][k] ** 2 for k in range(2)])
+        else:
+            for k in range(2):
+                block = range(k * M_PER_FEATURE, (k + 1) * M_PER_FEATURE)
+                # best sensors first, until the requirement or C/2 per feature is reached
+                for j in block:
+                    if scheme == "reverb" and var[k] <= xi2_bar[k]:
+                        break
+                    if mask.sum() >= C or (scheme != "reverb" and j - block[0] >= C // 2):
+                        break
+                    mask[j] = True
+                    var[k] = 1.0 / (1.0 / var[k] + 1.0 / sensor_std[j] ** 2)
+        mean = np.array([x, v]) + rng.normal(0.0, np.sqrt(var))
+        force = 1.0 if mean[1] > 0 else -1.0
+        if scheme == "traditional" and rng.random() < 0.2:
+            force = -force  # noisy readings: wrong pushes make the episode longer
+        for key, value in (
+            ("true_state", [x, v]),
+            ("mean", mean),
+            ("variance", var.copy()),
+            ("xi2_bar", xi2_bar),
+            ("force", force),
+            ("eta", eta),
+            ("mask", mask),
+            ("power", float(sensor_power[mask].sum())),
+        ):
+            out[key].append(value)
+        v = float(np.clip(v + 0.0015 * force - 0.0025 * np.cos(3 * x), -0.07, 0.07))
+        x = float(np.clip(x + v, -1.2, 0.6))
+        if x <= -1.2 and v < 0:
+            v = 0.0
+        if x >= 0.45:
+            break
+    return {k: np.asarray(val) for k, val in out.items()}
+
+
+def _state_space(rng: np.random.Generator, episodes: int = 30) -> dict[str, np.ndarray]:
+    p_edges = np.linspace(-1.2, 0.6, 19)
+    v_edges = np.linspace(-0.07, 0.07, 15)
+    shape = (len(p_edges) - 1, len(v_edges) - 1)
+    sums = {k: np.zeros(shape) for k in ("sum_std_position", "sum_std_velocity", "sum_sensors")}
+    count = np.zeros(shape, np.int64)
+    for _ in range(episodes):
+        ep = _simulate("reverb", float(rng.uniform(-0.6, -0.4)), rng)
+        i = np.clip(np.digitize(ep["true_state"][:, 0], p_edges) - 1, 0, shape[0] - 1)
+        j = np.clip(np.digitize(ep["true_state"][:, 1], v_edges) - 1, 0, shape[1] - 1)
+        np.add.at(count, (i, j), 1)
+        np.add.at(sums["sum_std_position"], (i, j), np.sqrt(ep["xi2_bar"][:, 0]))
+        np.add.at(sums["sum_std_velocity"], (i, j), np.sqrt(ep["xi2_bar"][:, 1]))
+        np.add.at(sums["sum_sensors"], (i, j), ep["mask"].sum(axis=1))
+    return {"position_edges": p_edges, "velocity_edges": v_edges, "count": count, **sums}
+
+
+def make_fake_results(
+    tmp_path: Path,
+    rng: np.random.Generator,
+    schemes: Sequence[str] = SCHEMES,
+    runs: int = 20,
+    passing: bool = True,
+    trajectories: bool = True,
+    state_space: bool = True,
+) -> Path:
+    """Write a fake results folder under ``tmp_path`` and return it (no summary or figures)."""
+    folder = Path(tmp_path) / "results"
+    config = Config()
+    manifest = make_manifest(
+        config,
+        runs=runs,
+        seed=7,
+        schemes=schemes,
+        policies={s: f"fake policy for {s}" for s in schemes},
+        completed=schemes,
+    )
+    write_manifest(folder, manifest)
+    write_csv(folder / EPISODES, _episode_rows(schemes, runs, rng, passing), EPISODE_COLUMNS)
+    if trajectories:
+        x0 = float(rng.uniform(-0.6, -0.4))
+        for scheme in schemes:
+            # the same initial state and seed for every scheme, as the runner does
+            episode = _simulate(scheme, x0, np.random.default_rng(11))
+            arrays = {f"run_0/{k}": val for k, val in episode.items()}
+            atomic_save_npz(
+                folder / TRAJECTORIES / f"{scheme}.npz", feature_names=FEATURES, xi2=XI2, **arrays
+            )
+    if "reverb" in schemes and state_space:
+        atomic_save_npz(folder / STATE_SPACE, **_state_space(rng))
+    return folder

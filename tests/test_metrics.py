@@ -1,0 +1,144 @@
+"""Confidence intervals and the per-scheme summary."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from fake_results import make_fake_results
+from reverb_twin.experiments.metrics import (
+    EPISODE_COLUMNS,
+    SUMMARY_COLUMNS,
+    SUMMARY_METRICS,
+    mean_ci,
+    proportion_ci,
+    read_episodes,
+    read_summary,
+    summarize,
+    summary_rows,
+    write_summary,
+)
+from reverb_twin.experiments.storage import read_csv
+
+
+@pytest.mark.parametrize("n", [2, 5, 30, 1000])
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
+def test_mean_ci_matches_scipy_t_interval(n, confidence):
+    x = np.random.default_rng(n).normal(3.0, 2.0, n)
+    mean, low, high = mean_ci(x, confidence)
+    want_low, want_high = stats.t.interval(confidence, df=n - 1, loc=np.mean(x), scale=stats.sem(x))
+    assert mean == pytest.approx(np.mean(x), rel=1e-12)
+    assert low == pytest.approx(want_low, rel=1e-10)
+    assert high == pytest.approx(want_high, rel=1e-10)
+
+
+def test_mean_ci_degenerate_cases():
+    assert mean_ci([4.2]) == (4.2, 4.2, 4.2)
+    assert mean_ci([7.0, 7.0, 7.0]) == (7.0, 7.0, 7.0)
+    for bad in ([], [1.0, np.nan], [np.inf]):
+        with pytest.raises(ValueError):
+            mean_ci(bad)
+    with pytest.raises(ValueError, match="confidence"):
+        mean_ci([1.0, 2.0], confidence=1.5)
+
+
+def test_proportion_ci_wilson():
+    # Wilson's interval for 8 of 10 at 95 %, computed from the formula by hand
+    z = stats.norm.ppf(0.975)
+    p, n = 0.8, 10
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z / (1 + z**2 / n) * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+    assert proportion_ci(8, 10) == pytest.approx((0.8, centre - half, centre + half))
+    # all successes: the interval does not collapse, the upper end is 1
+    p, low, high = proportion_ci(50, 50)
+    assert p == 1.0 and high == 1.0 and 0.9 < low < 1.0
+    p, low, high = proportion_ci(0, 50)
+    assert p == 0.0 and low == 0.0 and 0.0 < high < 0.1
+    for args in ((3, 0), (5, 4), (-1, 4)):
+        with pytest.raises(ValueError):
+            proportion_ci(*args)
+
+
+def _rows(rng, schemes=("reverb", "perfect"), runs=7):
+    rows = []
+    for scheme in schemes:
+        for run in range(runs):
+            row = {c: float(rng.uniform(0.1, 2.0)) for c in EPISODE_COLUMNS[3:]}
+            row.update(scheme=scheme, run=run, seed=run, success=int(rng.random() < 0.7))
+            rows.append(row)
+    return rows
+
+
+def test_summarize_agrees_with_numpy():
+    rng = np.random.default_rng(5)
+    rows = _rows(rng, schemes=("traditional", "reverb", "perfect"))
+    summary = summarize(rows)
+    assert list(summary) == ["reverb", "perfect", "traditional"]  # the paper's order
+    for scheme in summary:
+        mine = [r for r in rows if r["scheme"] == scheme]
+        assert summary[scheme]["n_runs"] == len(mine)
+        steps = np.array([r["steps"] for r in mine])
+        assert summary[scheme]["steps"]["mean"] == pytest.approx(steps.mean())
+        low, high = stats.t.interval(0.95, len(steps) - 1, steps.mean(), stats.sem(steps))
+        assert summary[scheme]["steps"]["low"] == pytest.approx(low)
+        assert summary[scheme]["steps"]["high"] == pytest.approx(high)
+        rmse = np.array([r["rmse_velocity"] for r in mine])
+        assert summary[scheme]["mrmse_velocity"]["mean"] == pytest.approx(rmse.mean())
+        wins = sum(r["success"] for r in mine)
+        assert summary[scheme]["success_rate"]["mean"] == pytest.approx(wins / len(mine))
+        for metric in SUMMARY_METRICS:
+            entry = summary[scheme][metric]
+            assert entry["low"] <= entry["mean"] <= entry["high"]
+
+
+def test_summarize_rejects_bad_rows():
+    rng = np.random.default_rng(6)
+    rows = _rows(rng)
+    with pytest.raises(ValueError, match="twice"):
+        summarize([*rows, rows[0]])
+    with pytest.raises(ValueError, match="lack the columns"):
+        summarize([{k: v for k, v in r.items() if k != "energy_j"} for r in rows])
+    bad = [dict(r) for r in rows]
+    bad[0]["success"] = 0.5
+    with pytest.raises(ValueError, match="success must be 0 or 1"):
+        summarize(bad)
+    bad[0]["success"] = 1
+    bad[1]["steps"] = "oops"
+    with pytest.raises(ValueError, match="steps"):
+        summarize(bad)
+    with pytest.raises(ValueError, match="at least one"):
+        summarize([])
+
+
+def test_summary_rows_flatten():
+    summary = summarize(_rows(np.random.default_rng(7)))
+    rows = summary_rows(summary)
+    assert [r["scheme"] for r in rows] == ["reverb", "perfect"]
+    assert all(list(r) == SUMMARY_COLUMNS for r in rows)
+    assert rows[0]["power_sum_w_mean"] == summary["reverb"]["power_sum_w"]["mean"]
+
+
+def test_write_summary_from_folder(tmp_path):
+    folder = make_fake_results(tmp_path, np.random.default_rng(8), runs=6)
+    summary = write_summary(folder)
+    episodes = read_episodes(folder)
+    assert len(episodes) == 5 * 6
+    csv_rows = read_csv(folder / "summary.csv")
+    assert [r["scheme"] for r in csv_rows] == list(summary)
+    assert csv_rows[0]["steps_mean"] == pytest.approx(summary["reverb"]["steps"]["mean"])
+    document = json.loads((folder / "summary.json").read_text())
+    assert document["confidence"] == 0.95
+    assert read_summary(folder) == summary
+    power = np.mean([r["power_sum_w"] for r in episodes if r["scheme"] == "error"])
+    assert summary["error"]["power_sum_w"]["mean"] == pytest.approx(power)
+    assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_read_helpers_missing_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="episodes"):
+        read_episodes(tmp_path)
+    with pytest.raises(FileNotFoundError, match="write_summary"):
+        read_summary(tmp_path)
