@@ -1,0 +1,50 @@
+"""An energy-pumping controller that needs no training.
+
+Push in the direction of the believed velocity, which pumps energy into the car until it climbs
+the right hill. For REVERB it also sets eta by a fixed rule: the DT's own requirement (eta_min)
+far from the goal, and ``eta_near_goal`` once the believed position passes ``near_goal``, where
+precise force control matters (the paper's Fig. 3(d)-(f) reading).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reverb_twin.config import Config
+from reverb_twin.envs.engine import check_scheme
+from reverb_twin.plants import make_plant
+
+
+class EnergyPumpingController:
+    """Force = sign(believed velocity); eta by position (REVERB only)."""
+
+    def __init__(
+        self, scheme: str, config: Config, eta_near_goal: float = 1e4, near_goal: float = 0.2
+    ) -> None:
+        self.scheme = check_scheme(scheme)
+        agent = config.agent
+        if not agent.eta_min <= eta_near_goal <= agent.eta_max:
+            raise ValueError(
+                f"eta_near_goal = {eta_near_goal} is out of range: allowed "
+                f"[eta_min = {agent.eta_min}, eta_max = {agent.eta_max}]"
+            )
+        plant = make_plant(config.plant.name, config.plant.process_noise_cov)
+        self._low, self._high = plant.low, plant.high
+        self.k = plant.state_dim
+        self.near_goal = near_goal
+        # The inverse of the env's log-scale eta map, so the rule is stated in eta itself.
+        span = np.log(agent.eta_max) - np.log(agent.eta_min)
+        self._u_near = 2.0 * (np.log(eta_near_goal) - np.log(agent.eta_min)) / span - 1.0
+        self.uses_eta = scheme == "reverb"
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float64))
+        state = (obs[:, : self.k] + 1.0) / 2.0 * (self._high - self._low) + self._low
+        force = np.where(state[:, 1] >= 0.0, 1.0, -1.0)
+        if not self.uses_eta:
+            return force[:, None].astype(np.float32)
+        u = np.where(state[:, 0] > self.near_goal, self._u_near, -1.0)
+        return np.column_stack([force, np.repeat(u[:, None], self.k, axis=1)]).astype(np.float32)
+
+    def describe(self) -> str:
+        return f"energy-pumping heuristic (near_goal={self.near_goal})"

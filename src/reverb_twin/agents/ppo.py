@@ -1,0 +1,153 @@
+"""Train the paper's actor-critic agent (PPO, Sec. III) with Stable-Baselines3.
+
+PPO collects straight from the native batched env (``MountainCarTwinVecEnv``) through
+VecNormalize, with generalized state-dependent exploration (gSDE). The hyperparameters live in
+the config's ``[ppo]`` section. Same scheme, config and seed give the same policy.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecNormalize
+from tqdm.auto import tqdm
+
+from reverb_twin.agents.policy_file import TrainedPolicy
+from reverb_twin.config import Config
+from reverb_twin.envs import MountainCarTwinVecEnv
+from reverb_twin.envs.engine import check_scheme
+
+
+class _ProgressBar(BaseCallback):
+    """A tqdm bar over timesteps, showing the recent mean episode length."""
+
+    def __init__(self, total: int, label: str) -> None:
+        super().__init__()
+        self.bar = tqdm(total=total, desc=label, unit="step", dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        episodes = self.model.ep_info_buffer
+        if episodes and self.n_calls % 50 == 0:
+            self.bar.set_postfix(ep_len=f"{np.mean([e['l'] for e in episodes]):.0f}")
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+class _Checkpoint(BaseCallback):
+    """Save the policy (with its normalization) atomically every ``every`` timesteps."""
+
+    def __init__(self, every: int, path: Path, snapshot) -> None:
+        super().__init__()
+        self.every, self.path, self.snapshot = every, path, snapshot
+        self._next = every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self.snapshot(self.num_timesteps).save(self.path)
+            self._next += self.every
+        return True
+
+
+def train(
+    scheme: str,
+    config: Config,
+    seed: int = 0,
+    total_timesteps: int | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool = True,
+    checkpoint_every: int | None = None,
+    tensorboard: bool = False,
+    csv_log: bool = False,
+) -> TrainedPolicy:
+    """Train PPO for ``scheme`` under ``config`` and return the policy.
+
+    With ``out_dir``, checkpoints go to ``out_dir/<scheme>-checkpoint.zip`` (atomically) and the
+    optional TensorBoard / CSV logs to ``out_dir/logs``. ``total_timesteps`` overrides the config.
+    """
+    check_scheme(scheme)
+    hp = config.ppo
+    steps = hp.total_timesteps if total_timesteps is None else int(total_timesteps)
+    if steps < 1:
+        raise ValueError(f"total_timesteps = {steps} is out of range: allowed [1, inf)")
+    # One thread: the networks are tiny, so more threads only add overhead and nondeterminism.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        base = MountainCarTwinVecEnv(hp.n_envs, scheme, config)
+        base.seed(seed)
+        venv = VecNormalize(
+            base,
+            norm_obs=hp.normalize_observations,
+            norm_reward=hp.normalize_rewards,
+            gamma=hp.gamma,
+        )
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            learning_rate=hp.learning_rate,
+            n_steps=hp.n_steps,
+            batch_size=hp.batch_size,
+            n_epochs=hp.n_epochs,
+            gamma=hp.gamma,
+            gae_lambda=hp.gae_lambda,
+            clip_range=hp.clip_range,
+            ent_coef=hp.ent_coef,
+            vf_coef=hp.vf_coef,
+            max_grad_norm=hp.max_grad_norm,
+            use_sde=hp.use_sde,
+            sde_sample_freq=hp.sde_sample_freq,
+            policy_kwargs={"log_std_init": hp.log_std_init, "net_arch": list(hp.net_arch)},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
+        out = Path(out_dir) if out_dir is not None else None
+        formats = [f for f, on in (("tensorboard", tensorboard), ("csv", csv_log)) if on]
+        if formats:
+            if out is None:
+                raise ValueError("TensorBoard or CSV logs need out_dir")
+            model.set_logger(configure(str(out / "logs" / scheme), formats))
+        started = time.perf_counter()
+
+        def snapshot(done_steps: int) -> TrainedPolicy:
+            rms = venv.obs_rms
+            dim = base.observation_space.shape[0]
+            mean = rms.mean.copy() if hp.normalize_observations else np.zeros(dim)
+            var = rms.var.copy() if hp.normalize_observations else np.ones(dim)
+            meta = {
+                "seed": seed,
+                "total_timesteps": done_steps,
+                "train_seconds": round(time.perf_counter() - started, 2),
+                "config_fingerprint": config.fingerprint(),
+            }
+            return TrainedPolicy(
+                scheme=scheme,
+                model=model,
+                obs_mean=mean,
+                obs_var=var,
+                config=config,
+                meta=meta,
+                clip_obs=venv.clip_obs,
+                epsilon=venv.epsilon,
+            )
+
+        callbacks = []
+        if progress:
+            callbacks.append(_ProgressBar(steps, f"train {scheme} (seed {seed})"))
+        if out is not None and checkpoint_every:
+            callbacks.append(
+                _Checkpoint(checkpoint_every, out / f"{scheme}-checkpoint.zip", snapshot)
+            )
+        model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
+        return snapshot(model.num_timesteps)
+    finally:
+        torch.set_num_threads(threads)
