@@ -127,6 +127,7 @@ class DigitalTwin:
     def reset(self, index: np.ndarray | None = None, true_state: np.ndarray | None = None) -> None:
         """Start episodes ``index`` (all by default) afresh: initial belief, zero tallies.
 
+        ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart.
         Perfect's oracle belief starts at the true state when it is given.
         """
         k = self.plant.state_dim
@@ -136,6 +137,8 @@ class DigitalTwin:
             index = np.arange(self.batch_size)
         else:
             index = np.asarray(index)
+            if index.dtype == bool:  # a "done" mask: len(index) would count every episode
+                index = np.flatnonzero(index)
             self.mean[index], self.cov[index] = self.initial_belief(len(index))
             self.tallies.clear(index)
         if self.belief_kind == "oracle" and true_state is not None:

@@ -1,0 +1,184 @@
+"""The digital twin: the order of a QI, its tallies and resets, and determinism per scheme."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reverb_twin import ekf
+from reverb_twin.channel import required_power
+from reverb_twin.config import Config
+from reverb_twin.plants import noisy_step
+from reverb_twin.scheduling import voi_schedule
+from reverb_twin.twin import DigitalTwin
+
+SCHEMES = ("reverb", "cost", "error", "traditional", "perfect")
+B = 64
+
+
+def _eta(rng, b, cfg):
+    lo, hi = np.log(cfg.agent.eta_min), np.log(cfg.agent.eta_max)
+    return np.exp(rng.uniform(lo, hi, (b, 2)))
+
+
+def _run(scheme: str, seed: int, steps: int = 50):
+    """A closed loop: the real plant, a fixed bang-bang force, random eta; all from one seed."""
+    cfg = Config()
+    world, twin_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    twin = DigitalTwin(cfg, scheme, batch_size=B)
+    state = twin.plant.initial_state(B, world)
+    twin.reset(true_state=state)
+    force = np.zeros(B)
+    outs = []
+    for _ in range(steps):
+        state = noisy_step(twin.plant, state, force, world)
+        outs.append(twin.step(state, force, _eta(world, B, cfg), twin_rng))
+        force = np.where(outs[-1].mean[:, 1] >= 0, 1.0, -1.0)
+    return outs
+
+
+def test_one_qi_is_predict_require_schedule_observe_update_power():
+    cfg = Config()
+    twin = DigitalTwin(cfg, "reverb", batch_size=B)
+    rng = np.random.default_rng(41)
+    # A belief some QIs into an episode, so that the prior is not the initial one.
+    twin.mean = twin.plant.initial_state(B, rng) + rng.normal(0, [0.02, 0.002], (B, 2))
+    twin.cov = np.tile(np.diag([1e-3, 1e-6]), (B, 1, 1))
+    mean0, cov0 = twin.mean.copy(), twin.cov.copy()
+    state = twin.plant.clip(mean0 + rng.normal(0, [0.03, 0.003], (B, 2)))
+    force, eta = rng.uniform(-1, 1, B), _eta(rng, B, cfg)
+    out = twin.step(state, force, eta, np.random.default_rng(42))
+
+    prior_mean, prior_cov = ekf.predict(mean0, cov0, twin.plant, force)
+    xi2_bar = np.minimum(np.array(cfg.twin.dt_requirement), 1.0 / eta)
+    np.testing.assert_array_equal(out.xi2_bar, xi2_bar)
+    net = twin.network
+    schedule = voi_schedule(prior_cov, net, xi2_bar, cfg.twin.max_sensors)
+    np.testing.assert_array_equal(out.mask, schedule.mask)
+    np.testing.assert_array_equal(out.order, schedule.order)
+    readings = net.observe(state, schedule.mask, np.random.default_rng(42))
+    np.testing.assert_array_equal(out.readings, readings)
+    mean, cov = ekf.update(prior_mean, prior_cov, net.H, net.noise_cov, readings, schedule.mask)
+    np.testing.assert_allclose(out.mean, mean, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(out.cov, cov, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(out.cov, schedule.posterior, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(
+        out.power, schedule.mask @ required_power(net.distance, cfg.channel), rtol=1e-15
+    )
+    assert 0 < out.mask.sum() and np.all(out.mask.sum(axis=1) <= cfg.twin.max_sensors)
+    np.testing.assert_array_equal(twin.mean, out.mean)
+    np.testing.assert_array_equal(twin.cov, out.cov)
+
+
+def test_eta_none_keeps_the_dt_requirement():
+    twin = DigitalTwin(Config(), "cost", batch_size=3)
+    np.testing.assert_array_equal(twin.requirement(None), np.tile([0.01, 0.001], (3, 1)))
+    np.testing.assert_array_equal(
+        twin.requirement(np.array([[10.0, 10.0], [1e6, 1.0], [1.0, 1e4]])),
+        [[0.01, 0.001], [1e-6, 0.001], [0.01, 1e-4]],
+    )
+
+
+def test_tallies_accumulate_and_reset_clears_only_those_episodes():
+    cfg = Config()
+    twin = DigitalTwin(cfg, "reverb", batch_size=8)
+    rng = np.random.default_rng(43)
+    state = twin.plant.initial_state(8, rng)
+    power, sensors, sq_err, met = np.zeros(8), np.zeros(8), np.zeros((8, 2)), np.zeros(8)
+    for _ in range(5):
+        state = noisy_step(twin.plant, state, np.ones(8), rng)
+        out = twin.step(state, np.ones(8), _eta(rng, 8, cfg), rng)
+        power += out.power
+        sensors += out.mask.sum(axis=1)
+        sq_err += (out.mean - state) ** 2
+        met += np.all(np.diagonal(out.cov, axis1=1, axis2=2) <= out.xi2_bar, axis=1)
+    t = twin.tallies
+    np.testing.assert_array_equal(t.steps, 5)
+    np.testing.assert_allclose(t.power_sum, power, rtol=1e-14)
+    np.testing.assert_allclose(t.energy, power * cfg.channel.max_latency_s, rtol=1e-14)
+    np.testing.assert_array_equal(t.sensors_sum, sensors)
+    np.testing.assert_allclose(t.squared_error, sq_err, rtol=1e-14)
+    np.testing.assert_array_equal(t.requirement_met, met)
+    assert t.power_sum.min() > 0
+
+    before = {name: np.copy(value) for name, value in vars(t).items()}
+    mean_before, cov_before = twin.mean.copy(), twin.cov.copy()
+    twin.reset(np.array([1, 5]))
+    keep = np.array([0, 2, 3, 4, 6, 7])
+    for name, value in vars(twin.tallies).items():
+        np.testing.assert_array_equal(value[[1, 5]], 0, err_msg=name)
+        np.testing.assert_array_equal(value[keep], before[name][keep], err_msg=name)
+    init_mean, init_cov = twin.initial_belief(2)
+    np.testing.assert_array_equal(twin.mean[[1, 5]], init_mean)
+    np.testing.assert_array_equal(twin.cov[[1, 5]], init_cov)
+    np.testing.assert_array_equal(twin.mean[keep], mean_before[keep])
+    np.testing.assert_array_equal(twin.cov[keep], cov_before[keep])
+    # A boolean mask of the episodes to restart works the same.
+    done = np.zeros(8, dtype=bool)
+    done[[0, 7]] = True
+    twin.reset(done)
+    np.testing.assert_array_equal(twin.tallies.steps, [0, 0, 5, 5, 5, 0, 5, 0])
+
+
+def test_initial_belief_is_the_configured_one():
+    twin = DigitalTwin(Config(), "reverb", batch_size=4)
+    np.testing.assert_array_equal(twin.mean, np.tile([-0.5, 0.0], (4, 1)))
+    np.testing.assert_array_equal(twin.cov, np.tile(np.diag([1 / 300, 1e-8]), (4, 1, 1)))
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_same_seed_is_bit_identical_and_another_seed_differs(scheme):
+    first, again, other = _run(scheme, 7), _run(scheme, 7), _run(scheme, 8)
+    for a, b in zip(first, again, strict=True):
+        for field in ("mean", "cov", "mask", "order", "power", "xi2_bar"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+        np.testing.assert_array_equal(a.readings, b.readings)  # NaN where unscheduled, both
+    assert not np.array_equal(first[-1].mean, other[-1].mean)
+    if scheme in ("reverb", "traditional"):
+        masks = lambda outs: np.array([o.mask for o in outs])  # noqa: E731
+        assert not np.array_equal(masks(first), masks(other))
+
+
+def test_scheme_specific_beliefs_and_selections():
+    cfg = Config()
+    sensor_power = required_power(DigitalTwin(cfg).network.distance, cfg.channel)
+    cost, error, perfect, trad = (
+        _run(s, 9, 5) for s in ("cost", "error", "perfect", "traditional")
+    )
+    twin = DigitalTwin(cfg, "traditional", batch_size=B)
+    nearest = np.argsort(twin.network.distance)[:10]
+    for out in cost:
+        assert np.all(out.mask.sum(axis=1) == 10) and out.mask[:, nearest].all()
+        np.testing.assert_allclose(out.power, sensor_power[nearest].sum(), rtol=1e-14)
+    for out in error:
+        assert np.all(out.mask.sum(axis=1) == 10)
+    for out in perfect:
+        assert not out.mask.any() and np.all(out.power == 0) and np.all(out.cov == 0)
+    for out in trad:
+        # One position and one velocity SA; the belief is their raw readings, with their noise.
+        assert np.all(out.mask.sum(axis=1) == 2)
+        pos, vel = out.order[:, 0], out.order[:, 1]
+        rows = np.arange(B)
+        np.testing.assert_allclose(out.mean[:, 0], out.readings[rows, pos, 0], rtol=1e-14)
+        np.testing.assert_allclose(out.mean[:, 1], out.readings[rows, vel, 0], rtol=1e-14)
+        np.testing.assert_allclose(out.cov[:, 0, 0], twin.network.noise_cov[pos, 0, 0], rtol=1e-14)
+        np.testing.assert_allclose(out.cov[:, 1, 1], twin.network.noise_cov[vel, 0, 0], rtol=1e-14)
+        np.testing.assert_allclose(out.cov[:, 0, 1], 0.0, atol=1e-20)
+
+
+def test_perfect_belief_is_the_true_state():
+    cfg = Config()
+    twin = DigitalTwin(cfg, "perfect", batch_size=4)
+    rng = np.random.default_rng(44)
+    state = twin.plant.initial_state(4, rng)
+    twin.reset(true_state=state)
+    np.testing.assert_array_equal(twin.mean, state)
+    np.testing.assert_array_equal(twin.cov, 0.0)
+    nxt = noisy_step(twin.plant, state, np.ones(4), rng)
+    out = twin.step(nxt, np.ones(4), None, rng)
+    np.testing.assert_array_equal(out.mean, nxt)
+
+
+def test_bad_scheme_is_rejected():
+    with pytest.raises(ValueError, match=r"scheme 'greedy' is unknown: allowed \["):
+        DigitalTwin(Config(), "greedy")
