@@ -1,0 +1,479 @@
+"""The paper's Figs. 3-5, drawn from a results folder.
+
+Each function reads what it needs from the folder, writes one PNG there atomically and returns
+its path. Data that a figure needs but the folder lacks raise :class:`MissingDataError`, which
+says which file is missing; :func:`draw_all` skips those figures with a note.
+
+Matplotlib is used through :class:`matplotlib.figure.Figure` and the Agg canvas directly, not
+through pyplot, so drawing needs no display and changes no global backend of the caller.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import LogNorm, Normalize
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from reverb_twin.experiments.metrics import read_summary
+from reverb_twin.experiments.storage import (
+    MANIFEST,
+    STATE_SPACE,
+    TRAJECTORIES,
+    atomic_write_bytes,
+    read_manifest,
+)
+
+log = logging.getLogger(__name__)
+
+DPI = 150
+GOAL_POSITION = 0.45  # MountainCarContinuous-v0's goal
+
+DISPLAY_NAMES: dict[str, str] = {
+    "reverb": "REVERB",
+    "perfect": "Perfect",
+    "cost": "Cost-based",
+    "error": "Error-based",
+    "traditional": "Traditional",
+}
+COLORS: dict[str, str] = {
+    "reverb": "tab:blue",
+    "perfect": "tab:green",
+    "cost": "tab:orange",
+    "error": "tab:red",
+    "traditional": "tab:purple",
+}
+# Units of the mountain car's features: the velocity is the change of position per QI.
+UNITS: dict[str, str] = {"position": "m", "velocity": "m/QI"}
+
+FIG3_TRAJECTORIES = "fig3_trajectories.png"
+FIG3_STATE_SPACE = "fig3_state_space.png"
+FIG4_POWER_MRMSE = "fig4_power_mrmse.png"
+FIG5_UNCERTAINTY = "fig5_uncertainty_evolution.png"
+
+
+class MissingDataError(FileNotFoundError):
+    """A figure's input data are not in the results folder."""
+
+
+def display_name(scheme: str) -> str:
+    """The paper's name of a scheme (REVERB, Perfect, Cost-based, ...)."""
+    return DISPLAY_NAMES.get(scheme, scheme)
+
+
+def _color(scheme: str, index: int) -> str:
+    return COLORS.get(scheme, f"C{index % 10}")
+
+
+def _unit(feature: str) -> str:
+    return UNITS.get(feature, "-")
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)  # attach an Agg canvas: no display, no pyplot state
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+# --------------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------------
+def trajectory_runs(folder: str | os.PathLike[str], scheme: str) -> list[int]:
+    """The run indices stored in ``trajectories/<scheme>.npz`` (sorted); [] if none."""
+    path = Path(folder) / TRAJECTORIES / f"{scheme}.npz"
+    if not path.is_file():
+        return []
+    with np.load(path) as data:
+        runs = {int(k.split("/")[0][4:]) for k in data.files if k.startswith("run_")}
+    return sorted(runs)
+
+
+def load_trajectory(
+    folder: str | os.PathLike[str], scheme: str, run: int | None = None
+) -> dict[str, Any]:
+    """One stored episode of ``scheme``: the arrays of the runner's format plus ``run``,
+    ``feature_names`` and ``xi2``. ``run`` defaults to the lowest stored run index."""
+    path = Path(folder) / TRAJECTORIES / f"{scheme}.npz"
+    if not path.is_file():
+        raise MissingDataError(f"{path} does not exist: no stored trajectory for {scheme!r}")
+    runs = trajectory_runs(folder, scheme)
+    if not runs:
+        raise MissingDataError(f"{path} holds no run_<i>/... arrays")
+    if run is None:
+        run = runs[0]
+    if run not in runs:
+        raise MissingDataError(f"{path} has no run {run}; stored runs: {runs}")
+    prefix = f"run_{run}/"
+    with np.load(path) as data:
+        episode = {k[len(prefix) :]: data[k] for k in data.files if k.startswith(prefix)}
+        if "feature_names" in data.files:
+            episode["feature_names"] = [str(n) for n in data["feature_names"]]
+        if "xi2" in data.files:
+            episode["xi2"] = np.asarray(data["xi2"], dtype=float)
+    needed = {"true_state", "mean", "variance", "xi2_bar", "force", "mask", "power"}
+    missing = sorted(needed - set(episode))
+    if missing:
+        raise MissingDataError(f"{path}, run {run}, lacks the arrays {missing}")
+    k = episode["true_state"].shape[1]
+    episode.setdefault("feature_names", [f"feature {i}" for i in range(k)])
+    episode["run"] = run
+    return episode
+
+
+def _feature_index(names: Sequence[str], wanted: str) -> int:
+    return list(names).index(wanted) if wanted in names else 0
+
+
+def _max_sensors(folder: Path) -> int | None:
+    if not (folder / MANIFEST).is_file():
+        return None
+    try:
+        return int(read_manifest(folder)["config"]["twin"]["max_sensors"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 3 (a)-(c): trajectories and force
+# --------------------------------------------------------------------------------------------
+def fig3_trajectories(
+    folder: str | os.PathLike[str],
+    schemes: Sequence[str] = ("reverb", "perfect", "traditional"),
+    run: int | None = None,
+    goal: float = GOAL_POSITION,
+) -> Path:
+    """Fig. 3(a)-(c): position and applied force vs QI, one panel per scheme present."""
+    folder = Path(folder)
+    present = [s for s in schemes if (folder / TRAJECTORIES / f"{s}.npz").is_file()]
+    if not present:
+        raise MissingDataError(
+            f"no trajectories of {list(schemes)} under {folder / TRAJECTORIES}: nothing to plot"
+        )
+    episodes = {s: load_trajectory(folder, s, run) for s in present}
+    longest = max(len(e["force"]) for e in episodes.values())
+
+    force_color = "tab:red"
+    fig = Figure(figsize=(4.6 * len(present), 4.0), layout="constrained")
+    # Not sharey: each panel keeps its own position tick labels, so that nobody reads the
+    # position off the force axis of the panel beside it.
+    axes = fig.subplots(1, len(present), squeeze=False)[0]
+    handles: dict[str, Any] = {}
+    for i, (ax, scheme) in enumerate(zip(axes, present, strict=True)):
+        ep = episodes[scheme]
+        k = _feature_index(ep["feature_names"], "position")
+        qi = np.arange(1, len(ep["force"]) + 1)
+        twin = ax.twinx()
+        (force,) = twin.step(qi, ep["force"], where="mid", color=force_color, lw=0.8, alpha=0.5)
+        handles["applied force a (right axis)"] = force
+        twin.set_ylim(-1.15, 1.15)
+        twin.set_ylabel("force a [-] (normalized)", color=force_color)
+        twin.tick_params(axis="y", colors=force_color)
+        # Draw the position above the force, whose twin axis would otherwise cover it.
+        ax.set_zorder(twin.get_zorder() + 1)
+        ax.patch.set_visible(False)
+        (true_line,) = ax.plot(qi, ep["true_state"][:, k], color="tab:blue", lw=2.2)
+        handles["position x (true)"] = true_line
+        if scheme != "perfect":  # Perfect's belief is the true state
+            (belief,) = ax.plot(qi, ep["mean"][:, k], color="k", lw=0.8, ls="--", alpha=0.8)
+            handles["DT belief of x"] = belief
+        handles[f"goal x = {goal}"] = ax.axhline(goal, color="k", ls=":", lw=1.4)
+        ax.set_xlim(0, longest * 1.02)  # a common QI axis shows which scheme takes longer
+        ax.set_ylim(-1.25, 0.65)
+        ax.set_xlabel("query interval t [QI]")
+        ax.set_ylabel("position x [m]", color="tab:blue")
+        ax.set_title(f"({'abc'[i] if i < 3 else i}) {display_name(scheme)} ({len(qi)} QIs)")
+        ax.grid(alpha=0.3)
+    order = [
+        "position x (true)",
+        "DT belief of x",
+        f"goal x = {goal}",
+        "applied force a (right axis)",
+    ]
+    handles = {name: handles[name] for name in order if name in handles}
+    fig.legend(
+        list(handles.values()), list(handles), loc="outside lower center", ncols=len(handles)
+    )
+    fig.suptitle(f"Trajectory and applied force of one episode (run {episodes[present[0]]['run']})")
+    return _save(fig, folder / FIG3_TRAJECTORIES)
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 3 (d)-(f): REVERB over the state space
+# --------------------------------------------------------------------------------------------
+def _log_norm(values: np.ndarray) -> LogNorm:
+    positive = values[np.isfinite(values) & (values > 0)]
+    if positive.size == 0:
+        return LogNorm(1e-3, 1.0)
+    low, high = float(positive.min()), float(positive.max())
+    if high <= low * 1.0001:  # a flat map: widen so that LogNorm has a range
+        low, high = low / 2, high * 2
+    return LogNorm(low, high)
+
+
+def fig3_state_space(folder: str | os.PathLike[str], goal: float = GOAL_POSITION) -> Path:
+    """Fig. 3(d)-(f): REVERB's mean requested std per feature and mean number of SAs, over
+    (position, velocity) bins; bins never visited stay blank (grey)."""
+    folder = Path(folder)
+    path = folder / STATE_SPACE
+    if not path.is_file():
+        raise MissingDataError(f"{path} does not exist: no REVERB state-space data")
+    with np.load(path) as data:
+        needed = [
+            "position_edges",
+            "velocity_edges",
+            "count",
+            "sum_std_position",
+            "sum_std_velocity",
+            "sum_sensors",
+        ]
+        missing = [n for n in needed if n not in data.files]
+        if missing:
+            raise MissingDataError(f"{path} lacks the arrays {missing}")
+        d = {n: np.asarray(data[n], dtype=float) for n in needed}
+    count = d["count"]
+    if count.shape != (len(d["position_edges"]) - 1, len(d["velocity_edges"]) - 1):
+        raise ValueError(
+            f"{path}: count has shape {count.shape}, expected (len(position_edges) - 1, "
+            f"len(velocity_edges) - 1) = ({len(d['position_edges']) - 1}, "
+            f"{len(d['velocity_edges']) - 1})"
+        )
+    visited = count > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        means = {
+            n: np.where(visited, d[f"sum_{n}"] / count, np.nan)
+            for n in ("std_position", "std_velocity", "sensors")
+        }
+    c_max = _max_sensors(folder)
+    panels = [
+        ("std_position", "(d) Position uncertainty", r"mean requested std $\bar\xi_{pos}$ [m]"),
+        ("std_velocity", "(e) Velocity uncertainty", r"mean requested std $\bar\xi_{vel}$ [m/QI]"),
+        ("sensors", "(f) No. selected SAs", "mean no. of selected SAs per QI"),
+    ]
+    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    axes = fig.subplots(1, 3, sharey=True)
+    for ax, (name, title, label) in zip(axes, panels, strict=True):
+        values = means[name]
+        if name == "sensors":
+            norm: Normalize = Normalize(0.0, c_max or max(1.0, float(np.nanmax(values))))
+            cmap = "plasma"
+        else:
+            norm = _log_norm(values)
+            cmap = "viridis"
+        mesh = ax.pcolormesh(
+            d["position_edges"],
+            d["velocity_edges"],
+            np.ma.masked_invalid(values).T,
+            norm=norm,
+            cmap=cmap,
+            shading="flat",
+        )
+        fig.colorbar(mesh, ax=ax, label=label)
+        ax.axvline(goal, color="k", ls=":", lw=1.2)
+        ax.set_title(title)
+        ax.set_xlabel("position x [m]")
+        ax.set_facecolor("0.88")  # unvisited bins are masked and show this grey
+    axes[0].set_ylabel("velocity [m/QI]")
+    fig.suptitle(
+        f"REVERB over the state space ({int(count.sum())} QIs; grey: never visited; "
+        f"dotted: goal x = {goal})"
+    )
+    return _save(fig, folder / FIG3_STATE_SPACE)
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 4: power and MRMSE per scheme
+# --------------------------------------------------------------------------------------------
+def _wants_log(means: Sequence[float]) -> bool:
+    positive = [m for m in means if m > 0]
+    return len(positive) >= 2 and max(positive) / min(positive) > 30
+
+
+def _bar_panel(
+    ax: Any,
+    schemes: Sequence[str],
+    entries: Sequence[Mapping[str, float]],
+    ylabel: str,
+    title: str,
+    fmt: Callable[[float], str],
+) -> None:
+    means = np.array([e["mean"] for e in entries])
+    low = np.array([e["low"] for e in entries])
+    high = np.array([e["high"] for e in entries])
+    log_scale = _wants_log(means)
+    if log_scale:
+        # The lower CI end of a small positive mean can be <= 0, which a log axis cannot show.
+        low = np.where(means > 0, np.maximum(low, means * 1e-3), means)
+    x = np.arange(len(schemes))
+    colors = [_color(s, i) for i, s in enumerate(schemes)]
+    ax.bar(x, means, color=colors, width=0.65, edgecolor="k", linewidth=0.5)
+    ax.errorbar(
+        x,
+        means,
+        yerr=[np.maximum(means - low, 0), np.maximum(high - means, 0)],
+        fmt="none",
+        ecolor="k",
+        capsize=4,
+        lw=1,
+    )
+    if log_scale:
+        ax.set_yscale("log")
+        positive = means[means > 0]
+        bottom = float(positive.min()) / 5
+        ax.set_ylim(bottom, float(max(high.max(), positive.max())) * 3)
+    else:
+        bottom = 0.0
+        ax.set_ylim(0, float(max(high.max(), means.max(), 1e-12)) * 1.2)
+    top_text = [max(h, m) for h, m in zip(high, means, strict=True)]
+    for xi, m, t in zip(x, means, top_text, strict=True):
+        if m > 0:
+            y = t * 1.15 if log_scale else t + 0.02 * ax.get_ylim()[1]
+            ax.text(xi, y, fmt(m), ha="center", va="bottom", fontsize=8)
+        else:  # a zero bar is invisible (and cannot sit on a log axis): say so
+            y = bottom * 1.3 if log_scale else 0.02 * ax.get_ylim()[1]
+            ax.text(xi, y, "0", ha="center", va="bottom", fontsize=8, fontweight="bold")
+    ax.set_xticks(x, [display_name(s) for s in schemes], rotation=20, ha="right")
+    ax.set_ylabel(ylabel + (" (log scale)" if log_scale else ""))
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
+    """Fig. 4: power consumption (sum per episode) and MRMSE per feature, per scheme, with
+    95% CI error bars (from ``summary.json``), plus the DT requirement xi on the MRMSE panels."""
+    folder = Path(folder)
+    try:
+        summary = read_summary(folder)
+    except FileNotFoundError as err:
+        raise MissingDataError(str(err)) from None
+    schemes = list(summary)
+    features = [m[len("mrmse_") :] for m in next(iter(summary.values())) if m.startswith("mrmse_")]
+    xi2: dict[str, float] = {}
+    if (folder / MANIFEST).is_file():
+        requirement = read_manifest(folder)["config"]["twin"]["dt_requirement"]
+        xi2 = dict(zip(("position", "velocity"), requirement, strict=False))
+
+    fig = Figure(figsize=(4.2 * (1 + len(features)), 4.2), layout="constrained")
+    axes = fig.subplots(1, 1 + len(features), squeeze=False)[0]
+    _bar_panel(
+        axes[0],
+        schemes,
+        [summary[s]["power_sum_w"] for s in schemes],
+        "transmit power, sum per episode [W]",
+        "(a) Power consumption",
+        lambda v: f"{v:.3g} W",
+    )
+    for i, feature in enumerate(features, start=1):
+        ax = axes[i]
+        _bar_panel(
+            ax,
+            schemes,
+            [summary[s][f"mrmse_{feature}"] for s in schemes],
+            f"MRMSE of {feature} [{_unit(feature)}]",
+            f"({'abcdefg'[i]}) MRMSE, {feature}",
+            lambda v: f"{v:.2g}",
+        )
+        if feature in xi2:
+            xi = math.sqrt(xi2[feature])
+            low, high = ax.get_ylim()
+            if ax.get_yscale() == "log" or xi <= high * 3:
+                ax.axhline(xi, color="k", ls="--", lw=1, label=rf"DT requirement $\xi$ = {xi:.3g}")
+                ax.set_ylim(low, max(high, xi * (2 if ax.get_yscale() == "log" else 1.15)))
+                ax.legend(loc="upper left", fontsize=8)
+    runs = sorted({summary[s]["n_runs"] for s in schemes})
+    n_text = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
+    fig.suptitle(f"Power consumption and MRMSE per scheme (mean and 95% CI over {n_text} runs)")
+    return _save(fig, folder / FIG4_POWER_MRMSE)
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 5: uncertainty evolution and SAs per QI in one REVERB episode
+# --------------------------------------------------------------------------------------------
+def fig5_uncertainty_evolution(
+    folder: str | os.PathLike[str], scheme: str = "reverb", run: int | None = None
+) -> Path:
+    """Fig. 5: per feature, posterior variance vs QI against xi_bar^2 and the DT requirement
+    xi^2 (log y); below, the number of selected SAs per QI."""
+    folder = Path(folder)
+    ep = load_trajectory(folder, scheme, run)
+    names = ep["feature_names"]
+    t = len(ep["force"])
+    qi = np.arange(1, t + 1)
+    xi2 = ep.get("xi2")
+    counts = ep["mask"].sum(axis=1)
+    fig = Figure(figsize=(9.0, 2.5 * len(names) + 3.0), layout="constrained")
+    axes = fig.subplots(len(names) + 1, 1, sharex=True, height_ratios=[1.4] * len(names) + [1.0])
+    handles: dict[str, Any] = {}
+    for k, (ax, name) in enumerate(zip(axes, names, strict=False)):
+        variance = np.where(ep["variance"][:, k] > 0, ep["variance"][:, k], np.nan)
+        (line,) = ax.plot(qi, variance, color="tab:blue", lw=1.6)
+        handles[r"posterior variance $\Psi_{kk}$"] = line
+        (step,) = ax.step(qi, ep["xi2_bar"][:, k], where="mid", color="tab:orange", lw=1.3)
+        handles[r"requested $\bar\xi_k^2 = \min(\xi_k^2, 1/\eta_k)$"] = step
+        title = name
+        if xi2 is not None:
+            handles[r"DT requirement $\xi_k^2$"] = ax.axhline(xi2[k], color="k", ls="--", lw=1.2)
+            title += rf" ($\xi^2$ = {xi2[k]:g})"
+        ax.set_yscale("log")
+        unit = _unit(name)
+        squared = f"({unit})²" if "/" in unit else f"{unit}²"
+        ax.set_ylabel(f"variance [{squared}]" if unit != "-" else "variance")
+        ax.set_title(title, fontsize=10, loc="left")
+        ax.grid(alpha=0.3, which="major")
+    bar_ax = axes[-1]
+    handles["no. selected SAs"] = bar_ax.bar(qi, counts, width=0.9, color="tab:green")
+    c_max = _max_sensors(folder)
+    if c_max is not None:
+        handles[f"capacity C = {c_max}"] = bar_ax.axhline(c_max, color="k", ls=":", lw=1)
+        bar_ax.set_ylim(0, c_max * 1.15)
+    bar_ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    bar_ax.set_ylabel("no. selected SAs")
+    bar_ax.set_xlabel("query interval t [QI]")
+    bar_ax.set_xlim(0, t + 1)
+    bar_ax.grid(axis="y", alpha=0.3)
+    bar_ax.set_title("selected SAs per QI", fontsize=10, loc="left")
+    fig.legend(
+        list(handles.values()), list(handles), loc="outside lower center", ncols=3, fontsize=9
+    )
+    fig.suptitle(
+        f"{display_name(scheme)}, one episode (run {ep['run']}): {t} QIs, "
+        f"{int(counts.sum())} SA transmissions, {float(np.sum(ep['power'])):.3g} W in total"
+    )
+    return _save(fig, folder / FIG5_UNCERTAINTY)
+
+
+# --------------------------------------------------------------------------------------------
+FIGURES: dict[str, Callable[[Path], Path]] = {
+    FIG3_TRAJECTORIES: fig3_trajectories,
+    FIG3_STATE_SPACE: fig3_state_space,
+    FIG4_POWER_MRMSE: fig4_power_mrmse,
+    FIG5_UNCERTAINTY: fig5_uncertainty_evolution,
+}
+
+
+def draw_all(folder: str | os.PathLike[str], notes: list[str] | None = None) -> list[Path]:
+    """Draw every figure whose data the folder holds; returns the paths written.
+
+    A figure whose data are missing is skipped; a note saying why is logged and, when
+    ``notes`` is given, appended to it.
+    """
+    folder = Path(folder)
+    written = []
+    for name, draw in FIGURES.items():
+        try:
+            written.append(draw(folder))
+        except MissingDataError as err:
+            note = f"{name} skipped: {err}"
+            log.warning(note)
+            if notes is not None:
+                notes.append(note)
+    return written
