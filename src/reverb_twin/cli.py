@@ -1,0 +1,258 @@
+"""The ``reverb-twin`` command line: reproduce | plot | train | evaluate | power | config."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from reverb_twin.config import SCHEMES, Config, ConfigError, load_config, parse_override
+
+
+def _config_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML config file (default: the paper's set-up, configs/paper.toml)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override one config field, e.g. --set twin.max_sensors=5",
+    )
+
+
+def _load(args: argparse.Namespace) -> Config:
+    return load_config(args.config, dict(parse_override(o) for o in args.overrides))
+
+
+def _scheme(text: str) -> str:
+    if text not in SCHEMES:
+        raise argparse.ArgumentTypeError(f"unknown scheme {text!r}: allowed {', '.join(SCHEMES)}")
+    return text
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is out of range: allowed [1, inf)")
+    return value
+
+
+# --- commands ---------------------------------------------------------------------------------
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from reverb_twin.experiments.reproduce import reproduce
+
+    controller = "train" if args.train else ("heuristic" if args.heuristic else "shipped")
+    reproduce(
+        out=args.out,
+        runs=args.runs,
+        schemes=args.schemes,
+        seed=args.seed,
+        controller=controller,
+        resume=args.resume,
+        force=args.force,
+        config=_load(args),
+        progress=not args.quiet,
+    )
+    print(f"report: {Path(args.out) / 'report.md'}")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from reverb_twin.experiments import figures, metrics, report
+
+    if not (args.results / "summary.json").is_file():
+        metrics.write_summary(args.results)
+    notes: list[str] = []
+    for path in figures.draw_all(args.results, notes):
+        print(f"wrote {path}")
+    for note in notes:
+        print(note)
+    report.write_report(args.results)
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from reverb_twin.agents.ppo import train
+    from reverb_twin.experiments.evaluation import print_evaluation
+
+    config = _load(args)
+    policy = train(
+        args.scheme,
+        config,
+        seed=args.seed,
+        total_timesteps=args.timesteps,
+        out_dir=args.out,
+        checkpoint_every=args.checkpoint_every,
+        tensorboard=args.tensorboard,
+        csv_log=args.csv,
+        progress=not args.quiet,
+    )
+    path = policy.save(args.out / f"{args.scheme}.zip")
+    print(
+        f"saved {path} ({policy.meta['total_timesteps']} timesteps, "
+        f"{policy.meta['train_seconds']:.1f} s)"
+    )
+    if args.eval_episodes:
+        print_evaluation(
+            args.scheme,
+            policy,
+            config,
+            args.eval_episodes,
+            seed=args.eval_seed,
+            progress=not args.quiet,
+        )
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
+    from reverb_twin.experiments.evaluation import print_evaluation
+
+    config = _load(args)
+    if args.policy == "heuristic":
+        controller = EnergyPumpingController(args.scheme, config)
+    else:
+        path = Path(args.policy) if args.policy else shipped_policy_path(args.scheme)
+        controller = load_policy(path, config, args.scheme)
+    print_evaluation(
+        args.scheme, controller, config, args.episodes, seed=args.seed, progress=not args.quiet
+    )
+    return 0
+
+
+def cmd_power(args: argparse.Namespace) -> int:
+    from reverb_twin.channel import required_power
+
+    channel = _load(args).channel
+    print(
+        f"Lemma 1 transmit power (G = {channel.rician_factor_db} dB, "
+        f"eps = {channel.outage_probability:g}, alpha = {channel.path_loss_exponent})"
+    )
+    print(f"{'distance [m]':>12}  {'exact [mW]':>11}  {'azari [mW]':>11}  {'azari/exact':>11}")
+    for d in args.distances:
+        exact = float(required_power(d, channel, "exact"))
+        try:
+            azari = float(required_power(d, channel, "azari"))
+            print(f"{d:>12g}  {exact * 1e3:>11.4f}  {azari * 1e3:>11.4f}  {azari / exact:>11.5f}")
+        except ValueError as err:
+            print(f"{d:>12g}  {exact * 1e3:>11.4f}  {'n/a':>11}  ({err})")
+    return 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    print(json.dumps(_load(args).to_dict(), indent=2))
+    return 0
+
+
+# --- parser -----------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="reverb-twin",
+        description="REVERB: a digital twin that controls a plant with PPO and schedules "
+        "wireless sensors by value of information.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's Section V (figures, table, report)")
+    p.add_argument("--runs", type=_positive_int, default=1000, help="Monte Carlo runs per scheme")
+    p.add_argument("--schemes", nargs="+", type=_scheme, default=list(SCHEMES))
+    p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="base seed; run r uses (seed, r)")
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--train", action="store_true", help="train every scheme from scratch first")
+    how.add_argument(
+        "--heuristic",
+        action="store_true",
+        help="use the energy-pumping heuristic instead of PPO policies",
+    )
+    p.add_argument("--resume", action="store_true", help="skip the schemes already finished")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite a folder that holds results of another config",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _config_arguments(p)
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("plot", help="redraw the figures and report from saved results")
+    p.add_argument("results", type=Path, help="a results folder written by reproduce")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("train", help="train the PPO agent of one scheme")
+    p.add_argument("--scheme", type=_scheme, required=True)
+    p.add_argument(
+        "--timesteps",
+        type=_positive_int,
+        default=None,
+        help="training timesteps (default: ppo.total_timesteps of the config)",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("policies"), help="folder for the policy")
+    p.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="STEPS")
+    p.add_argument("--tensorboard", action="store_true", help="TensorBoard logs in OUT/logs")
+    p.add_argument("--csv", action="store_true", help="CSV training logs in OUT/logs")
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=200,
+        help="evaluation episodes after training (0: none)",
+    )
+    p.add_argument("--eval-seed", type=int, default=1000)
+    p.add_argument("--quiet", action="store_true")
+    _config_arguments(p)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="evaluate a policy over Monte Carlo episodes")
+    p.add_argument("--scheme", type=_scheme, required=True)
+    p.add_argument("--episodes", type=_positive_int, default=200)
+    p.add_argument(
+        "--policy", default=None, help="policy file, or 'heuristic' (default: the shipped policy)"
+    )
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--quiet", action="store_true")
+    _config_arguments(p)
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("power", help="print Lemma 1's transmit power, exact and Azari")
+    p.add_argument("--distances", type=float, nargs="+", default=[1.0, 10.0, 20.0])
+    _config_arguments(p)
+    p.set_defaults(func=cmd_power)
+
+    p = sub.add_parser("config", help="print the resolved configuration")
+    _config_arguments(p)
+    p.set_defaults(func=cmd_config)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from reverb_twin.agents.policy_file import PolicyError
+    from reverb_twin.experiments.storage import ResultsConflictError
+
+    try:
+        return args.func(args)
+    except (ConfigError, PolicyError, ResultsConflictError, FileNotFoundError) as err:
+        print(f"reverb-twin: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "reverb-twin: interrupted; finished work is saved (reproduce --resume continues)",
+            file=sys.stderr,
+        )
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
