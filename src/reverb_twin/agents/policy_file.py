@@ -83,6 +83,7 @@ class TrainedPolicy:
                     archive.writestr("meta.json", json.dumps(meta, indent=2))
                 handle.flush()
                 os.fsync(handle.fileno())
+            os.chmod(tmp, 0o644)  # mkstemp makes 0600; a policy file is ordinary data
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

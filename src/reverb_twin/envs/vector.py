@@ -119,6 +119,7 @@ class MountainCarTwinVecEnv(VecEnv):
         self.engine = _make_engine(num_envs, scheme, config, overrides)
         self.config = self.engine.config
         self.scheme = scheme
+        self.render_mode = None  # read by VecEnv.__init__; nothing here renders
         super().__init__(num_envs, self.engine.observation_space, self.engine.action_space)
         self._rngs = episode_streams(None, num_envs)
         self._actions: np.ndarray | None = None

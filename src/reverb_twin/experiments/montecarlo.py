@@ -46,19 +46,33 @@ class StateSpaceGrid:
             setattr(self, name, np.zeros(shape))
 
     def add(self, state: np.ndarray, xi2_bar: np.ndarray, n_sensors: np.ndarray) -> None:
-        i = np.clip(np.searchsorted(self.position_edges, state[:, 0], side="right") - 1,
-                    0, self.count.shape[0] - 1)
-        j = np.clip(np.searchsorted(self.velocity_edges, state[:, 1], side="right") - 1,
-                    0, self.count.shape[1] - 1)
+        i = np.clip(
+            np.searchsorted(self.position_edges, state[:, 0], side="right") - 1,
+            0,
+            self.count.shape[0] - 1,
+        )
+        j = np.clip(
+            np.searchsorted(self.velocity_edges, state[:, 1], side="right") - 1,
+            0,
+            self.count.shape[1] - 1,
+        )
         np.add.at(self.count, (i, j), 1)
         np.add.at(self.sum_std_position, (i, j), np.sqrt(xi2_bar[:, 0]))
         np.add.at(self.sum_std_velocity, (i, j), np.sqrt(xi2_bar[:, 1]))
         np.add.at(self.sum_sensors, (i, j), n_sensors)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {name: getattr(self, name) for name in (
-            "position_edges", "velocity_edges", "count", "sum_std_position",
-            "sum_std_velocity", "sum_sensors")}
+        return {
+            name: getattr(self, name)
+            for name in (
+                "position_edges",
+                "velocity_edges",
+                "count",
+                "sum_std_position",
+                "sum_std_velocity",
+                "sum_sensors",
+            )
+        }
 
 
 @dataclass
@@ -74,9 +88,16 @@ class MonteCarloResult:
 _TRAJECTORY_KEYS = ("true_state", "mean", "variance", "xi2_bar", "force", "eta", "mask", "power")
 
 
-def run_monte_carlo(scheme: str, controller: Controller, config: Config, runs: int,
-                    seed: int = 0, record: Sequence[int] = (0,), progress: bool = True,
-                    run_offset: int = 0) -> MonteCarloResult:
+def run_monte_carlo(
+    scheme: str,
+    controller: Controller,
+    config: Config,
+    runs: int,
+    seed: int = 0,
+    record: Sequence[int] = (0,),
+    progress: bool = True,
+    run_offset: int = 0,
+) -> MonteCarloResult:
     """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``."""
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
@@ -90,13 +111,14 @@ def run_monte_carlo(scheme: str, controller: Controller, config: Config, runs: i
     traces: dict[int, dict[str, list]] = {i: {k: [] for k in _TRAJECTORY_KEYS} for i in recorded}
     grid = None
     if scheme == "reverb":
-        grid = StateSpaceGrid(np.linspace(engine.plant.low[0], engine.plant.high[0],
-                                          STATE_SPACE_BINS[0] + 1),
-                              np.linspace(engine.plant.low[1], engine.plant.high[1],
-                                          STATE_SPACE_BINS[1] + 1))
+        grid = StateSpaceGrid(
+            np.linspace(engine.plant.low[0], engine.plant.high[0], STATE_SPACE_BINS[0] + 1),
+            np.linspace(engine.plant.low[1], engine.plant.high[1], STATE_SPACE_BINS[1] + 1),
+        )
     active = np.arange(runs)
-    bar = tqdm(total=runs, desc=f"{scheme:>11}", unit="run", disable=not progress,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=runs, desc=f"{scheme:>11}", unit="run", disable=not progress, dynamic_ncols=True
+    )
     while active.size:
         action = controller.act(obs[active])
         out = engine.step(action, [rngs[i] for i in active], active)
@@ -114,10 +136,10 @@ def run_monte_carlo(scheme: str, controller: Controller, config: Config, runs: i
         bar.update(int(done.sum()))
     bar.close()
     rows = _episode_rows(scheme, engine, run_ids, seed, success, env_return, shaped_return)
-    trajectories = {int(run_ids[i]): {k: np.asarray(v) for k, v in t.items()}
-                    for i, t in traces.items()}
-    return MonteCarloResult(scheme=scheme, rows=rows, trajectories=trajectories,
-                            state_space=grid)
+    trajectories = {
+        int(run_ids[i]): {k: np.asarray(v) for k, v in t.items()} for i, t in traces.items()
+    }
+    return MonteCarloResult(scheme=scheme, rows=rows, trajectories=trajectories, state_space=grid)
 
 
 def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: int) -> None:
@@ -131,9 +153,15 @@ def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: in
     trace["power"].append(info["power"][pos])
 
 
-def _episode_rows(scheme: str, engine: TwinEngine, run_ids: np.ndarray, seed: int,
-                  success: np.ndarray, env_return: np.ndarray,
-                  shaped_return: np.ndarray) -> list[dict]:
+def _episode_rows(
+    scheme: str,
+    engine: TwinEngine,
+    run_ids: np.ndarray,
+    seed: int,
+    success: np.ndarray,
+    env_return: np.ndarray,
+    shaped_return: np.ndarray,
+) -> list[dict]:
     t = engine.twin.tallies
     steps = np.maximum(t.steps, 1)
     rmse = np.sqrt(t.squared_error / steps[:, None])
