@@ -1,0 +1,191 @@
+"""report.md: the summary rows, the paper comparison, parameters and PASS/FAIL checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fake_results import make_fake_results
+from reverb_twin.config import Config
+from reverb_twin.experiments.metrics import read_summary, write_summary
+from reverb_twin.experiments.report import (
+    evaluate_checks,
+    paper_comparison,
+    parameters_table,
+    render_report,
+    write_all,
+    write_report,
+)
+from reverb_twin.experiments.storage import make_manifest, read_manifest, write_manifest
+
+XI2 = {"position": 0.01, "velocity": 0.001}
+
+
+def _entry(mean):
+    return {"mean": mean, "low": mean, "high": mean}
+
+
+def _summary(**schemes):
+    """A summary with the given means per scheme: steps, success, power, mrmse_pos, mrmse_vel."""
+    out = {}
+    for scheme, (steps, success, power, rmse_p, rmse_v) in schemes.items():
+        out[scheme] = {
+            "n_runs": 10,
+            "steps": _entry(steps),
+            "success_rate": _entry(success),
+            "power_sum_w": _entry(power),
+            "mrmse_position": _entry(rmse_p),
+            "mrmse_velocity": _entry(rmse_v),
+        }
+    return out
+
+
+def _status(checks, text):
+    (match,) = [c for c in checks if text in c.criterion]
+    return match.status
+
+
+def test_checks_at_and_beyond_their_thresholds():
+    # exactly at every threshold: all pass (the criteria are inclusive); binary-exact values
+    # for the MRMSE, so that 0.5**2 == 0.25 holds in floats too
+    xi2 = {"position": 0.25, "velocity": 0.0625}
+    summary = _summary(
+        reverb=(105.0, 0.99, 1.0, 0.5, 0.25),
+        perfect=(100.0, 1.0, 0.0, 0.0, 0.0),
+        error=(100.0, 1.0, 5.0, 0.0, 0.0),
+        traditional=(136.5, 1.0, 5.0, 0.0, 0.0),
+    )
+    checks = evaluate_checks(summary, xi2)
+    assert len(checks) == 5
+    assert [c.status for c in checks] == ["PASS"] * 5, [c.line() for c in checks]
+
+    # each nudge past one threshold fails that check; a slower REVERB also fails Traditional's,
+    # whose threshold is relative to REVERB's steps
+    nudged = [
+        ("reverb", "steps", 105.1, "1.05 x Perfect", 2),
+        ("reverb", "success_rate", 0.98, "1.05 x Perfect", 1),
+        ("traditional", "steps", 136.4, "Traditional mean steps", 1),
+        ("reverb", "power_sum_w", 1.01, "power sum", 1),
+        ("reverb", "mrmse_position", 0.5001, "for position", 1),
+        ("reverb", "mrmse_velocity", 0.2501, "for velocity", 1),
+    ]
+    for scheme, metric, value, text, fails in nudged:
+        worse = {s: dict(e) for s, e in summary.items()}
+        worse[scheme][metric] = _entry(value)
+        checks = evaluate_checks(worse, xi2)
+        assert _status(checks, text) == "FAIL"
+        assert sum(c.status == "FAIL" for c in checks) == fails, (metric, value)
+
+
+def test_checks_skip_what_was_not_run_and_report_measured_values():
+    summary = _summary(reverb=(80.0, 1.0, 0.5, 0.05, 0.01), perfect=(76.0, 1.0, 0.0, 0.0, 0.0))
+    checks = evaluate_checks(summary, XI2)
+    assert _status(checks, "Traditional") == "SKIPPED"
+    assert _status(checks, "Error-based") == "SKIPPED"
+    assert _status(checks, "1.05 x Perfect") == "FAIL"  # 80 / 76 = 1.053
+    steps_check = next(c for c in checks if "1.05 x Perfect" in c.criterion)
+    assert "ratio 1.053" in steps_check.measured
+    assert "Traditional not in results" in next(c.measured for c in checks if "Trad" in c.criterion)
+
+
+def test_zero_error_power_is_a_failure_not_a_crash():
+    summary = _summary(reverb=(75.0, 1.0, 0.1, 0.0, 0.0), error=(75.0, 1.0, 0.0, 0.0, 0.0))
+    assert _status(evaluate_checks(summary, XI2), "power sum") == "FAIL"
+
+
+@pytest.fixture(scope="module")
+def passing(tmp_path_factory):
+    folder = make_fake_results(
+        tmp_path_factory.mktemp("pass"), np.random.default_rng(3), state_space=False
+    )
+    write_summary(folder)
+    return folder
+
+
+def _check_lines(text):
+    return [line for line in text.splitlines() if line.startswith("- **")]
+
+
+def test_report_on_passing_fake_data(passing):
+    text = write_report(passing, command="reverb-twin reproduce --runs 20").read_text()
+    assert "`reverb-twin reproduce --runs 20`" in text
+    assert read_manifest(passing)["git_revision"] in text
+    summary = read_summary(passing)
+    names = {"reverb": "REVERB", "perfect": "Perfect", "cost": "Cost-based"}
+    names.update(error="Error-based", traditional="Traditional")
+    for scheme, name in names.items():
+        (row,) = [line for line in text.splitlines() if line.startswith(f"| {name} | 20 |")]
+        steps = summary[scheme]["steps"]
+        assert f"{steps['mean']:.3g} [{steps['low']:.3g}, {steps['high']:.3g}]" in row
+    lines = _check_lines(text)
+    assert len(lines) == 5 and all(line.startswith("- **PASS**") for line in lines), lines
+    assert "5 of 5 checks pass" in text
+    # figures were not drawn here: the report says so instead of linking missing files
+    assert "Not drawn" in text and "](fig4_power_mrmse.png)" not in text
+
+
+def test_report_on_failing_fake_data(tmp_path):
+    folder = make_fake_results(tmp_path, np.random.default_rng(4), passing=False, runs=30)
+    write_summary(folder)
+    text = render_report(folder)
+    lines = _check_lines(text)
+    assert len(lines) == 5 and all(line.startswith("- **FAIL**") for line in lines), lines
+    assert "0 of 5 checks pass; 5 fail" in text
+
+
+def test_paper_comparison_ratios(passing):
+    summary = read_summary(passing)
+    table = "\n".join(paper_comparison(summary))
+    reverb_steps = summary["reverb"]["steps"]["mean"]
+    assert "| 75 | " in table and f"| {reverb_steps / 75:.2f} |" in table
+    error_w = summary["error"]["power_sum_w"]["mean"]
+    assert f"| {error_w / 5.98:.2f} |" in table
+    overhead = error_w / summary["reverb"]["power_sum_w"]["mean"]
+    assert f"{overhead:.3g} (ratio of means) | {overhead / 5:.2f} |" in table
+    partial = "\n".join(paper_comparison({"reverb": summary["reverb"]}))
+    assert "Traditional: QIs to the goal | 143 | not run" in partial
+
+
+def test_parameters_table_sources():
+    config = Config().with_overrides(
+        {"channel.path_loss_exponent": 3.0, "twin.dt_requirement": [0.02, 0.001]}
+    )
+    table = "\n".join(parameters_table(config.to_dict(), runs=1000))
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines()[2:]}
+    assert rows["bandwidth W per SA"].endswith("| paper |")
+    assert "override (the paper's is (0.01, 0.001))" in rows["DT requirement xi^2 (pos, vel)"]
+    assert "override (DESIGN.md default: 2.5)" in rows["path-loss exponent alpha"]
+    assert rows["SA noise std ranges (pos, vel)"].endswith("| chosen (DESIGN.md) |")
+    assert rows["Monte Carlo runs"].endswith("| paper |")
+    assert "chosen" in rows["learning rate (actor and critic)"]  # 3e-4, tuned; paper 1e-3
+
+
+def test_subset_and_incomplete_run(tmp_path):
+    folder = make_fake_results(tmp_path, np.random.default_rng(5), schemes=("reverb", "perfect"))
+    manifest = read_manifest(folder)
+    manifest["schemes"] = ["reverb", "perfect", "traditional"]
+    manifest["command"] = "reverb-twin reproduce --schemes reverb perfect traditional"
+    write_manifest(folder, manifest)
+    paths = write_all(folder)
+    names = [p.name for p in paths]
+    assert names[:2] == ["summary.csv", "summary.json"] and names[-1] == "report.md"
+    assert "fig4_power_mrmse.png" in names and "fig3_state_space.png" in names
+    text = (folder / "report.md").read_text()
+    assert "`reverb-twin reproduce --schemes reverb perfect traditional`" in text
+    assert "**Incomplete**: Traditional did not finish" in text
+    assert "](fig3_trajectories.png)" in text
+    statuses = [line.split("**")[1] for line in _check_lines(text)]
+    assert statuses.count("SKIPPED") == 2
+    assert "| Cost-based |" not in text
+
+
+def test_xi2_from_the_config_drives_the_mrmse_check(tmp_path):
+    folder = make_fake_results(tmp_path, np.random.default_rng(6), schemes=("reverb",))
+    write_summary(folder)
+    strict = Config().with_overrides({"twin.dt_requirement": [1e-4, 1e-6]})
+    manifest = make_manifest(strict, 20, 7, ["reverb"], completed=["reverb"])
+    write_manifest(folder, manifest)
+    lines = _check_lines(render_report(folder))
+    mrmse = [line for line in lines if "MRMSE^2" in line]
+    assert len(mrmse) == 2 and all(line.startswith("- **FAIL**") for line in mrmse)
+    assert "xi^2 = 0.0001" in mrmse[0]
