@@ -153,3 +153,19 @@ def test_log_scale_chosen_when_values_span_decades(full_folder, tmp_path):
     document["schemes"]["reverb"]["power_sum_w"] = {"mean": 0.05, "low": -0.01, "high": 0.1}
     (copy / "summary.json").write_text(json.dumps(document))
     assert fig4_power_mrmse(copy).stat().st_size > 10_000
+
+
+def test_feature_names_and_xi2_fall_back_to_the_manifest(full_folder, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(full_folder, copy)
+    path = copy / "trajectories" / "reverb.npz"
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files if k.startswith("run_")}
+    np.savez(path, **arrays)  # as a runner that stores only the run_<i>/... arrays
+    episode = load_trajectory(copy, "reverb")
+    assert episode["feature_names"] == ["position", "velocity"]
+    np.testing.assert_array_equal(episode["xi2"], [0.01, 0.001])
+    (copy / "manifest.json").unlink()
+    episode = load_trajectory(copy, "reverb")
+    assert episode["feature_names"] == ["feature 0", "feature 1"] and "xi2" not in episode
+    assert fig5_uncertainty_evolution(copy).stat().st_size > 10_000

@@ -125,9 +125,34 @@ def load_trajectory(
     if missing:
         raise MissingDataError(f"{path}, run {run}, lacks the arrays {missing}")
     k = episode["true_state"].shape[1]
-    episode.setdefault("feature_names", [f"feature {i}" for i in range(k)])
+    if "feature_names" not in episode or "xi2" not in episode:
+        names, xi2 = _from_manifest(Path(folder), k)
+        episode.setdefault("feature_names", names)
+        if xi2 is not None:
+            episode.setdefault("xi2", xi2)
     episode["run"] = run
     return episode
+
+
+def _from_manifest(folder: Path, k: int) -> tuple[list[str], np.ndarray | None]:
+    """Feature names and xi^2 from the manifest's config, for files that do not carry them."""
+    names = [f"feature {i}" for i in range(k)]
+    xi2 = None
+    if not (folder / MANIFEST).is_file():
+        return names, xi2
+    config = read_manifest(folder).get("config", {})
+    try:
+        from reverb_twin.plants import PLANTS
+
+        known = list(PLANTS[config["plant"]["name"]].feature_names)
+        if len(known) == k:
+            names = known
+    except (ImportError, KeyError, TypeError):
+        pass
+    requirement = config.get("twin", {}).get("dt_requirement")
+    if requirement is not None and len(requirement) == k:
+        xi2 = np.asarray(requirement, dtype=float)
+    return names, xi2
 
 
 def _feature_index(names: Sequence[str], wanted: str) -> int:
