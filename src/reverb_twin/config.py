@@ -319,6 +319,9 @@ class PPOConfig:
     """Stable-Baselines3 PPO hyperparameters (rl-baselines3-zoo's block, tuned; DESIGN-NOTES.md)."""
 
     total_timesteps: int = 60_000
+    # Per-scheme budgets that replace total_timesteps; Traditional's raw, noisy readings need
+    # more experience to leave the do-nothing optimum (DESIGN-NOTES.md has the measurements).
+    scheme_timesteps: dict[str, int] = field(default_factory=lambda: {"traditional": 200_000})
     n_envs: int = 8
     n_steps: int = 128
     batch_size: int = 256
@@ -348,10 +351,22 @@ class PPOConfig:
         for name in ("ent_coef", "vf_coef", "max_grad_norm"):
             if _number(f"ppo.{name}", getattr(self, name)) < 0:
                 raise ConfigError(f"ppo.{name} is out of range: allowed [0, inf)")
+        if not isinstance(self.scheme_timesteps, Mapping):
+            raise ConfigError("ppo.scheme_timesteps must be a table such as {traditional = 200000}")
+        for scheme, steps in self.scheme_timesteps.items():
+            if scheme not in SCHEMES:
+                raise ConfigError(
+                    f"ppo.scheme_timesteps.{scheme} names an unknown scheme: allowed {SCHEMES}"
+                )
+            _integer(f"ppo.scheme_timesteps.{scheme}", steps, 1)
         _integer("ppo.sde_sample_freq", self.sde_sample_freq, -1)
         _number("ppo.log_std_init", self.log_std_init)
         for i, width in enumerate(self.net_arch):
             _integer(f"ppo.net_arch[{i}]", width, 1)
+
+    def timesteps_for(self, scheme: str) -> int:
+        """The training budget of ``scheme``: its entry in scheme_timesteps, else the default."""
+        return self.scheme_timesteps.get(scheme, self.total_timesteps)
 
 
 @dataclass(frozen=True)

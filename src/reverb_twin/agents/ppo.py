@@ -75,7 +75,7 @@ def train(
     """
     check_scheme(scheme)
     hp = config.ppo
-    steps = hp.total_timesteps if total_timesteps is None else int(total_timesteps)
+    steps = hp.timesteps_for(scheme) if total_timesteps is None else int(total_timesteps)
     if steps < 1:
         raise ValueError(f"total_timesteps = {steps} is out of range: allowed [1, inf)")
     # One thread: the networks are tiny, so more threads only add overhead and nondeterminism.

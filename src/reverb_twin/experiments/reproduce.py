@@ -13,12 +13,15 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
 from reverb_twin.agents.base import Controller
 from reverb_twin.config import SCHEMES, Config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.experiments import figures, metrics, report, storage
 from reverb_twin.experiments.montecarlo import MonteCarloResult, run_monte_carlo
+from reverb_twin.plants import make_plant
 
 CONTROLLERS = ("shipped", "train", "heuristic")
 
@@ -41,9 +44,14 @@ def _controller(
     return policy
 
 
-def _save_scheme(out: Path, result: MonteCarloResult) -> None:
+def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> None:
     """Write one finished scheme: its trajectories, its state-space grid, and episodes.csv."""
+    plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     arrays = {
+        "feature_names": np.array(plant.feature_names),
+        "xi2": np.array(config.twin.dt_requirement),
+    }
+    arrays |= {
         f"run_{run}/{key}": value
         for run, trace in result.trajectories.items()
         for key, value in trace.items()
@@ -97,7 +105,7 @@ def reproduce(
             continue
         agent = _controller(scheme, controller, config, seed, out, resume, progress)
         result = run_monte_carlo(scheme, agent, config, runs, seed=seed, progress=progress)
-        _save_scheme(out, result)
+        _save_scheme(out, result, config)
         manifest = storage.mark_completed(out, scheme)
         manifest["policies"][scheme] = agent.describe()
         storage.write_manifest(out, manifest)
