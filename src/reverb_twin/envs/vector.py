@@ -80,7 +80,10 @@ class MountainCarTwinVectorEnv(VectorEnv):
         if seed is not None:
             self._rngs = episode_streams(seed, self.num_envs)
         self._needs_reset[:] = False
-        return self.engine.reset(np.arange(self.num_envs), self._rngs), {}
+        obs = self.engine.reset(np.arange(self.num_envs), self._rngs)
+        # The single env's reset info, batched the Gymnasium way (value and '_' mask).
+        every = np.ones(self.num_envs, dtype=bool)
+        return obs, {"true_state": self.engine.true_state.copy(), "_true_state": every}
 
     def step(self, actions: np.ndarray):
         n = self.num_envs
@@ -102,6 +105,12 @@ class MountainCarTwinVectorEnv(VectorEnv):
                 info[f"_{key}"] = np.isin(np.arange(n), live)
         if restart.size:
             obs[restart] = self.engine.reset(restart, [self._rngs[i] for i in restart])
+            # As Gymnasium's vector envs do, a restarted episode reports its reset info.
+            if "true_state" not in info:
+                info["true_state"] = np.zeros_like(self.engine.true_state)
+                info["_true_state"] = np.zeros(n, dtype=bool)
+            info["true_state"][restart] = self.engine.true_state[restart]
+            info["_true_state"][restart] = True
         self._needs_reset = terminated | truncated
         return obs, reward, terminated, truncated, info
 
