@@ -142,3 +142,19 @@ def test_read_helpers_missing_files(tmp_path):
         read_episodes(tmp_path)
     with pytest.raises(FileNotFoundError, match="write_summary"):
         read_summary(tmp_path)
+
+
+def test_intervals_are_clipped_to_the_metric_range():
+    rng = np.random.default_rng(9)
+    rows = _rows(rng, schemes=("reverb",), runs=8)
+    for i, row in enumerate(rows):  # one run in eight transmits: the t interval reaches below 0
+        row["power_sum_w"] = 1.0 if i == 0 else 0.0
+        row["requirement_share"] = 1.0 if i else 0.9
+        row["env_return"] = -5.0 + i  # unbounded: not clipped
+    entry = summarize(rows)["reverb"]
+    _, t_low, _ = mean_ci([r["power_sum_w"] for r in rows])
+    assert t_low < 0
+    assert entry["power_sum_w"]["low"] == 0.0
+    assert entry["power_sum_w"]["high"] == pytest.approx(mean_ci([1.0] + [0.0] * 7)[2])
+    assert entry["requirement_share"]["high"] == 1.0
+    assert entry["env_return"]["low"] == pytest.approx(mean_ci(range(-5, 3))[1])

@@ -410,10 +410,22 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
         if feature in xi2:
             xi = math.sqrt(xi2[feature])
             low, high = ax.get_ylim()
+            label = rf"DT requirement $\xi$ = {xi:.3g}"
             if ax.get_yscale() == "log" or xi <= high * 3:
-                ax.axhline(xi, color="k", ls="--", lw=1, label=rf"DT requirement $\xi$ = {xi:.3g}")
+                ax.axhline(xi, color="k", ls="--", lw=1, label=label)
                 ax.set_ylim(low, max(high, xi * (2 if ax.get_yscale() == "log" else 1.15)))
                 ax.legend(loc="upper left", fontsize=8)
+            else:  # drawing the line would squash the bars; say where it is instead
+                ax.text(
+                    0.02,
+                    0.97,
+                    f"{label}\n(above this axis: {xi / high:.0f} x its top)",
+                    transform=ax.transAxes,
+                    ha="left",
+                    va="top",
+                    fontsize=8,
+                    bbox={"boxstyle": "round", "fc": "white", "ec": "0.7"},
+                )
     runs = sorted({summary[s]["n_runs"] for s in schemes})
     n_text = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
     fig.suptitle(f"Power consumption and MRMSE per scheme (mean and 95% CI over {n_text} runs)")
@@ -471,7 +483,8 @@ def fig5_uncertainty_evolution(
     )
     fig.suptitle(
         f"{display_name(scheme)}, one episode (run {ep['run']}): {t} QIs, "
-        f"{int(counts.sum())} SA transmissions, {float(np.sum(ep['power'])):.3g} W in total"
+        f"{int(counts.sum())} SA transmission{'' if counts.sum() == 1 else 's'}, "
+        f"{float(np.sum(ep['power'])):.3g} W in total"
     )
     return _save(fig, folder / FIG5_UNCERTAINTY)
 

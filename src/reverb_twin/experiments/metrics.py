@@ -2,8 +2,9 @@
 
 The runner writes one row per (scheme, run) to ``episodes.csv`` with :data:`EPISODE_COLUMNS`.
 :func:`summarize` turns those rows into, per scheme, the mean and a confidence interval of every
-metric: a Student t interval for the means, and a Wilson score interval for the success rate
-(the t interval of a 0/1 sample collapses to a point when every run succeeds).
+metric: a Student t interval for the means, clipped to the metric's range (no negative
+watts), and a Wilson score interval for the success rate (the t interval of a 0/1 sample
+collapses to a point when every run succeeds).
 """
 
 from __future__ import annotations
@@ -56,6 +57,19 @@ SUMMARY_METRICS: dict[str, str] = {
     "shaped_return": "shaped_return",
 }
 """Summary metric -> the episode column it averages (MRMSE = mean over runs of the RMSE)."""
+
+METRIC_RANGES: dict[str, tuple[float, float]] = {
+    "steps": (0.0, math.inf),
+    "success_rate": (0.0, 1.0),
+    "power_sum_w": (0.0, math.inf),
+    "energy_j": (0.0, math.inf),
+    "sensors_per_qi": (0.0, math.inf),
+    "mrmse_position": (0.0, math.inf),
+    "mrmse_velocity": (0.0, math.inf),
+    "requirement_share": (0.0, 1.0),
+}
+"""Where a metric can lie. The symmetric t interval of a skewed sample near 0 (e.g. the power
+of a scheme that rarely transmits) can reach below 0; it is clipped to this range."""
 
 SUMMARY_JSON = "summary.json"
 SUMMARY_CSV = "summary.csv"
@@ -163,6 +177,8 @@ def summarize(
                     p, low, high = mean_ci(values, confidence)
                 except ValueError as err:
                     raise ValueError(f"scheme {scheme!r}, column {column!r}: {err}") from None
+                lo, hi = METRIC_RANGES.get(metric, (-math.inf, math.inf))
+                low, high = max(low, lo), min(high, hi)
             entry[metric] = {"mean": p, "low": low, "high": high}
         summary[scheme] = entry
     return summary
@@ -205,7 +221,8 @@ def write_summary(
     write_csv(folder / SUMMARY_CSV, summary_rows(summary), SUMMARY_COLUMNS)
     document = {
         "confidence": confidence,
-        "intervals": "Student t for means; Wilson score for success_rate",
+        "intervals": "Student t for means, clipped to the metric's range; Wilson score for "
+        "success_rate",
         "schemes": summary,
     }
     atomic_write_text(folder / SUMMARY_JSON, json.dumps(document, indent=2, allow_nan=False) + "\n")

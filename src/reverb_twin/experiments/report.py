@@ -93,7 +93,7 @@ def evaluate_checks(
         check = Check(
             criterion,
             "PASS" if ok else "FAIL",
-            f"REVERB {steps:.4g} steps vs Perfect {perfect:.4g}, ratio {ratio:.3f} "
+            f"REVERB {steps:.4g} steps vs Perfect {perfect:.4g}, ratio {ratio:.4g} "
             f"(limit {MAX_STEPS_RATIO_TO_PERFECT}); REVERB success {success:.1%} "
             f"(needed >= {MIN_SUCCESS:.0%})",
         )
@@ -107,7 +107,7 @@ def evaluate_checks(
         check = Check(
             criterion,
             "PASS" if ratio >= MIN_TRADITIONAL_STEPS_RATIO else "FAIL",
-            f"Traditional {trad:.4g} steps vs REVERB {steps:.4g}, ratio {ratio:.3f} "
+            f"Traditional {trad:.4g} steps vs REVERB {steps:.4g}, ratio {ratio:.4g} "
             f"(needed >= {MIN_TRADITIONAL_STEPS_RATIO})",
         )
     checks.append(check)
@@ -122,7 +122,7 @@ def evaluate_checks(
         check = Check(
             criterion,
             "PASS" if ratio <= MAX_POWER_RATIO_TO_ERROR else "FAIL",
-            f"REVERB {mine:.4g} W vs Error-based {error:.4g} W, ratio {ratio:.3f} "
+            f"REVERB {mine:.4g} W vs Error-based {error:.4g} W, ratio {ratio:.4g} "
             f"(limit {MAX_POWER_RATIO_TO_ERROR:.1f}; {times})",
         )
     checks.append(check)
@@ -487,7 +487,8 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
     lines += summary_table(summary)
     lines += [
         "",
-        "Intervals: Student t for means, Wilson score for the success rate. Steps count the "
+        "Intervals: Student t for means (clipped to the metric's range, e.g. no negative watts), "
+        "Wilson score for the success rate. Steps count the "
         "999-QI limit for failed episodes. Power is the sum over the episode of the scheduled "
         "SAs' transmit powers, as the paper reports it; energy is power times transmission time.",
     ]
