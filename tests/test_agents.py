@@ -1,0 +1,172 @@
+"""The controllers: the energy-pumping heuristic solves every scheme, its eta rule, and PPO
+training through Stable-Baselines3 (a smoke run, reproducibility per seed, checkpoints, logs)."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from reverb_twin.agents import EnergyPumpingController, TrainedPolicy, load_policy
+from reverb_twin.agents.ppo import train
+from reverb_twin.config import SCHEMES, load_config
+from reverb_twin.envs import MountainCarTwinEnv, MountainCarTwinVectorEnv
+
+SMALL_PPO = {"ppo.n_envs": 4, "ppo.n_steps": 128, "ppo.batch_size": 128, "ppo.n_epochs": 2}
+TIMESTEPS = 2048
+
+
+# --- the heuristic ---------------------------------------------------------------------------
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_heuristic_reaches_the_goal_in_every_scheme(scheme):
+    seeds = [0, 1, 2, 3, 1000, 2024]
+    venv = MountainCarTwinVectorEnv(len(seeds), scheme)
+    controller = EnergyPumpingController(scheme, venv.config)
+    obs, _ = venv.reset(seed=seeds)
+    first_end = np.zeros(len(seeds), dtype=np.int64)
+    goal = np.zeros(len(seeds), dtype=bool)
+    for t in range(1, 1000):
+        obs, _, terminated, truncated, _ = venv.step(controller.act(obs))
+        new = (terminated | truncated) & (first_end == 0)
+        first_end[new] = t
+        goal |= new & terminated
+        if first_end.all():
+            break
+    assert goal.all(), f"{scheme}: episodes ended at {first_end}, goal {goal}"
+    assert first_end.max() < 999
+
+
+def test_heuristic_pushes_with_the_believed_velocity():
+    cfg = load_config()
+    for scheme in ("perfect", "reverb"):
+        env = MountainCarTwinEnv(scheme)
+        controller = EnergyPumpingController(scheme, cfg)
+        obs, _ = env.reset(seed=0)
+        for _ in range(60):
+            action = controller.act(obs[None])
+            assert action.shape == (1, env.action_space.shape[0]) and action.dtype == np.float32
+            obs, _, _, _, info = env.step(action[0])
+            believed = info["belief_mean"][1]
+            next_action = controller.act(obs[None])[0]
+            assert next_action[0] == (1.0 if believed >= 0 else -1.0)
+
+
+def test_heuristic_eta_rule_through_the_envs_map():
+    cfg = load_config()
+    env = MountainCarTwinEnv("reverb")
+    for eta_near_goal, near_goal in ((1e4, 0.2), (300.0, -0.3)):
+        controller = EnergyPumpingController("reverb", cfg, eta_near_goal, near_goal)
+        obs, _ = env.reset(seed=1)
+        far = near = 0
+        for _ in range(130):
+            action = controller.act(obs[None])[0]
+            believed = env.engine.twin.mean[0, 0]  # the belief the agent's obs shows
+            obs, _, terminated, _, info = env.step(action)
+            want = eta_near_goal if believed > near_goal else cfg.agent.eta_min
+            # The action is float32 (the env's action space), so eta comes back to ~1e-7.
+            np.testing.assert_allclose(info["eta"], [want, want], rtol=1e-6)
+            far += believed <= near_goal
+            near += believed > near_goal
+            if terminated:
+                break
+        assert far > 0 and near > 0  # both sides of the rule were exercised
+
+
+def test_heuristic_bad_arguments():
+    cfg = load_config()
+    with pytest.raises(ValueError, match=r"eta_near_goal = 0.5 is out of range: allowed \[eta_min"):
+        EnergyPumpingController("reverb", cfg, eta_near_goal=0.5)
+    with pytest.raises(ValueError, match=r"eta_near_goal = 10000000.0 is out of range"):
+        EnergyPumpingController("reverb", cfg, eta_near_goal=1e7)
+    with pytest.raises(ValueError, match="scheme 'best' is unknown"):
+        EnergyPumpingController("best", cfg)
+
+
+# --- PPO -------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_config():
+    return load_config(overrides=SMALL_PPO)
+
+
+@pytest.fixture(scope="module")
+def trained(small_config, tmp_path_factory):
+    """Three tiny runs: seed 0, seed 0 again with checkpoints and CSV logs, seed 1."""
+    out = tmp_path_factory.mktemp("ppo")
+    plain = train("reverb", small_config, seed=0, total_timesteps=TIMESTEPS, progress=False)
+    logged = train(
+        "reverb",
+        small_config,
+        seed=0,
+        total_timesteps=TIMESTEPS,
+        progress=False,
+        out_dir=out,
+        checkpoint_every=1024,
+        csv_log=True,
+    )
+    other = train("reverb", small_config, seed=1, total_timesteps=TIMESTEPS, progress=False)
+    return {"plain": plain, "logged": logged, "other": other, "out": out}
+
+
+def parameters(policy: TrainedPolicy) -> dict[str, torch.Tensor]:
+    return dict(policy.model.policy.state_dict())
+
+
+def test_training_smoke_run_gives_a_policy_that_acts(trained, small_config):
+    policy = trained["plain"]
+    assert isinstance(policy, TrainedPolicy) and policy.scheme == "reverb"
+    assert policy.meta["total_timesteps"] == TIMESTEPS and policy.meta["seed"] == 0
+    venv = MountainCarTwinVectorEnv(16, "reverb", small_config)
+    obs, _ = venv.reset(seed=5)
+    for _ in range(20):
+        action = policy.act(obs)
+        assert action.shape == (16, 3)
+        assert np.all(action >= -1.0) and np.all(action <= 1.0)
+        np.testing.assert_array_equal(policy.act(obs), action)  # deterministic
+        obs, *_ = venv.step(action)
+    assert policy.act(obs[0]).shape == (1, 3)  # one observation is a batch of one
+    # The normalization statistics are VecNormalize's, learned from what the env showed.
+    assert policy.obs_mean.shape == policy.obs_var.shape == (4,)
+    assert np.all(policy.obs_var > 0) and not np.allclose(policy.obs_mean, 0.0)
+
+
+def test_same_scheme_and_seed_train_the_same_policy(trained):
+    a, b = parameters(trained["plain"]), parameters(trained["logged"])
+    assert a.keys() == b.keys()
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+    np.testing.assert_array_equal(trained["plain"].obs_mean, trained["logged"].obs_mean)
+    np.testing.assert_array_equal(trained["plain"].obs_var, trained["logged"].obs_var)
+
+
+def test_another_seed_trains_another_policy(trained):
+    a, c = parameters(trained["plain"]), parameters(trained["other"])
+    assert any(not torch.equal(a[name], c[name]) for name in a)
+    assert not np.array_equal(trained["plain"].obs_mean, trained["other"].obs_mean)
+
+
+def test_checkpoints_and_csv_logs(trained, small_config):
+    out = trained["out"]
+    checkpoint = out / "reverb-checkpoint.zip"
+    assert checkpoint.is_file()
+    policy = load_policy(checkpoint, small_config, "reverb")
+    assert policy.meta["total_timesteps"] == TIMESTEPS  # the last one, at 2 x 1024
+    assert policy.meta["seed"] == 0
+    obs = np.random.default_rng(0).uniform(-1, 1, (8, 4)).astype(np.float32)
+    assert policy.act(obs).shape == (8, 3)
+    progress = out / "logs" / "reverb" / "progress.csv"
+    with progress.open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert rows and "time/total_timesteps" in rows[0]
+    assert int(rows[-1]["time/total_timesteps"]) == TIMESTEPS
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temp files
+
+
+def test_train_bad_arguments(small_config, tmp_path):
+    with pytest.raises(ValueError, match="total_timesteps = 0 is out of range"):
+        train("reverb", small_config, total_timesteps=0, progress=False)
+    with pytest.raises(ValueError, match="unknown"):
+        train("ppo", small_config, total_timesteps=10, progress=False)
+    with pytest.raises(ValueError, match="need out_dir"):
+        train("reverb", small_config, total_timesteps=10, progress=False, csv_log=True)
