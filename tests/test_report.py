@@ -137,11 +137,11 @@ def test_paper_comparison_ratios(passing):
     summary = read_summary(passing)
     table = "\n".join(paper_comparison(summary))
     reverb_steps = summary["reverb"]["steps"]["mean"]
-    assert "| 75 | " in table and f"| {reverb_steps / 75:.2f} |" in table
+    assert "| 75 | " in table and f"| {reverb_steps / 75:.3g} |" in table
     error_w = summary["error"]["power_sum_w"]["mean"]
-    assert f"| {error_w / 5.98:.2f} |" in table
+    assert f"| {error_w / 5.98:.3g} |" in table
     overhead = error_w / summary["reverb"]["power_sum_w"]["mean"]
-    assert f"{overhead:.3g} (ratio of means) | {overhead / 5:.2f} |" in table
+    assert f"{overhead:.3g} (ratio of means) | {overhead / 5:.3g} |" in table
     partial = "\n".join(paper_comparison({"reverb": summary["reverb"]}))
     assert "Traditional: QIs to the goal | 143 | not run" in partial
 

@@ -118,7 +118,7 @@ def evaluate_checks(
         mine = _mean(summary, "reverb", "power_sum_w")
         error = _mean(summary, "error", "power_sum_w")
         ratio = _ratio(mine, error)
-        times = f"Error-based uses {1 / ratio:.2f} x REVERB's" if ratio > 0 else "REVERB uses 0 W"
+        times = f"Error-based uses {1 / ratio:.3g} x REVERB's" if ratio > 0 else "REVERB uses 0 W"
         check = Check(
             criterion,
             "PASS" if ratio <= MAX_POWER_RATIO_TO_ERROR else "FAIL",
@@ -208,7 +208,7 @@ def paper_comparison(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
             rows.append([label, _g(paper), "not run", "-"])
             return
         entry = summary[scheme][metric]
-        rows.append([label, _g(paper), _ci(entry), f"{_ratio(entry['mean'], paper):.2f}"])
+        rows.append([label, _g(paper), _ci(entry), _g(_ratio(entry["mean"], paper))])
 
     for scheme, steps in PAPER_STEPS.items():
         row(f"{figures.display_name(scheme)}: QIs to the goal", steps, scheme, "steps")
@@ -222,7 +222,7 @@ def paper_comparison(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
         )
         paper = '5 ("up to five times")'
         ours_text = f"{ours:.3g} (ratio of means)"
-        rows.append([label, paper, ours_text, f"{ours / PAPER_OVERHEAD_REDUCTION:.2f}"])
+        rows.append([label, paper, ours_text, _g(ours / PAPER_OVERHEAD_REDUCTION)])
     else:
         rows.append([label, '5 ("up to five times")', "not run", "-"])
     return _table(["quantity", "paper", "ours: mean [95% CI]", "ours / paper"], rows)
