@@ -1,0 +1,90 @@
+"""The Monte Carlo runner: runs reproducible by index, stopping rules, recorded data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reverb_twin.agents import EnergyPumpingController
+from reverb_twin.config import Config
+from reverb_twin.experiments.montecarlo import run_generator, run_monte_carlo
+
+
+@pytest.fixture(scope="module")
+def config() -> Config:
+    return Config()
+
+
+def _run(config, scheme="reverb", runs=8, **kwargs):
+    controller = EnergyPumpingController(scheme, config)
+    return run_monte_carlo(scheme, controller, config, runs, progress=False, **kwargs)
+
+
+def test_a_run_is_reproducible_by_its_index(config):
+    batch = _run(config, runs=8, seed=3)
+    alone = _run(config, runs=1, seed=3, run_offset=5, record=(5,))
+    a, b = batch.rows[5], alone.rows[0]
+    assert a["run"] == b["run"] == 5
+    assert a["steps"] == b["steps"] and a["success"] == b["success"]
+    for key in ("power_sum_w", "rmse_position", "rmse_velocity", "env_return"):
+        assert a[key] == pytest.approx(b[key], rel=1e-12, abs=1e-15)
+
+
+def test_same_seed_same_rows_and_other_seed_differs(config):
+    first, second = _run(config, seed=1), _run(config, seed=1)
+    assert first.rows == second.rows
+    other = _run(config, seed=2)
+    assert [r["rmse_position"] for r in other.rows] != [r["rmse_position"] for r in first.rows]
+
+
+def test_every_scheme_starts_run_r_from_the_same_state(config):
+    starts = {}
+    for scheme in ("reverb", "traditional", "perfect"):
+        result = _run(config, scheme=scheme, runs=3, seed=4, record=(2,))
+        starts[scheme] = result.trajectories[2]["true_state"][0]
+    # The first step differs only by the scheme's own draws after the shared initial state.
+    expected = run_generator(4, 2).uniform(-0.6, -0.4)
+    for state in starts.values():
+        assert abs(state[0] - expected) < 0.01
+
+
+def test_successful_runs_stop_at_termination(config):
+    result = _run(config, runs=6, record=(0, 1))
+    for row in result.rows:
+        assert row["success"] == 1 and row["steps"] < config.plant.max_episode_steps
+    for run, trace in result.trajectories.items():
+        steps = result.rows[run]["steps"]
+        assert len(trace["true_state"]) == steps
+        assert trace["true_state"][-1][0] >= 0.45  # the goal, reached only at the last QI
+        assert np.all(trace["true_state"][:-1, 0] < 0.45)
+
+
+def test_failures_count_to_the_step_limit(config):
+    short = config.with_overrides({"plant.max_episode_steps": 30})
+    result = _run(short, runs=4)
+    assert all(r["success"] == 0 and r["steps"] == 30 for r in result.rows)
+
+
+def test_recorded_trajectory_agrees_with_the_episode_row(config):
+    result = _run(config, scheme="error", runs=3, record=(1,))
+    trace, row = result.trajectories[1], result.rows[1]
+    assert trace["power"].sum() == pytest.approx(row["power_sum_w"], rel=1e-12)
+    assert trace["mask"].sum(axis=1).mean() == pytest.approx(row["sensors_per_qi"])
+    error = trace["mean"] - trace["true_state"]
+    assert np.sqrt(np.mean(error[:, 0] ** 2)) == pytest.approx(row["rmse_position"], rel=1e-9)
+    assert np.all(np.isnan(trace["eta"]))  # Error-based has no eta action
+
+
+def test_state_space_grid_counts_every_reverb_qi(config):
+    result = _run(config, runs=5)
+    grid = result.state_space
+    assert grid.count.sum() == sum(r["steps"] for r in result.rows)
+    assert grid.sum_sensors.sum() == pytest.approx(
+        sum(r["sensors_per_qi"] * r["steps"] for r in result.rows)
+    )
+    assert _run(config, scheme="cost", runs=2).state_space is None
+
+
+def test_bad_run_count_is_refused(config):
+    with pytest.raises(ValueError, match="runs = 0 is out of range"):
+        _run(config, runs=0)
