@@ -62,9 +62,9 @@ def test_subset_of_schemes(tmp_path):
         tmp_path, np.random.default_rng(1), schemes=("reverb", "perfect"), runs=4
     )
     write_summary(folder)
-    paths = draw_all(folder)
-    assert [p.name for p in paths] == ALL
-    wide, _ = _png_size(folder / "fig3_trajectories.png")
+    # only the figures with one panel or bar per scheme depend on the subset
+    assert fig4_power_mrmse(folder).stat().st_size > 10_000
+    wide, _ = _png_size(fig3_trajectories(folder))
     # two panels, not three: narrower than the full figure
     assert wide < 2 / 3 * 2200
 
