@@ -13,6 +13,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,7 +117,17 @@ def load_policy(
             norm = np.load(io.BytesIO(archive.read("normalization.npz")))
             obs_mean, obs_var = norm["mean"], norm["var"]
             model_bytes = archive.read("model.zip")
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, ValueError, OSError) as err:
+        if not isinstance(meta, dict):
+            raise ValueError(f"meta.json holds a {type(meta).__name__}, not an object")
+    except (
+        zipfile.BadZipFile,
+        zlib.error,
+        EOFError,
+        KeyError,
+        json.JSONDecodeError,
+        ValueError,
+        OSError,
+    ) as err:
         raise PolicyError(
             f"policy file {str(path)!r} is corrupted or not a reverb-twin "
             f"policy ({type(err).__name__}: {err})"
@@ -128,8 +139,10 @@ def load_policy(
         )
     try:
         trained_config = config_from_dict(meta["config"])
-    except (ConfigError, KeyError) as err:
-        raise PolicyError(f"policy file {str(path)!r} holds an invalid config: {err}") from None
+    except (ConfigError, KeyError, TypeError, ValueError, AttributeError) as err:
+        raise PolicyError(
+            f"policy file {str(path)!r} holds an invalid config ({type(err).__name__}: {err})"
+        ) from None
     if scheme is not None and meta.get("scheme") != scheme:
         raise PolicyError(
             f"policy file {str(path)!r} was trained for scheme "
@@ -149,6 +162,17 @@ def load_policy(
         raise PolicyError(
             f"policy file {str(path)!r} holds a damaged model ({type(err).__name__}: {err})"
         ) from None
+    shape = model.observation_space.shape
+    if obs_mean.shape != shape or obs_var.shape != shape:
+        raise PolicyError(
+            f"policy file {str(path)!r} is corrupted: its normalization statistics (mean "
+            f"{obs_mean.shape}, var {obs_var.shape}) do not fit the model's observations {shape}"
+        )
+    if not (np.all(np.isfinite(obs_mean)) and np.all(np.isfinite(obs_var) & (obs_var >= 0))):
+        raise PolicyError(
+            f"policy file {str(path)!r} is corrupted: its normalization statistics are not "
+            "finite, or a variance is negative"
+        )
     return TrainedPolicy(
         scheme=meta["scheme"],
         model=model,
