@@ -104,6 +104,12 @@ def test_update_property_random_psd_and_subsets(seed, batch, k, d, m, p_schedule
     np.testing.assert_array_equal(got_cov, got_cov.swapaxes(1, 2))
     cov_only = ekf.update_covariance(cov, net.H, net.noise_cov, mask)
     np.testing.assert_array_equal(cov_only, got_cov)
+    # The twin's path: the mean from the posterior covariance (information-form gain).
+    info_mean = ekf.update_mean(mean, got_cov, net.H, net.noise_cov, z, mask)
+    _assert_close(info_mean, want_mean, 1e-9)
+    np.testing.assert_array_equal(
+        ekf.update_mean(mean, got_cov, net.H, net.noise_cov, z, mask, net.weight), info_mean
+    )
 
 
 def test_predict_equals_filterpy_with_the_jacobian_and_c_u(plant):

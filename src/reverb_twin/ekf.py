@@ -24,9 +24,10 @@ def predict(
     mean: np.ndarray, cov: np.ndarray, plant: Plant, force: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """EKF prior (eq. mu_prior, prior_error): (B, K) mean and (B, K, K) covariance."""
-    jac = plant.jacobian(mean, force)
-    prior_cov = jac @ cov @ jac.swapaxes(1, 2) + plant.process_noise_cov
-    return plant.step(mean, force), symmetrize(prior_cov)
+    jac = batch_last(plant.jacobian(mean, force))
+    # Batch last (see below): numpy's matmul over B tiny matrices is several times slower.
+    prior_cov = _mm(_mm(jac, batch_last(cov)), _t(jac)) + plant.process_noise_cov[..., None]
+    return plant.step(mean, force), symmetrize(batch_first(prior_cov))
 
 
 # The kernels below hold the batch on the LAST axis: a covariance is (K, K, B). For the tiny
@@ -105,8 +106,9 @@ def _fold_selected(
     cov = batch_last(cov)
     for j in range(n):
         ok, m = valid[:, j], index[:, j]
-        H_j = np.where(ok, H_t[..., m], 0.0)
-        R_j = np.where(ok, R_t[..., m], eye)
+        # take() keeps the batch-last layout contiguous, which [..., m] does not.
+        H_j = np.where(ok, H_t.take(m, axis=-1), 0.0)
+        R_j = np.where(ok, R_t.take(m, axis=-1), eye)
         z_j = None if z is None else np.where(ok, z[rows, m].T, 0.0)
         mean, cov = joseph_step(mean, cov, H_j, R_j, z_j)
     return (None if mean is None else batch_first(mean)), batch_first(cov)
@@ -128,3 +130,29 @@ def update_covariance(
 ) -> np.ndarray:
     """The posterior covariance alone (eq. pos_variance), which a scheduler needs to plan."""
     return _fold_selected(None, cov, H, R, None, mask)[1]
+
+
+def update_mean(
+    mean: np.ndarray,
+    posterior_cov: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+    z: np.ndarray,
+    mask: np.ndarray,
+    weight: np.ndarray | None = None,
+) -> np.ndarray:
+    """The posterior mean (eq. pos_update) when the posterior covariance is already known.
+
+    The Kalman gain is K_t = Psi_pos H_t^T C_w^{-1} (information form), and since C_w is
+    block-diagonal, K_t (o_t - H_t s_pr) = Psi_pos sum_{m in Q} H_m^T C_w_m^{-1} (o_m - H_m s_pr).
+    The twin uses this with the posterior that the scheduler computed while choosing, so the
+    covariance is not folded a second time. ``weight`` is H_m^T C_w_m^{-1} (M, K, D) if cached.
+    """
+    if weight is None:
+        weight = np.linalg.solve(R, H).swapaxes(1, 2)
+    m, d, k = H.shape
+    # The M readings of D values side by side: (B, M D) innovations against (M D, K) matrices.
+    innovation = z.reshape(len(z), m * d) - mean @ H.reshape(m * d, k).T
+    innovation = np.where(np.repeat(np.asarray(mask, dtype=bool), d, axis=1), innovation, 0.0)
+    info = innovation @ weight.swapaxes(1, 2).reshape(m * d, k)
+    return mean + (posterior_cov @ info[:, :, None])[:, :, 0]

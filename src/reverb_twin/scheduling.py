@@ -87,33 +87,71 @@ def voi_schedule(
     """
     _check_inputs(prior_cov, network, xi2_bar, max_sensors)
     b, m = len(prior_cov), network.n_sensors
+    k = network.state_dim
     measures = network.measures  # (M, K)
-    variance_by_feature = network.feature_variance.T  # (K, M), inf where SA m misses feature k
+    # Per feature, the SAs that measure it by error variance; flat, row k from k * (M + 1), and
+    # padded so that a finished episode's pointer never runs off the end.
+    stride = m + 1
+    preference = np.pad(network.feature_preference, ((0, 0), (0, 1)), constant_values=-1).ravel()
+    # An SA that measures several features may already be chosen when another reaches it.
+    shared = bool(np.any(measures.sum(axis=1) > 1))
     H_t, R_t = ekf.batch_last(network.H), ekf.batch_last(network.noise_cov)
     eye = np.eye(network.H.shape[1])[..., None]
-    posterior = ekf.batch_last(prior_cov)  # (K, K, B): the ekf kernels hold the batch last
-    mask = np.zeros((b, m), dtype=bool)
-    order = np.full((b, max_sensors), -1, dtype=np.int64)
-    available_per_feature = np.tile(measures.sum(axis=0), (b, 1))  # |{m in P : m -> k}|
+    # (K, K, B), the ekf kernels hold the batch last; a copy, as it is written into below.
+    posterior = np.moveaxis(prior_cov, 0, -1).copy()
+    # One spare row at the end takes the writes of the episodes that have stopped.
+    mask_rows = np.zeros((b + 1, m), dtype=bool)
+    order_rows = np.full((b + 1, max_sensors), -1, dtype=np.int64)
+    mask, order = mask_rows[:b], order_rows[:b]
+    flat_mask, flat_order = mask_rows.reshape(-1), order_rows.reshape(-1)
     ratio = np.diagonal(prior_cov, axis1=1, axis2=2) / xi2_bar
-    active = ~np.all(ratio <= 1.0, axis=1)
+    # Only the episodes still choosing are carried through the loop: once a quarter of them
+    # have stopped, the rest are compacted, so a QI costs what its busiest episodes need. The
+    # stopped ones left in between fold in a padding SA (H = 0), which leaves them unchanged.
+    rows = np.flatnonzero(~np.all(ratio <= 1.0, axis=1))
+    # take() along the last axis keeps the batch-last arrays contiguous; [..., rows] does not.
+    cov, xi2, ratio = posterior.take(rows, axis=-1), xi2_bar[rows], ratio[rows]
+    available = np.tile(measures.sum(axis=0), (len(rows), 1))  # |{m in P : m -> k}|
+    next_pick = np.zeros((len(rows), k), dtype=np.intp)  # per episode and feature, into preference
+    live = np.ones(len(rows), dtype=bool)
     for i in range(max_sensors):
-        measurable = available_per_feature > 0  # (B, K)
-        active &= measurable.any(axis=1)
-        if not active.any():
+        measurable = available > 0  # (n, K)
+        live &= measurable.any(axis=1)
+        n_live = int(np.count_nonzero(live))
+        if n_live == 0:
             break
+        if n_live < 0.75 * len(rows):
+            posterior[..., rows] = cov
+            kept = np.flatnonzero(live)
+            rows, cov, xi2, ratio = rows[kept], cov.take(kept, axis=-1), xi2[kept], ratio[kept]
+            available, next_pick, measurable = available[kept], next_pick[kept], measurable[kept]
+            live = np.ones(n_live, dtype=bool)
+        everyone = n_live == len(rows)
         k_star = np.argmax(np.where(measurable, ratio, -np.inf), axis=1)
-        m_star = np.argmin(np.where(mask, np.inf, variance_by_feature[k_star]), axis=1)
-        rows = np.flatnonzero(active)
-        mask[rows, m_star[rows]] = True
-        order[rows, i] = m_star[rows]
-        available_per_feature[rows] -= measures[m_star[rows]]
-        # Inactive episodes fold in a padding SA (H = 0), which leaves them exactly unchanged.
-        H_i = np.where(active, H_t[..., m_star], 0.0)
-        R_i = np.where(active, R_t[..., m_star], eye)
-        posterior = ekf.joseph_step(None, posterior, H_i, R_i, None)[1]
-        ratio = np.diagonal(posterior, axis1=0, axis2=1) / xi2_bar
-        active &= ~np.all(ratio <= 1.0, axis=1)
+        pick = np.arange(0, len(rows) * k, k) + k_star  # flat index into next_pick
+        picks = next_pick.reshape(-1)
+        m_star = preference[k_star * stride + picks[pick]]
+        if shared:
+            taken = flat_mask[rows * m + m_star] & live  # chosen already, for another feature
+            while taken.any():
+                picks[pick[taken]] += 1
+                m_star = np.where(taken, preference[k_star * stride + picks[pick]], m_star)
+                taken = flat_mask[rows * m + m_star] & live
+        H_i, R_i = H_t.take(m_star, axis=-1), R_t.take(m_star, axis=-1)
+        if everyone:
+            picks[pick] += 1
+            flat_mask[rows * m + m_star] = True
+            flat_order[rows * max_sensors + i] = m_star
+        else:  # the stopped episodes write to the spare row and fold in H = 0
+            picks[pick] += live
+            flat_mask[np.where(live, rows * m + m_star, b * m)] = True
+            flat_order[np.where(live, rows * max_sensors + i, b * max_sensors)] = m_star
+            H_i, R_i = np.where(live, H_i, 0.0), np.where(live, R_i, eye)
+        available -= measures[m_star]  # a stopped episode's counts no longer matter
+        cov = ekf.joseph_step(None, cov, H_i, R_i, None)[1]
+        ratio = np.diagonal(cov, axis1=0, axis2=1) / xi2
+        live &= ~np.all(ratio <= 1.0, axis=1)
+    posterior[..., rows] = cov
     return Schedule(mask=mask, order=order, posterior=ekf.batch_first(posterior))
 
 

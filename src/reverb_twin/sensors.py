@@ -62,6 +62,11 @@ class SensorNetwork:
         return self.H.swapaxes(1, 2) @ np.linalg.solve(self.noise_cov, self.H)
 
     @cached_property
+    def weight(self) -> np.ndarray:
+        """H_m^T C_w_m^{-1} (M, K, D): maps SA m's innovation into information space."""
+        return np.linalg.solve(self.noise_cov, self.H).swapaxes(1, 2)
+
+    @cached_property
     def measures(self) -> np.ndarray:
         """Boolean (M, K): SA m measures feature k (SA_m -> s_k in eq. finding_state)."""
         return np.any(self.H != 0, axis=1)
@@ -77,6 +82,14 @@ class SensorNetwork:
             return np.where(self.measures & (diag > 0), 1.0 / diag, np.inf)
 
     @cached_property
+    def feature_preference(self) -> np.ndarray:
+        """(K, M): for each feature k, the SAs that measure it by increasing error variance for k
+        (ties to the lower index), then -1. Algorithm 1 takes the first one still available."""
+        by_variance = np.argsort(self.feature_variance.T, axis=1, kind="stable")
+        measuring = np.take_along_axis(self.measures.T, by_variance, axis=1)
+        return np.where(measuring, by_variance, -1)
+
+    @cached_property
     def _noise_factor(self) -> np.ndarray:
         return psd_factor(self.noise_cov)
 
@@ -86,11 +99,15 @@ class SensorNetwork:
         Noise is drawn for every SA whatever the mask, so the random stream, and therefore every
         other draw, is the same under any scheduler (common random numbers across schemes).
         """
-        b = len(true_state)
-        clean = np.einsum("mdk,bk->bmd", self.H, true_state)
-        noise = np.einsum(
-            "mde,bme->bmd", self._noise_factor, standard_normal(rng, b, self.H.shape[:2])
+        b, (m, d, k) = len(true_state), self.H.shape
+        clean = (np.asarray(true_state, dtype=np.float64) @ self.H.reshape(m * d, k).T).reshape(
+            b, m, d
         )
+        white = standard_normal(rng, b, (m, d))
+        if d == 1:  # scalar readings: the factor of C_w_m is the noise std
+            noise = white * self._noise_factor[:, :, 0]
+        else:
+            noise = np.einsum("mde,bme->bmd", self._noise_factor, white)
         return np.where(np.asarray(mask, dtype=bool)[:, :, None], clean + noise, np.nan)
 
 

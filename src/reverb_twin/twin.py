@@ -175,13 +175,12 @@ class DigitalTwin:
         schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
         readings = self.network.observe(true_state, schedule.mask, rng)
         if self.belief_kind == "ekf":
-            mean, cov = ekf.update(
-                prior_mean,
-                prior_cov,
-                self.network.H,
-                self.network.noise_cov,
-                readings,
-                schedule.mask,
+            # The scheduler has the posterior covariance of its selection (Algorithm 1 computes
+            # it while choosing); reuse it and take the mean from the information-form gain.
+            net = self.network
+            cov = schedule.posterior
+            mean = ekf.update_mean(
+                prior_mean, cov, net.H, net.noise_cov, readings, schedule.mask, net.weight
             )
         elif self.belief_kind == "oracle":
             mean, cov = np.array(true_state, dtype=np.float64), np.zeros_like(prior_cov)
