@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import zipfile
 from pathlib import Path
@@ -155,6 +156,8 @@ def _corruptions(path: Path, tmp: Path) -> dict[str, Path]:
     )
     member("meta config a list", "meta.json", json.dumps(dict(meta, config=[1])))
     member("future format", "meta.json", json.dumps(dict(meta, format_version=99)))
+    member("meta without scheme", "meta.json", json.dumps({"format_version": 1, "config": {}}))
+    member("meta odd scheme", "meta.json", json.dumps(dict(meta, scheme=["reverb"])))
     member("model random bytes", "model.zip", rng.bytes(3000))
     model = zipfile.ZipFile(io.BytesIO(zipfile.ZipFile(path).read("model.zip")))
     damaged = io.BytesIO()
@@ -179,9 +182,11 @@ def _corruptions(path: Path, tmp: Path) -> dict[str, Path]:
 def test_corrupted_files_give_a_clear_policy_error(saved, cfg, tmp_path):
     _, path = saved
     problems = []
-    for name, bad in _corruptions(path, tmp_path).items():
+    cases = _corruptions(path, tmp_path)
+    # With the checks of a config and scheme, and without them (a bare load).
+    for (name, bad), checks in itertools.product(cases.items(), ({"config": cfg}, {})):
         try:
-            load_policy(bad, cfg, "reverb")
+            load_policy(bad, **checks)
         except PolicyError as err:
             message = str(err)
             if str(bad) not in message or not any(

@@ -48,6 +48,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is out of range: allowed [0, inf)")
+    return value
+
+
 # --- commands ---------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from reverb_twin.experiments.reproduce import reproduce
@@ -205,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", action="store_true", help="CSV training logs in OUT/logs")
     p.add_argument(
         "--eval-episodes",
-        type=int,
+        type=_non_negative_int,
         default=200,
         help="evaluation episodes after training (0: none)",
     )

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -20,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from reverb_twin.config import Config, ConfigError, config_from_dict
+from reverb_twin.atomic import atomic_write_bytes
+from reverb_twin.config import SCHEMES, Config, ConfigError, config_from_dict
 
 COMPATIBLE_SECTIONS = ("plant", "network", "twin", "agent")
 """Config sections a policy depends on: the dynamics, what it observes, its action and reward.
@@ -64,7 +63,6 @@ class TrainedPolicy:
     def save(self, path: str | Path) -> Path:
         """Write the policy file atomically (a temp file in the same folder, then rename)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         model_bytes = io.BytesIO()
         self.model.save(model_bytes)
         norm_bytes = io.BytesIO()
@@ -75,20 +73,12 @@ class TrainedPolicy:
             format_version=FORMAT_VERSION,
             config=self.config.to_dict(),
         )
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-                    archive.writestr("model.zip", model_bytes.getvalue())
-                    archive.writestr("normalization.npz", norm_bytes.getvalue())
-                    archive.writestr("meta.json", json.dumps(meta, indent=2))
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.chmod(tmp, 0o644)  # mkstemp makes 0600; a policy file is ordinary data
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        archive_bytes = io.BytesIO()
+        with zipfile.ZipFile(archive_bytes, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("model.zip", model_bytes.getvalue())
+            archive.writestr("normalization.npz", norm_bytes.getvalue())
+            archive.writestr("meta.json", json.dumps(meta, indent=2))
+        atomic_write_bytes(path, archive_bytes.getvalue())
         return path
 
 
@@ -136,6 +126,11 @@ def load_policy(
         raise PolicyError(
             f"policy file {str(path)!r} has format version "
             f"{meta.get('format_version')!r}; this reverb-twin reads {FORMAT_VERSION}"
+        )
+    if meta.get("scheme") not in SCHEMES:
+        raise PolicyError(
+            f"policy file {str(path)!r} is corrupted: it names scheme {meta.get('scheme')!r} "
+            f"(allowed {', '.join(SCHEMES)})"
         )
     try:
         trained_config = config_from_dict(meta["config"])
