@@ -107,9 +107,11 @@ def _fold_selected(
     for j in range(n):
         ok, m = valid[:, j], index[:, j]
         # take() keeps the batch-last layout contiguous, which [..., m] does not.
-        H_j = np.where(ok, H_t.take(m, axis=-1), 0.0)
-        R_j = np.where(ok, R_t.take(m, axis=-1), eye)
-        z_j = None if z is None else np.where(ok, z[rows, m].T, 0.0)
+        H_j, R_j = H_t.take(m, axis=-1), R_t.take(m, axis=-1)
+        z_j = None if z is None else z[rows, m].T
+        if not ok.all():  # padding where an episode has fewer SAs
+            H_j, R_j = np.where(ok, H_j, 0.0), np.where(ok, R_j, eye)
+            z_j = None if z is None else np.where(ok, z_j, 0.0)
         mean, cov = joseph_step(mean, cov, H_j, R_j, z_j)
     return (None if mean is None else batch_first(mean)), batch_first(cov)
 

@@ -89,11 +89,14 @@ def voi_schedule(
     b, m = len(prior_cov), network.n_sensors
     k = network.state_dim
     measures = network.measures  # (M, K)
-    # Per feature, the SAs that measure it by error variance; flat, row k from k * (M + 1), and
-    # padded so that a finished episode's pointer never runs off the end.
+    # Per feature, the SAs that measure it by error variance, flat: feature k's list starts at
+    # k * (M + 1), padded so that a stopped episode's pointer never runs off the end.
     stride = m + 1
     preference = np.pad(network.feature_preference, ((0, 0), (0, 1)), constant_values=-1).ravel()
-    # An SA that measures several features may already be chosen when another reaches it.
+    first = np.arange(k) * stride
+    end = first + measures.sum(axis=0)  # one past feature k's last SA
+    # When an SA measures several features, it may already be chosen when another reaches it;
+    # otherwise feature k still has an available SA exactly while its pointer is before the end.
     shared = bool(np.any(measures.sum(axis=1) > 1))
     H_t, R_t = ekf.batch_last(network.H), ekf.batch_last(network.noise_cov)
     eye = np.eye(network.H.shape[1])[..., None]
@@ -111,46 +114,49 @@ def voi_schedule(
     rows = np.flatnonzero(~np.all(ratio <= 1.0, axis=1))
     # take() along the last axis keeps the batch-last arrays contiguous; [..., rows] does not.
     cov, xi2, ratio = posterior.take(rows, axis=-1), xi2_bar[rows], ratio[rows]
-    available = np.tile(measures.sum(axis=0), (len(rows), 1))  # |{m in P : m -> k}|
-    next_pick = np.zeros((len(rows), k), dtype=np.intp)  # per episode and feature, into preference
-    live = np.ones(len(rows), dtype=bool)
+    n = len(rows)
+    pointer = np.tile(first, (n, 1))  # (n, K): each feature's next SA, into preference
+    available = np.tile(measures.sum(axis=0), (n, 1)) if shared else None  # |{m in P: m -> k}|
+    live = np.ones(n, dtype=bool)
+    base, at_mask, at_order = np.arange(0, n * k, k), rows * m, rows * max_sensors
     for i in range(max_sensors):
-        measurable = available > 0  # (n, K)
+        measurable = available > 0 if shared else pointer < end  # (n, K)
         live &= measurable.any(axis=1)
         n_live = int(np.count_nonzero(live))
         if n_live == 0:
             break
-        if n_live < 0.75 * len(rows):
+        if n_live < 0.75 * n:
             posterior[..., rows] = cov
             kept = np.flatnonzero(live)
             rows, cov, xi2, ratio = rows[kept], cov.take(kept, axis=-1), xi2[kept], ratio[kept]
-            available, next_pick, measurable = available[kept], next_pick[kept], measurable[kept]
-            live = np.ones(n_live, dtype=bool)
-        everyone = n_live == len(rows)
+            pointer, measurable = pointer[kept], measurable[kept]
+            available = available[kept] if shared else None
+            n, live = n_live, np.ones(n_live, dtype=bool)
+            base, at_mask, at_order = np.arange(0, n * k, k), rows * m, rows * max_sensors
         k_star = np.argmax(np.where(measurable, ratio, -np.inf), axis=1)
-        pick = np.arange(0, len(rows) * k, k) + k_star  # flat index into next_pick
-        picks = next_pick.reshape(-1)
-        m_star = preference[k_star * stride + picks[pick]]
+        pick = base + k_star  # flat index into pointer
+        flat_pointer = pointer.reshape(-1)
+        m_star = preference[flat_pointer[pick]]
         if shared:
-            taken = flat_mask[rows * m + m_star] & live  # chosen already, for another feature
+            taken = flat_mask[at_mask + m_star] & live  # chosen already, for another feature
             while taken.any():
-                picks[pick[taken]] += 1
-                m_star = np.where(taken, preference[k_star * stride + picks[pick]], m_star)
-                taken = flat_mask[rows * m + m_star] & live
+                flat_pointer[pick[taken]] += 1
+                m_star = np.where(taken, preference[flat_pointer[pick]], m_star)
+                taken = flat_mask[at_mask + m_star] & live
+            available -= measures[m_star]  # a stopped episode's counts no longer matter
         H_i, R_i = H_t.take(m_star, axis=-1), R_t.take(m_star, axis=-1)
-        if everyone:
-            picks[pick] += 1
-            flat_mask[rows * m + m_star] = True
-            flat_order[rows * max_sensors + i] = m_star
+        if n_live == n:
+            flat_pointer[pick] += 1
+            flat_mask[at_mask + m_star] = True
+            flat_order[at_order + i] = m_star
         else:  # the stopped episodes write to the spare row and fold in H = 0
-            picks[pick] += live
-            flat_mask[np.where(live, rows * m + m_star, b * m)] = True
-            flat_order[np.where(live, rows * max_sensors + i, b * max_sensors)] = m_star
+            flat_pointer[pick] += live
+            flat_mask[np.where(live, at_mask + m_star, b * m)] = True
+            flat_order[np.where(live, at_order + i, b * max_sensors)] = m_star
             H_i, R_i = np.where(live, H_i, 0.0), np.where(live, R_i, eye)
-        available -= measures[m_star]  # a stopped episode's counts no longer matter
         cov = ekf.joseph_step(None, cov, H_i, R_i, None)[1]
         ratio = np.diagonal(cov, axis1=0, axis2=1) / xi2
-        live &= ~np.all(ratio <= 1.0, axis=1)
+        live &= np.any(ratio > 1.0, axis=1)
     posterior[..., rows] = cov
     return Schedule(mask=mask, order=order, posterior=ekf.batch_first(posterior))
 
