@@ -120,6 +120,7 @@ def test_report_on_passing_fake_data(passing):
     lines = _check_lines(text)
     assert len(lines) == 5 and all(line.startswith("- **PASS**") for line in lines), lines
     assert "5 of 5 checks pass" in text
+    assert "Why:" not in text  # explanations only accompany failures
     # figures were not drawn here: the report says so instead of linking missing files
     assert "Not drawn" in text and "](fig4_power_mrmse.png)" not in text
 
@@ -131,6 +132,8 @@ def test_report_on_failing_fake_data(tmp_path):
     lines = _check_lines(text)
     assert len(lines) == 5 and all(line.startswith("- **FAIL**") for line in lines), lines
     assert "0 of 5 checks pass; 5 fail" in text
+    traditional = [line for line in lines if "Traditional mean steps" in line]
+    assert len(traditional) == 1 and "Why: Traditional's agent sees" in traditional[0]
 
 
 def test_paper_comparison_ratios(passing):

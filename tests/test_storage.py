@@ -9,8 +9,8 @@ import subprocess
 import numpy as np
 import pytest
 
+from reverb_twin.atomic import atomic_write
 from reverb_twin.config import Config
-from reverb_twin.experiments import storage
 from reverb_twin.experiments.storage import (
     ResultsConflictError,
     atomic_save_npz,
@@ -50,7 +50,7 @@ def test_failure_mid_write_keeps_the_old_file_and_cleans_up(tmp_path):
         raise RuntimeError("disk on fire")
 
     with pytest.raises(RuntimeError, match="disk on fire"):
-        storage._atomic_write(target, half_then_fail)
+        atomic_write(target, half_then_fail)
     assert target.read_text() == "old content"
     assert _leftovers(tmp_path) == []
 
@@ -167,3 +167,8 @@ def test_git_revision_format_and_never_fails(monkeypatch):
 
     monkeypatch.setattr(subprocess, "run", broken)
     assert git_revision() == "unknown"
+
+
+def test_written_files_are_world_readable(tmp_path):
+    path = atomic_write_text(tmp_path / "report.md", "text")
+    assert path.stat().st_mode & 0o777 == 0o644

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -73,6 +74,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         force=args.force,
         config=_load(args),
         progress=not args.quiet,
+        command=args.command_line,
     )
     print(f"report: {Path(args.out) / 'report.md'}")
     return 0
@@ -247,7 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.command_line = shlex.join(["reverb-twin", *argv])
     from reverb_twin.agents.policy_file import PolicyError
     from reverb_twin.experiments.storage import ResultsConflictError
 

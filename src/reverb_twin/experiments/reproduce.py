@@ -76,8 +76,12 @@ def reproduce(
     config: Config | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    command: str | None = None,
 ) -> Path:
-    """Run every scheme, write episodes.csv, summary.csv/json, the figures and report.md."""
+    """Run every scheme, write episodes.csv, summary.csv/json, the figures and report.md.
+
+    ``command`` is the command line recorded in the manifest and shown in the report.
+    """
     from reverb_twin.config import load_config
 
     config = config or load_config()
@@ -98,6 +102,8 @@ def reproduce(
             (out / stale).unlink(missing_ok=True)
     kept = storage.read_manifest(out).get("policies", {}) if done else {}
     manifest = storage.make_manifest(config, runs, seed, schemes, policies=kept, completed=done)
+    if command:
+        manifest["command"] = command
     storage.write_manifest(out, manifest)
     started = time.perf_counter()
     for scheme in schemes:

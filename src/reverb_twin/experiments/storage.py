@@ -1,7 +1,6 @@
 """Writing and reading a results folder safely.
 
-Every file is written to a temporary file in the same folder, flushed to disk and then renamed
-over the target (``os.replace`` is atomic on POSIX and Windows), so a crash or a full disk leaves
+Every file is written atomically (:mod:`reverb_twin.atomic`): a crash or a full disk leaves
 either the old file or the new one, never half of one (DESIGN.md, 'Conventions').
 
 A results folder holds ``manifest.json`` (what was run: config, fingerprint, runs, seed, schemes,
@@ -12,19 +11,21 @@ summary, the figures and ``report.md``.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import datetime as _dt
 import io
 import json
 import os
 import subprocess
-import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
+
+from reverb_twin.atomic import atomic_write
+from reverb_twin.atomic import atomic_write_bytes as atomic_write_bytes  # re-exported
+from reverb_twin.atomic import atomic_write_text as atomic_write_text  # re-exported
 
 MANIFEST = "manifest.json"
 EPISODES = "episodes.csv"
@@ -37,53 +38,13 @@ class ResultsConflictError(ValueError):
 
 
 # --------------------------------------------------------------------------------------------
-# Atomic writes
+# Atomic writes (the writer itself lives in reverb_twin.atomic, shared with policy files)
 # --------------------------------------------------------------------------------------------
-def _fsync_dir(folder: Path) -> None:
-    # Makes the rename itself durable; not possible (nor needed) on every platform.
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> Path:
-    """Call ``write`` on a temp file beside ``path``, fsync it, then rename it over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # The temp file must sit in the same folder: a rename across file systems is not atomic.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
-    return path
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; returns the path."""
-    return _atomic_write(path, lambda handle: handle.write(data))
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
-    """Write ``text`` to ``path`` atomically; returns the path."""
-    return atomic_write_bytes(path, text.encode(encoding))
-
-
 def atomic_save_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
     """``numpy.savez_compressed`` to ``path`` atomically (``path`` should end in ``.npz``)."""
     if not arrays:
         raise ValueError("atomic_save_npz needs at least one array")
-    return _atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
+    return atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
 
 
 # --------------------------------------------------------------------------------------------
