@@ -68,6 +68,25 @@ def _check_inputs(
         raise ValueError("xi2_bar must be positive variances: allowed (0, inf)")
 
 
+# numpy reduces slowly along a short last axis (K = 2 features): over (1000, 2) an any(axis=1)
+# costs ~17 us, combining the K columns ~1 us. These helpers do the latter, with equal results.
+def _any_feature(a: np.ndarray) -> np.ndarray:
+    """a.any(axis=1) for a boolean (n, K)."""
+    out = a[:, 0]
+    for j in range(1, a.shape[1]):
+        out = out | a[:, j]
+    return out
+
+
+def _first_argmax(a: np.ndarray) -> np.ndarray:
+    """np.argmax(a, axis=1) for a float (n, K) without NaN: ties go to the lowest k."""
+    best, index = a[:, 0], np.zeros(len(a), dtype=np.intp)
+    for j in range(1, a.shape[1]):
+        better = a[:, j] > best
+        best, index = np.where(better, a[:, j], best), np.where(better, j, index)
+    return index
+
+
 def voi_schedule(
     prior_cov: np.ndarray,
     network: SensorNetwork,
@@ -111,7 +130,7 @@ def voi_schedule(
     # Only the episodes still choosing are carried through the loop: once a quarter of them
     # have stopped, the rest are compacted, so a QI costs what its busiest episodes need. The
     # stopped ones left in between fold in a padding SA (H = 0), which leaves them unchanged.
-    rows = np.flatnonzero(~np.all(ratio <= 1.0, axis=1))
+    rows = np.flatnonzero(_any_feature(ratio > 1.0))
     # take() along the last axis keeps the batch-last arrays contiguous; [..., rows] does not.
     cov, xi2, ratio = posterior.take(rows, axis=-1), xi2_bar[rows], ratio[rows]
     n = len(rows)
@@ -121,7 +140,7 @@ def voi_schedule(
     base, at_mask, at_order = np.arange(0, n * k, k), rows * m, rows * max_sensors
     for i in range(max_sensors):
         measurable = available > 0 if shared else pointer < end  # (n, K)
-        live &= measurable.any(axis=1)
+        live &= _any_feature(measurable)
         n_live = int(np.count_nonzero(live))
         if n_live == 0:
             break
@@ -133,7 +152,7 @@ def voi_schedule(
             available = available[kept] if shared else None
             n, live = n_live, np.ones(n_live, dtype=bool)
             base, at_mask, at_order = np.arange(0, n * k, k), rows * m, rows * max_sensors
-        k_star = np.argmax(np.where(measurable, ratio, -np.inf), axis=1)
+        k_star = _first_argmax(np.where(measurable, ratio, -np.inf))
         pick = base + k_star  # flat index into pointer
         flat_pointer = pointer.reshape(-1)
         m_star = preference[flat_pointer[pick]]
@@ -156,7 +175,7 @@ def voi_schedule(
             H_i, R_i = np.where(live, H_i, 0.0), np.where(live, R_i, eye)
         cov = ekf.joseph_step(None, cov, H_i, R_i, None)[1]
         ratio = np.diagonal(cov, axis1=0, axis2=1) / xi2
-        live &= np.any(ratio > 1.0, axis=1)
+        live &= _any_feature(ratio > 1.0)
     posterior[..., rows] = cov
     return Schedule(mask=mask, order=order, posterior=ekf.batch_first(posterior))
 
@@ -199,7 +218,10 @@ def error_schedule(
     requirement of the feature they measure, min_k var_mk / xi_bar_k^2, every QI (|Q| = C).
     """
     _check_inputs(prior_cov, network, xi2_bar, max_sensors)
-    score = np.min(network.feature_variance[None] / xi2_bar[:, None, :], axis=2)
+    variance = network.feature_variance
+    score = variance[None, :, 0] / xi2_bar[:, None, 0]  # min over k, one feature at a time:
+    for j in range(1, network.state_dim):  # np.min(axis=2) over K = 2 is ~10x slower
+        score = np.minimum(score, variance[None, :, j] / xi2_bar[:, None, j])
     return _ranked_schedule(prior_cov, network, score, max_sensors)
 
 
