@@ -15,7 +15,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm.auto import tqdm
 
 from reverb_twin.agents.policy_file import TrainedPolicy
@@ -57,6 +57,42 @@ class _Checkpoint(BaseCallback):
         return True
 
 
+def make_model(base: VecEnv, config: Config, seed: int = 0) -> tuple[VecNormalize, PPO]:
+    """VecNormalize around ``base`` and the PPO agent on it, with the config's ``[ppo]`` block.
+
+    :func:`train` builds its agent here; so does the training benchmark, for a fair comparison
+    of env back-ends under the very same hyperparameters.
+    """
+    hp = config.ppo
+    venv = VecNormalize(
+        base,
+        norm_obs=hp.normalize_observations,
+        norm_reward=hp.normalize_rewards,
+        gamma=hp.gamma,
+    )
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=hp.learning_rate,
+        n_steps=hp.n_steps,
+        batch_size=hp.batch_size,
+        n_epochs=hp.n_epochs,
+        gamma=hp.gamma,
+        gae_lambda=hp.gae_lambda,
+        clip_range=hp.clip_range,
+        ent_coef=hp.ent_coef,
+        vf_coef=hp.vf_coef,
+        max_grad_norm=hp.max_grad_norm,
+        use_sde=hp.use_sde,
+        sde_sample_freq=hp.sde_sample_freq,
+        policy_kwargs={"log_std_init": hp.log_std_init, "net_arch": list(hp.net_arch)},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+    return venv, model
+
+
 def train(
     scheme: str,
     config: Config,
@@ -84,32 +120,7 @@ def train(
     try:
         base = MountainCarTwinVecEnv(hp.n_envs, scheme, config)
         base.seed(seed)
-        venv = VecNormalize(
-            base,
-            norm_obs=hp.normalize_observations,
-            norm_reward=hp.normalize_rewards,
-            gamma=hp.gamma,
-        )
-        model = PPO(
-            "MlpPolicy",
-            venv,
-            learning_rate=hp.learning_rate,
-            n_steps=hp.n_steps,
-            batch_size=hp.batch_size,
-            n_epochs=hp.n_epochs,
-            gamma=hp.gamma,
-            gae_lambda=hp.gae_lambda,
-            clip_range=hp.clip_range,
-            ent_coef=hp.ent_coef,
-            vf_coef=hp.vf_coef,
-            max_grad_norm=hp.max_grad_norm,
-            use_sde=hp.use_sde,
-            sde_sample_freq=hp.sde_sample_freq,
-            policy_kwargs={"log_std_init": hp.log_std_init, "net_arch": list(hp.net_arch)},
-            seed=seed,
-            device="cpu",
-            verbose=0,
-        )
+        venv, model = make_model(base, config, seed)
         out = Path(out_dir) if out_dir is not None else None
         formats = [f for f, on in (("tensorboard", tensorboard), ("csv", csv_log)) if on]
         if formats:

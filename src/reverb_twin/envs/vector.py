@@ -88,8 +88,9 @@ class MountainCarTwinVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray):
         n = self.num_envs
         actions = np.asarray(actions).reshape(n, -1)
+        live_mask = ~self._needs_reset
         restart = np.flatnonzero(self._needs_reset)
-        live = np.flatnonzero(~self._needs_reset)
+        live = np.flatnonzero(live_mask)
         obs = np.zeros((n, *self.single_observation_space.shape), dtype=np.float32)
         reward = np.zeros(n)
         terminated = np.zeros(n, dtype=bool)
@@ -102,7 +103,7 @@ class MountainCarTwinVectorEnv(VectorEnv):
             for key, value in dict(out.info, env_reward=out.env_reward).items():
                 info[key] = np.zeros((n, *value.shape[1:]), dtype=value.dtype)
                 info[key][live] = value
-                info[f"_{key}"] = np.isin(np.arange(n), live)
+                info[f"_{key}"] = live_mask.copy()
         if restart.size:
             obs[restart] = self.engine.reset(restart, [self._rngs[i] for i in restart])
             # As Gymnasium's vector envs do, a restarted episode reports its reset info.
