@@ -195,6 +195,15 @@ def test_traditional_sees_the_scaled_raw_reading_of_one_sa_per_feature():
     net = env.engine.twin.network
     H = np.asarray(net.H)[:, 0, :]  # (M, K): each SA reads one feature (D = 1)
     noise_var = np.asarray(net.noise_cov)[:, 0, 0]
+    twin_step = env.engine.twin.step
+    readings = []
+
+    def spy(*args, **kwargs):  # keep each QI's raw readings (B, M, D), NaN where not sent
+        out = twin_step(*args, **kwargs)
+        readings.append(out.readings[0, :, 0].copy())
+        return out
+
+    env.engine.twin.step = spy
     z = []
     chosen = set()
     for seed in range(4):
@@ -204,10 +213,12 @@ def test_traditional_sees_the_scaled_raw_reading_of_one_sa_per_feature():
             sel = np.flatnonzero(info["selected"])
             assert sorted(H[sel].argmax(axis=1)) == [0, 1]  # one SA per feature
             chosen.update(sel.tolist())
+            assert np.isnan(readings[-1][~info["selected"]]).all()  # only they transmitted
             np.testing.assert_allclose(obs, scaled(info["belief_mean"]), atol=1e-6)
             for m in sel:
                 k = int(H[m].argmax())
                 # The belief is that SA's reading, with that SA's noise variance.
+                assert info["belief_mean"][k] == pytest.approx(readings[-1][m], rel=1e-12)
                 assert info["belief_variance"][k] == pytest.approx(noise_var[m], rel=1e-9)
                 z.append((info["belief_mean"][k] - info["true_state"][k]) / np.sqrt(noise_var[m]))
     z = np.asarray(z)
