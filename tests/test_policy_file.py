@@ -211,3 +211,15 @@ def test_shipped_policies_load_under_the_default_config(scheme, cfg):
     action = policy.act(observations(8, dim))
     assert action.shape == (8, 3 if scheme == "reverb" else 1)
     assert np.all(np.abs(action) <= 1.0)
+
+
+def test_act_is_sb3_predict_on_normalized_observations_and_restores_torch_threads(saved):
+    import torch
+
+    policy, _ = saved
+    obs = observations()
+    threads = torch.get_num_threads()
+    actions = policy.act(obs)
+    assert torch.get_num_threads() == threads
+    expected, _ = policy.model.predict(policy.normalize(obs), deterministic=True)
+    np.testing.assert_allclose(actions, np.clip(expected, -1, 1), rtol=1e-6, atol=1e-7)

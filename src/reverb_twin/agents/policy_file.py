@@ -51,9 +51,20 @@ class TrainedPolicy:
         return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        """Deterministic actions (N, action_dim) for a batch of observations (N, obs_dim)."""
+        """Deterministic actions (N, action_dim) for a batch of observations (N, obs_dim).
+
+        The network is tiny, so it runs on one torch thread (the caller's setting is restored):
+        a pool of threads only adds overhead, up to 100x on a busy machine.
+        """
+        import torch  # local: keeps `import reverb_twin` light
+
         obs = self.normalize(np.atleast_2d(observation))
-        actions, _ = self.model.predict(obs, deterministic=True)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            actions, _ = self.model.predict(obs, deterministic=True)
+        finally:
+            torch.set_num_threads(threads)
         return np.clip(actions, -1.0, 1.0)
 
     def describe(self) -> str:
