@@ -28,6 +28,7 @@ from reverb_twin.experiments.metrics import read_summary
 from reverb_twin.experiments.storage import (
     MANIFEST,
     STATE_SPACE,
+    STATE_SPACE_ARRAYS,
     TRAJECTORIES,
     atomic_write_bytes,
     read_manifest,
@@ -253,18 +254,10 @@ def fig3_state_space(folder: str | os.PathLike[str], goal: float = GOAL_POSITION
     if not path.is_file():
         raise MissingDataError(f"{path} does not exist: no REVERB state-space data")
     with np.load(path) as data:
-        needed = [
-            "position_edges",
-            "velocity_edges",
-            "count",
-            "sum_std_position",
-            "sum_std_velocity",
-            "sum_sensors",
-        ]
-        missing = [n for n in needed if n not in data.files]
+        missing = [n for n in STATE_SPACE_ARRAYS if n not in data.files]
         if missing:
             raise MissingDataError(f"{path} lacks the arrays {missing}")
-        d = {n: np.asarray(data[n], dtype=float) for n in needed}
+        d = {n: np.asarray(data[n], dtype=float) for n in STATE_SPACE_ARRAYS}
     count = d["count"]
     if count.shape != (len(d["position_edges"]) - 1, len(d["velocity_edges"]) - 1):
         raise ValueError(

@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
 
 STATE_SPACE_BINS = (24, 24)
 """Grid of the (position, velocity) aggregation of Fig. 3(d)-(f)."""
@@ -62,17 +63,8 @@ class StateSpaceGrid:
         np.add.at(self.sum_sensors, (i, j), n_sensors)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {
-            name: getattr(self, name)
-            for name in (
-                "position_edges",
-                "velocity_edges",
-                "count",
-                "sum_std_position",
-                "sum_std_velocity",
-                "sum_sensors",
-            )
-        }
+        """The arrays of ``state_space.npz``."""
+        return {name: getattr(self, name) for name in STATE_SPACE_ARRAYS}
 
 
 @dataclass

@@ -31,6 +31,15 @@ MANIFEST = "manifest.json"
 EPISODES = "episodes.csv"
 TRAJECTORIES = "trajectories"
 STATE_SPACE = "state_space.npz"
+STATE_SPACE_ARRAYS = (
+    "position_edges",
+    "velocity_edges",
+    "count",
+    "sum_std_position",
+    "sum_std_velocity",
+    "sum_sensors",
+)
+"""The arrays of ``state_space.npz``: bin edges, QI counts and per-bin sums (Fig. 3(d)-(f))."""
 
 
 class ResultsConflictError(ValueError):
