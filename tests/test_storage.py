@@ -11,6 +11,7 @@ import pytest
 
 from reverb_twin.atomic import atomic_write
 from reverb_twin.config import Config
+from reverb_twin.experiments import storage
 from reverb_twin.experiments.storage import (
     ResultsConflictError,
     atomic_save_npz,
@@ -172,3 +173,26 @@ def test_git_revision_format_and_never_fails(monkeypatch):
 def test_written_files_are_world_readable(tmp_path):
     path = atomic_write_text(tmp_path / "report.md", "text")
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_git_revision_ignores_untracked_files_but_not_edits(tmp_path, monkeypatch):
+    """Results written into a checkout must not mark its revision dirty; an edit must."""
+    repo = tmp_path / "repo"
+    package = repo / "pkg"
+    package.mkdir(parents=True)
+    (package / "mod.py").write_text("x = 1\n")
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    monkeypatch.setattr(storage, "__file__", str(package / "mod.py"))
+    clean = storage.git_revision()
+    assert re.fullmatch(r"[0-9a-f]{4,40}", clean)
+    (repo / "results").mkdir()
+    (repo / "results" / "episodes.csv").write_text("a\n")
+    assert storage.git_revision() == clean
+    (package / "mod.py").write_text("x = 2\n")
+    assert storage.git_revision() == clean + "-dirty"

@@ -221,7 +221,10 @@ def completed_schemes(folder: str | os.PathLike[str]) -> list[str]:
 # Provenance
 # --------------------------------------------------------------------------------------------
 def git_revision() -> str:
-    """Short git revision of the package's repository, '-dirty' if it has changes; 'unknown'.
+    """Short git revision of the package's repository, or 'unknown'.
+
+    '-dirty' marks edits to tracked files; untracked ones (such as the results being written
+    into a checkout) do not count.
 
     Never raises: results must be written even without git or outside a checkout.
     """
@@ -241,7 +244,7 @@ def git_revision() -> str:
         revision = git("rev-parse", "--short", "HEAD")
         if not revision:
             return "unknown"
-        if git("status", "--porcelain"):
+        if git("status", "--porcelain", "--untracked-files=no"):
             revision += "-dirty"
         return revision
     except (OSError, subprocess.SubprocessError, ValueError):
