@@ -153,3 +153,18 @@ def test_negative_eval_episodes_is_an_argparse_error(capsys, tmp_path):
     assert exit_info.value.code == 2
     assert "-1 is out of range: allowed [0, inf)" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())  # refused before any training
+
+
+def test_tensorboard_without_its_package_exits_2_before_training(capsys, tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else real(name)
+    )
+    code = main(
+        ["train", "--scheme", "perfect", "--tensorboard", "--out", str(tmp_path), "--quiet"]
+    )
+    assert code == 2
+    assert "reverb-twin[tensorboard]" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # refused before any work: nothing written

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from reverb_twin.config import SCHEMES, Config, ConfigError, load_config, parse_override
+from reverb_twin.config import SCHEMES, Config, load_config, parse_override
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -252,12 +252,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.command_line = shlex.join(["reverb-twin", *argv])
-    from reverb_twin.agents.policy_file import PolicyError
-    from reverb_twin.experiments.storage import ResultsConflictError
 
     try:
         return args.func(args)
-    except (ConfigError, PolicyError, ResultsConflictError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError) as err:  # ConfigError, PolicyError, ... included
         print(f"reverb-twin: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -7,6 +7,7 @@ the config's ``[ppo]`` section. Same scheme, config and seed give the same polic
 
 from __future__ import annotations
 
+import importlib.util
 import time
 from pathlib import Path
 
@@ -114,6 +115,14 @@ def train(
     steps = hp.timesteps_for(scheme) if total_timesteps is None else int(total_timesteps)
     if steps < 1:
         raise ValueError(f"total_timesteps = {steps} is out of range: allowed [1, inf)")
+    if (tensorboard or csv_log) and out_dir is None:
+        raise ValueError("TensorBoard or CSV logs need out_dir")
+    if tensorboard and importlib.util.find_spec("tensorboard") is None:
+        # SB3 would fail deep inside its logger; say what to install before any work starts.
+        raise ValueError(
+            "TensorBoard logs need the tensorboard package: "
+            "pip install -c constraints.txt 'reverb-twin[tensorboard]'"
+        )
     # One thread: the networks are tiny, so more threads only add overhead and nondeterminism.
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -124,8 +133,6 @@ def train(
         out = Path(out_dir) if out_dir is not None else None
         formats = [f for f, on in (("tensorboard", tensorboard), ("csv", csv_log)) if on]
         if formats:
-            if out is None:
-                raise ValueError("TensorBoard or CSV logs need out_dir")
             model.set_logger(configure(str(out / "logs" / scheme), formats))
         started = time.perf_counter()
 
