@@ -299,3 +299,18 @@ def test_scheduler_lookup_and_bad_inputs(network, episodes):
             scheduler(prior[:, :1, :1], network, xi2_bar, 3)
         with pytest.raises(ValueError, match=r"xi2_bar must be positive"):
             scheduler(prior, network, np.zeros_like(xi2_bar), 3)
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("name", sorted(scheduling.SCHEDULERS))
+def test_schedulers_leave_their_inputs_unchanged(name, batch):
+    """A B = 1 batch moved to batch-last is already contiguous, so a careless kernel would
+    write the posterior into the caller's prior."""
+    rng = np.random.default_rng(11)
+    net = random_network(Config())
+    prior, xi2_bar = random_episodes(rng, batch, net.state_dim)
+    prior_before, xi2_before = prior.copy(), xi2_bar.copy()
+    schedule = get_scheduler(name)(prior, net, xi2_bar, 10, np.random.default_rng(0))
+    _ = schedule.posterior
+    np.testing.assert_array_equal(prior, prior_before)
+    np.testing.assert_array_equal(xi2_bar, xi2_before)

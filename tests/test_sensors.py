@@ -139,18 +139,3 @@ def test_bad_network_arrays_are_rejected():
         SensorNetwork(H=H, noise_cov=np.array([[[0.01]], [[0.0]]]), distance=d)
     with pytest.raises(ConfigError, match=r"distance must be 2 values in \(0, inf\)"):
         SensorNetwork(H=H, noise_cov=cov, distance=np.array([1.0, -2.0]))
-
-
-def test_feature_preference_orders_by_error_variance_with_ties_to_the_lower_index():
-    H = np.array([[[1.0, 0.0]], [[0.0, 1.0]], [[1.0, 1.0]], [[1.0, -0.5]], [[0.5, 0.0]]])
-    var = np.array([1e-2, 1e-4, 2e-3, 1e-3, 2.5e-3])  # SA 4 ties SA 0 on position: 0.01
-    net = SensorNetwork(H=H, noise_cov=var[:, None, None], distance=np.arange(1.0, 6.0))
-    expected = [
-        sorted(np.flatnonzero(net.measures[:, k]), key=lambda m: (net.feature_variance[m, k], m))
-        for k in range(2)
-    ]
-    assert expected[0] == [3, 2, 0, 4]
-    for k in range(2):
-        row = net.feature_preference[k]
-        assert row[: len(expected[k])].tolist() == expected[k]
-        assert np.all(row[len(expected[k]) :] == -1)

@@ -106,76 +106,43 @@ def voi_schedule(
     """
     _check_inputs(prior_cov, network, xi2_bar, max_sensors)
     b, m = len(prior_cov), network.n_sensors
-    k = network.state_dim
-    measures = network.measures  # (M, K)
-    # Per feature, the SAs that measure it by error variance, flat: feature k's list starts at
-    # k * (M + 1), padded so that a stopped episode's pointer never runs off the end.
-    stride = m + 1
-    preference = np.pad(network.feature_preference, ((0, 0), (0, 1)), constant_values=-1).ravel()
-    first = np.arange(k) * stride
-    end = first + measures.sum(axis=0)  # one past feature k's last SA
-    # When an SA measures several features, it may already be chosen when another reaches it;
-    # otherwise feature k still has an available SA exactly while its pointer is before the end.
-    shared = bool(np.any(measures.sum(axis=1) > 1))
+    measures = network.measures.astype(np.int64)  # (M, K)
+    variance_by_feature = network.feature_variance.T  # (K, M); inf where SA m misses feature k
     H_t, R_t = ekf.batch_last(network.H), ekf.batch_last(network.noise_cov)
-    eye = np.eye(network.H.shape[1])[..., None]
-    # (K, K, B), the ekf kernels hold the batch last; a copy, as it is written into below.
+    no_H, no_R = np.zeros_like(H_t[..., :1]), np.eye(network.H.shape[1])[..., None]
+    mask = np.zeros((b, m), dtype=bool)
+    order = np.full((b, max_sensors), -1, dtype=np.int64)
+    # (K, K, B): the ekf kernels hold the batch last. A copy, since it is written into below
+    # (batch_last may return a view of the caller's prior).
     posterior = np.moveaxis(prior_cov, 0, -1).copy()
-    # One spare row at the end takes the writes of the episodes that have stopped.
-    mask_rows = np.zeros((b + 1, m), dtype=bool)
-    order_rows = np.full((b + 1, max_sensors), -1, dtype=np.int64)
-    mask, order = mask_rows[:b], order_rows[:b]
-    flat_mask, flat_order = mask_rows.reshape(-1), order_rows.reshape(-1)
     ratio = np.diagonal(prior_cov, axis1=1, axis2=2) / xi2_bar
-    # Only the episodes still choosing are carried through the loop: once a quarter of them
-    # have stopped, the rest are compacted, so a QI costs what its busiest episodes need. The
-    # stopped ones left in between fold in a padding SA (H = 0), which leaves them unchanged.
+    # Only the episodes still choosing go through the loop; take() keeps them contiguous.
     rows = np.flatnonzero(_any_feature(ratio > 1.0))
-    # take() along the last axis keeps the batch-last arrays contiguous; [..., rows] does not.
-    cov, xi2, ratio = posterior.take(rows, axis=-1), xi2_bar[rows], ratio[rows]
-    n = len(rows)
-    pointer = np.tile(first, (n, 1))  # (n, K): each feature's next SA, into preference
-    available = np.tile(measures.sum(axis=0), (n, 1)) if shared else None  # |{m in P: m -> k}|
-    live = np.ones(n, dtype=bool)
-    base, at_mask, at_order = np.arange(0, n * k, k), rows * m, rows * max_sensors
+    cov, ratio, xi2 = posterior.take(rows, axis=-1), ratio[rows], xi2_bar[rows]
+    available = np.tile(measures.sum(axis=0), (len(rows), 1))  # |{m in P : m -> k}|
+    live = np.ones(len(rows), dtype=bool)
     for i in range(max_sensors):
-        measurable = available > 0 if shared else pointer < end  # (n, K)
-        live &= _any_feature(measurable)
-        n_live = int(np.count_nonzero(live))
-        if n_live == 0:
+        measurable = available > 0
+        live &= _any_feature(measurable)  # stop: no available SA measures any feature
+        if not live.any():
             break
-        if n_live < 0.75 * n:
+        if live.mean() < 0.75:  # drop the stopped episodes once a quarter have stopped
             posterior[..., rows] = cov
-            kept = np.flatnonzero(live)
-            rows, cov, xi2, ratio = rows[kept], cov.take(kept, axis=-1), xi2[kept], ratio[kept]
-            pointer, measurable = pointer[kept], measurable[kept]
-            available = available[kept] if shared else None
-            n, live = n_live, np.ones(n_live, dtype=bool)
-            base, at_mask, at_order = np.arange(0, n * k, k), rows * m, rows * max_sensors
+            rows, cov, ratio, xi2 = rows[live], cov[..., live], ratio[live], xi2[live]
+            available, measurable, live = available[live], measurable[live], live[live]
         k_star = _first_argmax(np.where(measurable, ratio, -np.inf))
-        pick = base + k_star  # flat index into pointer
-        flat_pointer = pointer.reshape(-1)
-        m_star = preference[flat_pointer[pick]]
-        if shared:
-            taken = flat_mask[at_mask + m_star] & live  # chosen already, for another feature
-            while taken.any():
-                flat_pointer[pick[taken]] += 1
-                m_star = np.where(taken, preference[flat_pointer[pick]], m_star)
-                taken = flat_mask[at_mask + m_star] & live
-            available -= measures[m_star]  # a stopped episode's counts no longer matter
-        H_i, R_i = H_t.take(m_star, axis=-1), R_t.take(m_star, axis=-1)
-        if n_live == n:
-            flat_pointer[pick] += 1
-            flat_mask[at_mask + m_star] = True
-            flat_order[at_order + i] = m_star
-        else:  # the stopped episodes write to the spare row and fold in H = 0
-            flat_pointer[pick] += live
-            flat_mask[np.where(live, at_mask + m_star, b * m)] = True
-            flat_order[np.where(live, at_order + i, b * max_sensors)] = m_star
-            H_i, R_i = np.where(live, H_i, 0.0), np.where(live, R_i, eye)
+        score = np.where(mask[rows], np.inf, variance_by_feature[k_star])
+        m_star = np.argmin(score, axis=1)  # least error variance for k*, ties to lower index
+        chosen = rows[live]
+        mask[chosen, m_star[live]] = True
+        order[chosen, i] = m_star[live]
+        available -= measures[m_star] * live[:, None]
+        # Stopped episodes not yet dropped fold in a padding SA (H = 0), which changes nothing.
+        H_i = np.where(live, H_t.take(m_star, axis=-1), no_H)
+        R_i = np.where(live, R_t.take(m_star, axis=-1), no_R)
         cov = ekf.joseph_step(None, cov, H_i, R_i, None)[1]
         ratio = np.diagonal(cov, axis1=0, axis2=1) / xi2
-        live &= _any_feature(ratio > 1.0)
+        live &= _any_feature(ratio > 1.0)  # stop: every feature satisfied
     posterior[..., rows] = cov
     return Schedule(mask=mask, order=order, posterior=ekf.batch_first(posterior))
 

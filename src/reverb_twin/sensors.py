@@ -82,14 +82,6 @@ class SensorNetwork:
             return np.where(self.measures & (diag > 0), 1.0 / diag, np.inf)
 
     @cached_property
-    def feature_preference(self) -> np.ndarray:
-        """(K, M): for each feature k, the SAs that measure it by increasing error variance for k
-        (ties to the lower index), then -1. Algorithm 1 takes the first one still available."""
-        by_variance = np.argsort(self.feature_variance.T, axis=1, kind="stable")
-        measuring = np.take_along_axis(self.measures.T, by_variance, axis=1)
-        return np.where(measuring, by_variance, -1)
-
-    @cached_property
     def _noise_factor(self) -> np.ndarray:
         return psd_factor(self.noise_cov)
 
