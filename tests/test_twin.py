@@ -180,5 +180,5 @@ def test_perfect_belief_is_the_true_state():
 
 
 def test_bad_scheme_is_rejected():
-    with pytest.raises(ValueError, match=r"scheme 'greedy' is unknown: allowed \["):
+    with pytest.raises(ValueError, match=r"scheme 'greedy' is unknown: allowed reverb, perfect, "):
         DigitalTwin(Config(), "greedy")

@@ -16,7 +16,6 @@ the belief is the least-squares reading of the scheduled SAs alone).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -25,19 +24,8 @@ from reverb_twin.channel import required_power
 from reverb_twin.config import Config
 from reverb_twin.gaussian import RandomSource
 from reverb_twin.plants import Plant, make_plant
-from reverb_twin.scheduling import get_scheduler
+from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import SensorNetwork, network_from_config
-
-BeliefKind = Literal["ekf", "oracle", "raw"]
-
-BELIEF_OF_SCHEME: dict[str, BeliefKind] = {
-    "reverb": "ekf",
-    "cost": "ekf",
-    "error": "ekf",
-    "all": "ekf",
-    "perfect": "oracle",
-    "traditional": "raw",
-}
 
 
 @dataclass(frozen=True)
@@ -95,12 +83,11 @@ class DigitalTwin:
         network: SensorNetwork | None = None,
         plant: Plant | None = None,
     ) -> None:
-        if scheme not in BELIEF_OF_SCHEME:
-            raise ValueError(f"scheme {scheme!r} is unknown: allowed {sorted(BELIEF_OF_SCHEME)}")
+        spec = get_scheme(scheme)
         self.config = config
         self.scheme = scheme
-        self.belief_kind = BELIEF_OF_SCHEME[scheme]
-        self.scheduler = get_scheduler(scheme)
+        self.belief_kind = spec.belief
+        self.scheduler = spec.scheduler
         self.plant = plant or make_plant(config.plant.name, config.plant.process_noise_cov)
         self.network = network or network_from_config(config)
         if self.network.state_dim != self.plant.state_dim:

@@ -13,6 +13,7 @@ import numpy as np
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.plants import make_plant
+from reverb_twin.schemes import get_scheme
 
 
 class EnergyPumpingController:
@@ -35,7 +36,7 @@ class EnergyPumpingController:
         # The inverse of the env's log-scale eta map, so the rule is stated in eta itself.
         span = np.log(agent.eta_max) - np.log(agent.eta_min)
         self._u_near = 2.0 * (np.log(eta_near_goal) - np.log(agent.eta_min)) / span - 1.0
-        self.uses_eta = scheme == "reverb"
+        self.uses_eta = get_scheme(scheme).requests_accuracy
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(observation, dtype=np.float64))

@@ -19,17 +19,17 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
-from reverb_twin.config import SCHEMES, Config
+from reverb_twin.config import Config
 from reverb_twin.plants import noisy_step
+from reverb_twin.schemes import get_scheme
 from reverb_twin.twin import DigitalTwin
 
 _LOG_STD_FLOOR = 1e-12  # Perfect's oracle belief has zero variance
 
 
 def check_scheme(scheme: str) -> str:
-    """A clear error for an unknown scheme."""
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme {scheme!r} is unknown: allowed {', '.join(SCHEMES)}")
+    """A clear error for an unknown scheme (the paper's five, ``all``, or a registered one)."""
+    get_scheme(scheme)
     return scheme
 
 
@@ -55,7 +55,7 @@ class TwinEngine:
         self.twin = DigitalTwin(config, scheme, batch_size=n_episodes)
         self.plant = self.twin.plant
         self.k = self.plant.state_dim
-        self.uses_eta = scheme == "reverb"
+        self.uses_eta = get_scheme(scheme).requests_accuracy
         self.max_steps = config.plant.max_episode_steps
         self.log_eta_min = np.log(config.agent.eta_min)
         self.log_eta_max = np.log(config.agent.eta_max)

@@ -1,0 +1,58 @@
+"""The scheme registry: the paper's five plus `all`, and schemes a user registers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from reverb_twin import schemes
+from reverb_twin.agents import EnergyPumpingController
+from reverb_twin.config import SCHEMES, Config
+from reverb_twin.envs import MountainCarTwinEnv
+from reverb_twin.experiments.montecarlo import run_monte_carlo
+from reverb_twin.scheduling import cost_schedule
+
+
+def two_nearest(prior_cov, network, xi2_bar, max_sensors, rng=None):
+    """A user's scheduler: the two SAs nearest the AP."""
+    return cost_schedule(prior_cov, network, xi2_bar, min(2, max_sensors), rng)
+
+
+@pytest.fixture
+def registered(monkeypatch):
+    monkeypatch.setattr(schemes, "SCHEME_REGISTRY", dict(schemes.SCHEME_REGISTRY))
+    schemes.register_scheme("two_nearest", two_nearest, requests_accuracy=True)
+    return "two_nearest"
+
+
+def test_the_paper_schemes_are_registered_with_their_belief():
+    assert set(SCHEMES) | {"all"} == set(schemes.SCHEME_REGISTRY)
+    assert schemes.get_scheme("perfect").belief == "oracle"
+    assert schemes.get_scheme("traditional").belief == "raw"
+    assert [s for s in SCHEMES if schemes.get_scheme(s).requests_accuracy] == ["reverb"]
+
+
+def test_a_registered_scheme_runs_in_the_env_and_the_runner(registered):
+    env = MountainCarTwinEnv(registered, Config())
+    check_env(env, skip_render_check=True)  # it has no render modes
+    assert env.action_space.shape == (3,)  # force and one eta per feature
+    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["selected"].sum() <= 2
+    result = run_monte_carlo(
+        registered, EnergyPumpingController(registered, Config()), Config(), 4, progress=False
+    )
+    assert all(row["success"] == 1 and row["sensors_per_qi"] <= 2 for row in result.rows)
+
+
+def test_registration_refuses_bad_input(registered):
+    with pytest.raises(ValueError, match="already registered"):
+        schemes.register_scheme(registered, two_nearest)
+    with pytest.raises(ValueError, match="belief = 'kalman' is unknown"):
+        schemes.register_scheme("other", two_nearest, belief="kalman")
+    with pytest.raises(ValueError, match="plain identifier"):
+        schemes.register_scheme("two nearest", two_nearest)
+    with pytest.raises(TypeError, match="callable"):
+        schemes.register_scheme("other", "not a function")
+    with pytest.raises(ValueError, match="scheme 'nope' is unknown"):
+        schemes.get_scheme("nope")
