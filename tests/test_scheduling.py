@@ -11,7 +11,8 @@ from scipy import linalg, stats
 from conftest import correlated_network
 from reverb_twin import scheduling
 from reverb_twin.config import Config
-from reverb_twin.scheduling import get_scheduler, voi_schedule
+from reverb_twin.scheduling import voi_schedule
+from reverb_twin.schemes import SCHEME_REGISTRY, get_scheme
 from reverb_twin.sensors import SensorNetwork, random_network
 
 
@@ -287,12 +288,12 @@ def test_traditional_per_episode_streams_match_each_episode_alone(network, episo
 def test_scheduler_lookup_and_bad_inputs(network, episodes):
     prior, xi2_bar = episodes
     for name in ("reverb", "cost", "error", "traditional", "perfect", "all"):
-        assert callable(get_scheduler(name))
-    assert get_scheduler("reverb") is voi_schedule
-    with pytest.raises(ValueError, match=r"scheduler 'greedy' is unknown: allowed \["):
-        get_scheduler("greedy")
+        assert callable(get_scheme(name).scheduler)
+    assert get_scheme("reverb").scheduler is voi_schedule
+    with pytest.raises(ValueError, match=r"scheme 'greedy' is unknown: allowed reverb, "):
+        get_scheme("greedy")
     for name in ("reverb", "cost", "error", "perfect", "all"):
-        scheduler = get_scheduler(name)
+        scheduler = get_scheme(name).scheduler
         with pytest.raises(ValueError, match=r"max_sensors \(C\) = 0 is out of range"):
             scheduler(prior, network, xi2_bar, 0)
         with pytest.raises(ValueError, match=r"prior_cov must have shape"):
@@ -302,7 +303,7 @@ def test_scheduler_lookup_and_bad_inputs(network, episodes):
 
 
 @pytest.mark.parametrize("batch", [1, 7])
-@pytest.mark.parametrize("name", sorted(scheduling.SCHEDULERS))
+@pytest.mark.parametrize("name", sorted(SCHEME_REGISTRY))
 def test_schedulers_leave_their_inputs_unchanged(name, batch):
     """A B = 1 batch moved to batch-last is already contiguous, so a careless kernel would
     write the posterior into the caller's prior."""
@@ -310,7 +311,7 @@ def test_schedulers_leave_their_inputs_unchanged(name, batch):
     net = random_network(Config())
     prior, xi2_bar = random_episodes(rng, batch, net.state_dim)
     prior_before, xi2_before = prior.copy(), xi2_bar.copy()
-    schedule = get_scheduler(name)(prior, net, xi2_bar, 10, np.random.default_rng(0))
+    schedule = get_scheme(name).scheduler(prior, net, xi2_bar, 10, np.random.default_rng(0))
     _ = schedule.posterior
     np.testing.assert_array_equal(prior, prior_before)
     np.testing.assert_array_equal(xi2_bar, xi2_before)

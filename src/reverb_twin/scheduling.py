@@ -245,21 +245,3 @@ def traditional_schedule(
         order[:, k] = pick
         mask[np.flatnonzero(pick >= 0), pick[pick >= 0]] = True
     return Schedule(mask=mask, order=order, prior_cov=prior_cov, network=network)
-
-
-SCHEDULERS: dict[str, Scheduler] = {
-    "reverb": voi_schedule,
-    "cost": cost_schedule,
-    "error": error_schedule,
-    "traditional": traditional_schedule,
-    "perfect": perfect_schedule,
-    "all": all_schedule,
-}
-"""Every scheduler by scheme name."""
-
-
-def get_scheduler(name: str) -> Scheduler:
-    """Look a scheduler up by name, with a clear error for an unknown one."""
-    if name not in SCHEDULERS:
-        raise ValueError(f"scheduler {name!r} is unknown: allowed {sorted(SCHEDULERS)}")
-    return SCHEDULERS[name]
