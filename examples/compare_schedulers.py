@@ -14,8 +14,7 @@ import time
 
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import SCHEMES, load_config
-from reverb_twin.experiments.metrics import summarize
-from reverb_twin.experiments.montecarlo import run_monte_carlo
+from reverb_twin.experiments.evaluation import compare_schemes, comparison_table
 
 
 def main() -> None:
@@ -24,26 +23,12 @@ def main() -> None:
     parser.add_argument("--config", default=None, help="a TOML config (default: the paper's)")
     args = parser.parse_args()
     config = load_config(args.config)
-    print(
-        f"{'scheme':<12}{'steps':>8}{'power sum [W]':>15}{'SAs/QI':>8}{'RMSE x':>9}{'time [s]':>10}"
+    start = time.perf_counter()
+    summaries = compare_schemes(
+        SCHEMES, lambda scheme: EnergyPumpingController(scheme, config), config, args.runs
     )
-    for scheme in SCHEMES:
-        start = time.perf_counter()
-        result = run_monte_carlo(
-            scheme,
-            EnergyPumpingController(scheme, config),
-            config,
-            args.runs,
-            seed=0,
-            record=(),
-            progress=False,
-        )
-        s = summarize(result.rows)[scheme]
-        print(
-            f"{scheme:<12}{s['steps']['mean']:>8.1f}{s['power_sum_w']['mean']:>15.4f}"
-            f"{s['sensors_per_qi']['mean']:>8.2f}{s['mrmse_position']['mean']:>9.4f}"
-            f"{time.perf_counter() - start:>10.1f}"
-        )
+    print(comparison_table(summaries))
+    print(f"{len(SCHEMES)} schemes x {args.runs} runs in {time.perf_counter() - start:.1f} s")
 
 
 if __name__ == "__main__":

@@ -24,8 +24,7 @@ from reverb_twin import ekf
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.channel import required_power
 from reverb_twin.config import load_config
-from reverb_twin.experiments.metrics import summarize
-from reverb_twin.experiments.montecarlo import run_monte_carlo
+from reverb_twin.experiments.evaluation import compare_schemes, comparison_table
 from reverb_twin.scheduling import Schedule
 from reverb_twin.schemes import register_scheme
 from reverb_twin.sensors import network_from_config
@@ -86,19 +85,15 @@ def main() -> None:
     register_scheme(
         "energy_voi", make_energy_aware_scheduler(power, args.alpha), requests_accuracy=True
     )
-    print(
-        f"{'scheme':<12}{'steps':>8}{'power sum [W]':>15}{'SAs/QI':>8}{'RMSE x':>9}"
-        f"{'requirement met':>17}"
+    summaries = compare_schemes(
+        ("reverb", "energy_voi"),
+        lambda scheme: EnergyPumpingController(
+            scheme, config, eta_near_goal=args.eta, near_goal=-0.3
+        ),
+        config,
+        args.runs,
     )
-    for scheme in ("reverb", "energy_voi"):
-        controller = EnergyPumpingController(scheme, config, eta_near_goal=args.eta, near_goal=-0.3)
-        result = run_monte_carlo(scheme, controller, config, args.runs, record=(), progress=False)
-        s = summarize(result.rows)[scheme]
-        print(
-            f"{scheme:<12}{s['steps']['mean']:>8.1f}{s['power_sum_w']['mean']:>15.4f}"
-            f"{s['sensors_per_qi']['mean']:>8.3f}{s['mrmse_position']['mean']:>9.4f}"
-            f"{s['requirement_share']['mean']:>17.3f}"
-        )
+    print(comparison_table(summaries))
 
 
 if __name__ == "__main__":

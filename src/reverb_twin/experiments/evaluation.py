@@ -1,6 +1,9 @@
-"""A quick evaluation of one controller: Monte Carlo episodes and their means with 95% CIs."""
+"""Quick evaluations: one controller over Monte Carlo episodes, or several schemes side by side,
+as means with 95% CIs."""
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
 
 from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config
@@ -51,3 +54,45 @@ def print_evaluation(
             f"[95% CI {fmt.format(m['low'])}, {fmt.format(m['high'])}]"
         )
     return summary
+
+
+COMPARISON_COLUMNS = (
+    ("steps", "steps", "{:.1f}"),
+    ("power_sum_w", "power sum [W]", "{:.4f}"),
+    ("sensors_per_qi", "SAs/QI", "{:.3f}"),
+    ("mrmse_position", "RMSE x", "{:.4f}"),
+    ("requirement_share", "requirement met", "{:.3f}"),
+)
+
+
+def compare_schemes(
+    schemes: Sequence[str],
+    controller_for: Callable[[str], Controller],
+    config: Config,
+    runs: int,
+    seed: int = 0,
+) -> dict[str, dict]:
+    """Every scheme on the same ``runs`` episodes: run r starts from the same state under each,
+    and draws its noise from its own stream, so differences come from the scheme alone.
+    ``controller_for(scheme)`` gives the controller of each scheme."""
+    return {
+        scheme: evaluate(scheme, controller_for(scheme), config, runs, seed, progress=False)
+        for scheme in schemes
+    }
+
+
+def comparison_table(
+    summaries: dict[str, dict], columns: Sequence[tuple[str, str, str]] = COMPARISON_COLUMNS
+) -> str:
+    """The means of :func:`compare_schemes` as a plain-text table, one row per scheme."""
+    widths = [max(len(label), 8) + 2 for _, label, _ in columns]
+    lines = [
+        f"{'scheme':<12}"
+        + "".join(f"{label:>{w}}" for (_, label, _), w in zip(columns, widths, strict=True))
+    ]
+    for scheme, summary in summaries.items():
+        cells = [fmt.format(summary[key]["mean"]) for key, _, fmt in columns]
+        lines.append(
+            f"{scheme:<12}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True))
+        )
+    return "\n".join(lines)
