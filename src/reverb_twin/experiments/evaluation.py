@@ -10,13 +10,31 @@ from reverb_twin.config import Config
 from reverb_twin.experiments.metrics import summarize
 from reverb_twin.experiments.montecarlo import run_monte_carlo
 
-_SHOWN = (
-    ("success_rate", "success rate", "{:.3f}"),
-    ("steps", "steps to goal [QIs]", "{:.1f}"),
-    ("power_sum_w", "transmit power sum [W]", "{:.4f}"),
-    ("sensors_per_qi", "SAs per QI", "{:.3f}"),
-    ("mrmse_position", "RMSE position", "{:.5f}"),
-    ("mrmse_velocity", "RMSE velocity", "{:.6f}"),
+METRICS = {
+    "success_rate": ("success rate", "{:.3f}"),
+    "steps": ("steps to goal [QIs]", "{:.1f}"),
+    "power_sum_w": ("transmit power sum [W]", "{:.4f}"),
+    "sensors_per_qi": ("SAs per QI", "{:.3f}"),
+    "mrmse_position": ("RMSE position", "{:.5f}"),
+    "mrmse_velocity": ("RMSE velocity", "{:.6f}"),
+    "requirement_share": ("requirement met", "{:.3f}"),
+}
+"""How each summary metric is labelled and printed."""
+
+EVALUATION_METRICS = (
+    "success_rate",
+    "steps",
+    "power_sum_w",
+    "sensors_per_qi",
+    "mrmse_position",
+    "mrmse_velocity",
+)
+COMPARISON_METRICS = (
+    "steps",
+    "power_sum_w",
+    "sensors_per_qi",
+    "mrmse_position",
+    "requirement_share",
 )
 
 
@@ -47,22 +65,14 @@ def print_evaluation(
     summary = evaluate(scheme, controller, config, episodes, seed, progress)
     describe = getattr(controller, "describe", lambda: type(controller).__name__)()
     print(f"{scheme}: {episodes} episodes, seed {seed}, {describe}")
-    for key, label, fmt in _SHOWN:
+    for key in EVALUATION_METRICS:
+        label, fmt = METRICS[key]
         m = summary[key]
         print(
             f"  {label:<24} {fmt.format(m['mean'])}  "
             f"[95% CI {fmt.format(m['low'])}, {fmt.format(m['high'])}]"
         )
     return summary
-
-
-COMPARISON_COLUMNS = (
-    ("steps", "steps", "{:.1f}"),
-    ("power_sum_w", "power sum [W]", "{:.4f}"),
-    ("sensors_per_qi", "SAs/QI", "{:.3f}"),
-    ("mrmse_position", "RMSE x", "{:.4f}"),
-    ("requirement_share", "requirement met", "{:.3f}"),
-)
 
 
 def compare_schemes(
@@ -82,16 +92,17 @@ def compare_schemes(
 
 
 def comparison_table(
-    summaries: dict[str, dict], columns: Sequence[tuple[str, str, str]] = COMPARISON_COLUMNS
+    summaries: dict[str, dict], metrics: Sequence[str] = COMPARISON_METRICS
 ) -> str:
     """The means of :func:`compare_schemes` as a plain-text table, one row per scheme."""
-    widths = [max(len(label), 8) + 2 for _, label, _ in columns]
+    labels = [METRICS[key][0] for key in metrics]
+    widths = [max(len(label), 8) + 2 for label in labels]
     lines = [
         f"{'scheme':<12}"
-        + "".join(f"{label:>{w}}" for (_, label, _), w in zip(columns, widths, strict=True))
+        + "".join(f"{label:>{w}}" for label, w in zip(labels, widths, strict=True))
     ]
     for scheme, summary in summaries.items():
-        cells = [fmt.format(summary[key]["mean"]) for key, _, fmt in columns]
+        cells = [METRICS[key][1].format(summary[key]["mean"]) for key in metrics]
         lines.append(
             f"{scheme:<12}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True))
         )
