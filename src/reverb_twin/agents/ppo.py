@@ -30,7 +30,7 @@ class _ProgressBar(BaseCallback):
 
     def __init__(self, total: int, label: str) -> None:
         super().__init__()
-        self.bar = tqdm(total=total, desc=label, unit="step", dynamic_ncols=True)
+        self.bar = tqdm(total=total, desc=label, unit="step", dynamic_ncols=True, mininterval=1.0)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)

@@ -108,8 +108,14 @@ def run_monte_carlo(
             np.linspace(engine.plant.low[1], engine.plant.high[1], STATE_SPACE_BINS[1] + 1),
         )
     active = np.arange(runs)
+    # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
     bar = tqdm(
-        total=runs, desc=f"{scheme:>11}", unit="run", disable=not progress, dynamic_ncols=True
+        total=runs,
+        desc=f"{scheme:>11}",
+        unit="run",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=1.0,
     )
     while active.size:
         action = controller.act(obs[active])
