@@ -25,6 +25,13 @@ STATE_SPACE_BINS = (24, 24)
 """Grid of the (position, velocity) aggregation of Fig. 3(d)-(f)."""
 
 
+def check_runs(runs: int) -> int:
+    """A clear error for a run count that is not a positive integer."""
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
+    return runs
+
+
 def run_generator(seed: int, run: int) -> np.random.Generator:
     """The Generator of run ``run`` under base seed ``seed``."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run,))))
@@ -91,8 +98,7 @@ def run_monte_carlo(
     run_offset: int = 0,
 ) -> MonteCarloResult:
     """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``."""
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
+    check_runs(runs)
     engine = TwinEngine(config, scheme, n_episodes=runs)
     run_ids = np.arange(run_offset, run_offset + runs)
     rngs = [run_generator(seed, int(r)) for r in run_ids]

@@ -17,10 +17,10 @@ import numpy as np
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
 from reverb_twin.agents.base import Controller
-from reverb_twin.config import SCHEMES, Config
+from reverb_twin.config import SCHEMES, Config, load_config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.experiments import figures, metrics, report, storage
-from reverb_twin.experiments.montecarlo import MonteCarloResult, run_monte_carlo
+from reverb_twin.experiments.montecarlo import MonteCarloResult, check_runs, run_monte_carlo
 from reverb_twin.plants import make_plant
 
 CONTROLLERS = ("shipped", "train", "heuristic")
@@ -82,14 +82,11 @@ def reproduce(
 
     ``command`` is the command line recorded in the manifest and shown in the report.
     """
-    from reverb_twin.config import load_config
-
     config = config or load_config()
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
     if controller not in CONTROLLERS:
         raise ValueError(f"controller {controller!r} is unknown: allowed {CONTROLLERS}")
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
+    check_runs(runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     conflicts = storage.check_compatible(out, config.fingerprint(), runs, seed, force)
