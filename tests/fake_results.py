@@ -1,6 +1,6 @@
 """A synthetic results folder in the runner's format, for tests of metrics, figures and report.
 
-``make_fake_results(tmp_path, rng)`` writes ``manifest.json``, ``episodes.csv``,
+``make_fake_results(tmp_path, rng)`` writes ``manifest.json``, ``episodes/<scheme>.csv``,
 ``trajectories/<scheme>.npz`` and ``state_space.npz`` as the Monte Carlo runner does (see
 ``reverb_twin.experiments.storage``). The episode rows come from per-scheme profiles chosen so
 that the report's acceptance checks pass (``passing=True``) or fail (``passing=False``) with a
@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from reverb_twin.config import SCHEMES, Config
-from reverb_twin.experiments.metrics import EPISODE_COLUMNS
+from reverb_twin.experiments.metrics import EPISODE_COLUMNS, episodes_path
 from reverb_twin.experiments.storage import (
-    EPISODES,
     STATE_SPACE,
     TRAJECTORIES,
     atomic_save_npz,
     make_manifest,
-    write_csv,
+    record_scheme,
+    write_columns_csv,
     write_manifest,
 )
 
@@ -169,28 +169,26 @@ def make_fake_results(
     trajectories: bool = True,
     state_space: bool = True,
 ) -> Path:
-    """Write a fake results folder under ``tmp_path`` and return it (no summary or figures)."""
+    """Write a fake results folder under ``tmp_path`` and return it (no summary or figures).
+
+    Each scheme is recorded as the runner records it: its files with their checksums."""
     folder = Path(tmp_path) / "results"
     config = Config()
-    manifest = make_manifest(
-        config,
-        runs=runs,
-        seed=7,
-        schemes=schemes,
-        policies={s: f"fake policy for {s}" for s in schemes},
-        completed=schemes,
-    )
+    manifest = make_manifest(config, runs=runs, seed=7, schemes=schemes, controller="fake")
     write_manifest(folder, manifest)
-    write_csv(folder / EPISODES, _episode_rows(schemes, runs, rng, passing), EPISODE_COLUMNS)
-    if trajectories:
-        x0 = float(rng.uniform(-0.6, -0.4))
-        for scheme in schemes:
+    rows = _episode_rows(schemes, runs, rng, passing)
+    x0 = float(rng.uniform(-0.6, -0.4))
+    for scheme in schemes:
+        mine = [r for r in rows if r["scheme"] == scheme]
+        columns = {c: np.array([r[c] for r in mine]) for c in EPISODE_COLUMNS}
+        files = [write_columns_csv(episodes_path(folder, scheme), columns)]
+        if trajectories:
             # the same initial state and seed for every scheme, as the runner does
             episode = _simulate(scheme, x0, np.random.default_rng(11))
             arrays = {f"run_0/{k}": val for k, val in episode.items()}
-            atomic_save_npz(
-                folder / TRAJECTORIES / f"{scheme}.npz", feature_names=FEATURES, xi2=XI2, **arrays
-            )
-    if "reverb" in schemes and state_space:
-        atomic_save_npz(folder / STATE_SPACE, **_state_space(rng))
+            path = folder / TRAJECTORIES / f"{scheme}.npz"
+            files.append(atomic_save_npz(path, feature_names=FEATURES, xi2=XI2, **arrays))
+        if scheme == "reverb" and state_space:
+            files.append(atomic_save_npz(folder / STATE_SPACE, **_state_space(rng)))
+        record_scheme(folder, scheme, files, (0, runs), f"fake policy for {scheme}")
     return folder

@@ -13,15 +13,24 @@ from reverb_twin.experiments.metrics import (
     EPISODE_COLUMNS,
     SUMMARY_COLUMNS,
     SUMMARY_METRICS,
+    check_scheme_results,
     mean_ci,
     proportion_ci,
     read_episodes,
     read_summary,
     summarize,
+    summarize_columns,
     summary_rows,
     write_summary,
 )
-from reverb_twin.experiments.storage import read_csv
+from reverb_twin.experiments.storage import (
+    ResultsDamagedError,
+    read_csv,
+    read_manifest,
+    scheme_records,
+    sha256_file,
+    write_manifest,
+)
 
 
 @pytest.mark.parametrize("n", [2, 5, 30, 1000])
@@ -125,23 +134,101 @@ def test_write_summary_from_folder(tmp_path):
     folder = make_fake_results(tmp_path, np.random.default_rng(8), runs=6)
     summary = write_summary(folder)
     episodes = read_episodes(folder)
-    assert len(episodes) == 5 * 6
+    assert list(episodes) == EPISODE_COLUMNS
+    assert all(len(column) == 5 * 6 for column in episodes.values())
     csv_rows = read_csv(folder / "summary.csv")
     assert [r["scheme"] for r in csv_rows] == list(summary)
     assert csv_rows[0]["steps_mean"] == pytest.approx(summary["reverb"]["steps"]["mean"])
     document = json.loads((folder / "summary.json").read_text())
     assert document["confidence"] == 0.95
     assert read_summary(folder) == summary
-    power = np.mean([r["power_sum_w"] for r in episodes if r["scheme"] == "error"])
+    power = episodes["power_sum_w"][episodes["scheme"] == "error"].mean()
     assert summary["error"]["power_sum_w"]["mean"] == pytest.approx(power)
     assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]
 
 
+def test_summarize_columns_equals_summarize_on_rows():
+    rows = _rows(np.random.default_rng(10), schemes=("error", "reverb"), runs=9)
+    columns = {c: np.array([r[c] for r in rows]) for c in EPISODE_COLUMNS}
+    assert summarize_columns(columns) == summarize(rows)
+
+
 def test_read_helpers_missing_files(tmp_path):
-    with pytest.raises(FileNotFoundError, match="episodes"):
+    with pytest.raises(FileNotFoundError, match="not a results folder"):
         read_episodes(tmp_path)
     with pytest.raises(FileNotFoundError, match="write_summary"):
         read_summary(tmp_path)
+
+
+def _cut_mid_row(path):
+    text = path.read_bytes()
+    path.write_bytes(text[: len(text) // 2])
+
+
+def _keep_lines(count):
+    def damage(path):
+        path.write_text("".join(path.read_text().splitlines(keepends=True)[:count]))
+
+    return damage
+
+
+def _edit_one_value(path):
+    lines = path.read_text().splitlines(keepends=True)
+    lines[2] = lines[2].replace("0.", "1.", 1)  # a plausible value, the right shape
+    path.write_text("".join(lines))
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (_cut_mid_row, "sha256 differs"),
+        (_keep_lines(4), "sha256 differs"),
+        (_edit_one_value, "sha256 differs"),
+        (lambda p: p.write_bytes(b""), "sha256 differs"),
+        (lambda p: p.write_bytes(b"\xff\xfe garbage"), "sha256 differs"),
+        (lambda p: p.unlink(), "is missing"),
+    ],
+)
+def test_damaged_episodes_are_refused_by_name(tmp_path, damage, message):
+    folder = make_fake_results(tmp_path, np.random.default_rng(11), runs=6)
+    path = folder / "episodes" / "error.csv"
+    damage(path)
+    with pytest.raises(ResultsDamagedError, match=message) as raised:
+        read_episodes(folder)
+    assert str(path) in str(raised.value) and "--resume" in str(raised.value)
+
+
+def test_rows_must_match_the_recorded_runs_even_with_a_matching_checksum(tmp_path):
+    """A writer bug (too few rows, recorded with their checksum) is caught by the row check."""
+    folder = make_fake_results(tmp_path, np.random.default_rng(12), runs=6)
+    path = folder / "episodes" / "cost.csv"
+    _keep_lines(5)(path)  # header and 4 of 6 runs
+    manifest = read_manifest(folder)
+    manifest["completed"]["cost"]["files"]["episodes/cost.csv"] = sha256_file(path)
+    write_manifest(folder, manifest)
+    with pytest.raises(ResultsDamagedError, match=r"holds 4 rows, not one per run 0\.\.5"):
+        read_episodes(folder)
+    record = scheme_records(read_manifest(folder))["cost"]
+    assert "4 rows" in check_scheme_results(folder, "cost", record)
+    assert (
+        check_scheme_results(folder, "error", scheme_records(read_manifest(folder))["error"])
+        is None
+    )
+
+
+def test_non_finite_episode_values_are_refused(tmp_path):
+    folder = make_fake_results(tmp_path, np.random.default_rng(13), runs=4, schemes=("reverb",))
+    path = folder / "episodes" / "reverb.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    cells = lines[1].split(",")
+    cells[5] = "nan"  # power_sum_w
+    lines[1] = ",".join(cells)
+    path.write_text("".join(lines))
+    manifest = read_manifest(folder)
+    manifest["completed"]["reverb"]["files"]["episodes/reverb.csv"] = sha256_file(path)
+    write_manifest(folder, manifest)
+    with pytest.raises(ResultsDamagedError, match=r"power_sum_w.*finite"):
+        read_episodes(folder)
 
 
 def test_intervals_are_clipped_to_the_metric_range():

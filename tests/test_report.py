@@ -13,10 +13,15 @@ from reverb_twin.experiments.report import (
     paper_comparison,
     parameters_table,
     render_report,
-    write_all,
+    write_outputs,
     write_report,
 )
-from reverb_twin.experiments.storage import make_manifest, read_manifest, write_manifest
+from reverb_twin.experiments.storage import (
+    ResultsDamagedError,
+    make_manifest,
+    read_manifest,
+    write_manifest,
+)
 
 XI2 = {"position": 0.01, "velocity": 0.001}
 
@@ -163,30 +168,42 @@ def test_parameters_table_sources():
     assert "chosen" in rows["learning rate (actor and critic)"]  # 3e-4, tuned; paper 1e-3
 
 
-def test_subset_and_incomplete_run(tmp_path):
+def test_subset_run_gets_every_output(tmp_path):
     folder = make_fake_results(tmp_path, np.random.default_rng(5), schemes=("reverb", "perfect"))
     manifest = read_manifest(folder)
-    manifest["schemes"] = ["reverb", "perfect", "traditional"]
-    manifest["command"] = "reverb-twin reproduce --schemes reverb perfect traditional"
+    manifest["command"] = "reverb-twin reproduce --schemes reverb perfect"
     write_manifest(folder, manifest)
-    paths = write_all(folder)
+    paths = write_outputs(folder, log=lambda _: None)
     names = [p.name for p in paths]
     assert names[:2] == ["summary.csv", "summary.json"] and names[-1] == "report.md"
     assert "fig4_power_mrmse.png" in names and "fig3_state_space.png" in names
     text = (folder / "report.md").read_text()
-    assert "`reverb-twin reproduce --schemes reverb perfect traditional`" in text
-    assert "**Incomplete**: Traditional did not finish" in text
+    assert "`reverb-twin reproduce --schemes reverb perfect`" in text
+    assert "- REVERB: fake policy for reverb;" in text  # each scheme's controller
     assert "](fig3_trajectories.png)" in text
     statuses = [line.split("**")[1] for line in _check_lines(text)]
     assert statuses.count("SKIPPED") == 2
     assert "| Cost-based |" not in text
 
 
+def test_an_unfinished_run_is_refused_but_its_report_says_so(tmp_path):
+    folder = make_fake_results(tmp_path, np.random.default_rng(5), schemes=("reverb", "perfect"))
+    manifest = read_manifest(folder)
+    manifest["schemes"] = ["reverb", "perfect", "traditional"]
+    write_manifest(folder, manifest)
+    with pytest.raises(ResultsDamagedError, match=r"traditional did not finish.*--resume"):
+        write_outputs(folder, log=lambda _: None)
+    assert not (folder / "summary.json").exists()
+    write_summary(folder)
+    assert "**Incomplete**: Traditional did not finish" in render_report(folder)
+
+
 def test_xi2_from_the_config_drives_the_mrmse_check(tmp_path):
     folder = make_fake_results(tmp_path, np.random.default_rng(6), schemes=("reverb",))
     write_summary(folder)
     strict = Config().with_overrides({"twin.dt_requirement": [1e-4, 1e-6]})
-    manifest = make_manifest(strict, 20, 7, ["reverb"], completed=["reverb"])
+    manifest = make_manifest(strict, 20, 7, ["reverb"], controller="fake")
+    manifest["completed"] = read_manifest(folder)["completed"]
     write_manifest(folder, manifest)
     lines = _check_lines(render_report(folder))
     mrmse = [line for line in lines if "MRMSE^2" in line]

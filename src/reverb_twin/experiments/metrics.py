@@ -1,6 +1,6 @@
 """Per-episode metrics, their means and 95% confidence intervals (DESIGN.md, 'Metrics').
 
-The runner writes one row per (scheme, run) to ``episodes.csv`` with :data:`EPISODE_COLUMNS`.
+The runner writes one row per run to ``episodes/<scheme>.csv`` with :data:`EPISODE_COLUMNS`.
 :func:`summarize` turns those rows into, per scheme, the mean and a confidence interval of every
 metric: a Student t interval for the means, clipped to the metric's range (no negative
 watts), and a Wilson score interval for the success rate (the t interval of a 0/1 sample
@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +22,13 @@ from scipy import stats
 from reverb_twin.config import SCHEMES
 from reverb_twin.experiments.storage import (
     EPISODES,
+    ResultsDamagedError,
+    SchemeRecord,
     atomic_write_text,
-    read_csv,
+    read_columns_csv,
+    read_manifest,
+    scheme_records,
+    verify_files,
     write_csv,
 )
 
@@ -42,7 +47,7 @@ EPISODE_COLUMNS: list[str] = [
     "env_return",
     "shaped_return",
 ]
-"""The columns of ``episodes.csv``, in order (the contract with the Monte Carlo runner)."""
+"""The columns of ``episodes/<scheme>.csv``, in order (the contract with the runner)."""
 
 SUMMARY_METRICS: dict[str, str] = {
     "steps": "steps",
@@ -140,8 +145,8 @@ def summarize(
 ) -> dict[str, dict[str, Any]]:
     """Per scheme: ``n_runs`` and, per metric of :data:`SUMMARY_METRICS`, mean/low/high.
 
-    ``rows`` are episode rows (as from ``episodes.csv``; numbers may still be strings).
-    A (scheme, run) pair that appears twice is an error: it would weigh that run double.
+    ``rows`` are episode rows (dicts; numbers may still be strings). See
+    :func:`summarize_columns` for the same on columns.
     """
     rows = list(rows)
     if not rows:
@@ -150,28 +155,44 @@ def summarize(
     missing = [c for c in needed if c not in rows[0]]
     if missing:
         raise ValueError(f"episode rows lack the columns {missing}; expected {EPISODE_COLUMNS}")
-    by_scheme: dict[str, list[Mapping[str, Any]]] = {}
-    seen: set[tuple[str, int]] = set()
-    for row in rows:
-        key = (str(row["scheme"]), int(row["run"]))
-        if key in seen:
-            raise ValueError(f"episode rows hold scheme {key[0]!r} run {key[1]} twice")
-        seen.add(key)
-        by_scheme.setdefault(key[0], []).append(row)
+    columns = {c: np.array([r.get(c) for r in rows], dtype=object) for c in needed}
+    columns["scheme"] = columns["scheme"].astype(str)
+    return summarize_columns(columns, confidence)
 
+
+def summarize_columns(
+    columns: Mapping[str, np.ndarray], confidence: float = CONFIDENCE
+) -> dict[str, dict[str, Any]]:
+    """:func:`summarize` on episode columns (arrays of equal length, one entry per run).
+
+    A (scheme, run) pair that appears twice is an error: it would weigh that run double.
+    """
+    needed = ["scheme", "run", *SUMMARY_METRICS.values()]
+    missing = [c for c in needed if c not in columns]
+    if missing:
+        raise ValueError(f"episode rows lack the columns {missing}; expected {EPISODE_COLUMNS}")
+    scheme_of = np.asarray(columns["scheme"]).astype(str)
+    if scheme_of.size == 0:
+        raise ValueError("summarize needs at least one episode row, got none")
     summary: dict[str, dict[str, Any]] = {}
-    for scheme in _scheme_order(by_scheme):
-        group = by_scheme[scheme]
-        entry: dict[str, Any] = {"n_runs": len(group)}
+    for scheme in _scheme_order(dict.fromkeys(scheme_of.tolist())):
+        mine = scheme_of == scheme
+        runs = np.asarray(columns["run"])[mine].astype(np.int64)
+        unique, counts = np.unique(runs, return_counts=True)
+        if (counts > 1).any():
+            raise ValueError(
+                f"episode rows hold scheme {scheme!r} run {int(unique[counts > 1][0])} twice"
+            )
+        entry: dict[str, Any] = {"n_runs": int(mine.sum())}
         for metric, column in SUMMARY_METRICS.items():
             try:
-                values = [float(r[column]) for r in group]
+                values = np.asarray(columns[column])[mine].astype(np.float64)
             except (TypeError, ValueError) as err:
                 raise ValueError(f"scheme {scheme!r}, column {column!r}: {err}") from None
             if metric == "success_rate":
-                if any(v not in (0.0, 1.0) for v in values):
+                if not np.isin(values, (0.0, 1.0)).all():
                     raise ValueError(f"scheme {scheme!r}: success must be 0 or 1")
-                p, low, high = proportion_ci(int(sum(values)), len(values), confidence)
+                p, low, high = proportion_ci(int(values.sum()), values.size, confidence)
             else:
                 try:
                     p, low, high = mean_ci(values, confidence)
@@ -196,28 +217,88 @@ def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any
     return out
 
 
-def read_episodes(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """The rows of ``folder/episodes.csv``, numbers parsed."""
-    path = Path(folder) / EPISODES
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist: no episodes have been recorded yet")
-    rows = read_csv(path)
-    if rows and list(rows[0]) != EPISODE_COLUMNS:
-        raise ValueError(f"{path} has columns {list(rows[0])}, expected {EPISODE_COLUMNS}")
-    return rows
+def episodes_path(folder: str | os.PathLike[str], scheme: str) -> Path:
+    """Where a scheme's episode table lives: ``episodes/<scheme>.csv``."""
+    return Path(folder) / EPISODES / f"{scheme}.csv"
+
+
+def load_scheme_episodes(
+    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
+) -> dict[str, np.ndarray]:
+    """A finished scheme's episode columns, once they are proven complete.
+
+    Its files must be those written (sha256), and its episode table must hold one row per run
+    of ``record.run_range``, with the expected columns and finite numbers. Anything else is a
+    :class:`ResultsDamagedError` naming the file and what is wrong.
+    """
+    path = episodes_path(folder, scheme)
+    if path.relative_to(Path(folder)).as_posix() not in record.files:
+        raise ResultsDamagedError(f"the manifest records no checksum of {path}")
+    problems = verify_files(folder, record)
+    if problems:
+        raise ResultsDamagedError(problems[0])
+    columns = read_columns_csv(path)
+    if list(columns) != EPISODE_COLUMNS:
+        raise ResultsDamagedError(f"{path} has columns {list(columns)}, expected {EPISODE_COLUMNS}")
+    first, stop = record.run_range
+    runs = columns["run"]
+    if runs.dtype.kind != "i" or not np.array_equal(runs, np.arange(first, stop)):
+        raise ResultsDamagedError(
+            f"{path} holds {runs.size} rows, not one per run {first}..{stop - 1}"
+        )
+    if not (columns["scheme"].astype(str) == scheme).all():
+        raise ResultsDamagedError(f"{path} holds rows of another scheme than {scheme!r}")
+    for column in EPISODE_COLUMNS[3:]:
+        values = columns[column]
+        if values.dtype.kind not in "if" or not np.isfinite(values).all():
+            raise ResultsDamagedError(
+                f"{path}, column {column!r}: not all values are finite numbers"
+            )
+    return columns
+
+
+def check_scheme_results(
+    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
+) -> str | None:
+    """What is wrong with a finished scheme's results, or None when they are proven complete."""
+    try:
+        load_scheme_episodes(folder, scheme, record)
+    except ResultsDamagedError as err:
+        return str(err)
+    return None
+
+
+def read_episodes(folder: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """The episode columns of every finished scheme, verified, in the order they finished.
+
+    Raises :class:`ResultsDamagedError` naming the file and what is wrong when a scheme's
+    results are not proven complete (see :func:`load_scheme_episodes`).
+    """
+    records = scheme_records(read_manifest(folder))
+    if not records:
+        raise FileNotFoundError(f"{folder}: no scheme has finished, so no episodes are recorded")
+    parts = []
+    for scheme, record in records.items():
+        try:
+            parts.append(load_scheme_episodes(folder, scheme, record))
+        except ResultsDamagedError as err:
+            raise ResultsDamagedError(
+                f"{err}; `reverb-twin reproduce --resume` reruns {scheme!r}"
+            ) from None
+    return {c: np.concatenate([p[c] for p in parts]) for c in EPISODE_COLUMNS}
 
 
 def write_summary(
     folder: str | os.PathLike[str],
-    rows: Sequence[Mapping[str, Any]] | None = None,
+    columns: Mapping[str, np.ndarray] | None = None,
     confidence: float = CONFIDENCE,
 ) -> dict[str, dict[str, Any]]:
-    """Summarize episode ``rows`` (default: ``folder/episodes.csv``) into ``summary.csv`` and
-    ``summary.json``, both written atomically; returns the summary."""
+    """Summarize the episode ``columns`` (default: the folder's verified episodes) into
+    ``summary.csv`` and ``summary.json``, both written atomically; returns the summary."""
     folder = Path(folder)
-    if rows is None:
-        rows = read_episodes(folder)
-    summary = summarize(rows, confidence)
+    if columns is None:
+        columns = read_episodes(folder)
+    summary = summarize_columns(columns, confidence)
     write_csv(folder / SUMMARY_CSV, summary_rows(summary), SUMMARY_COLUMNS)
     document = {
         "confidence": confidence,

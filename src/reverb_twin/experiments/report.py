@@ -16,8 +16,20 @@ from typing import Any
 
 from reverb_twin.config import load_config
 from reverb_twin.experiments import figures
-from reverb_twin.experiments.metrics import read_summary, write_summary
-from reverb_twin.experiments.storage import atomic_write_text, git_revision, read_manifest
+from reverb_twin.experiments.metrics import (
+    SUMMARY_CSV,
+    SUMMARY_JSON,
+    read_episodes,
+    read_summary,
+    write_summary,
+)
+from reverb_twin.experiments.storage import (
+    ResultsDamagedError,
+    atomic_write_text,
+    git_revision,
+    read_manifest,
+    scheme_records,
+)
 
 REPORT = "report.md"
 
@@ -485,15 +497,18 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
     ]
     if "wall_seconds" in manifest:
         lines.append(f"- Wall time: {manifest['wall_seconds']} s")
-    planned = list(manifest.get("schemes", []))
-    unfinished = [s for s in planned if s not in manifest.get("completed", [])]
+    lines.append(f"- Controller: {manifest['controller']}")
+    records = scheme_records(manifest)
+    unfinished = [s for s in manifest["schemes"] if s not in records]
     if unfinished:
         names = ", ".join(figures.display_name(s) for s in unfinished)
         lines.append(f"- **Incomplete**: {names} did not finish; the results below lack them.")
-    policies = manifest.get("policies", {})
-    if policies:
-        lines += ["", "Policies evaluated:", ""]
-        lines += [f"- {figures.display_name(s)}: {d}" for s, d in policies.items()]
+    if records:
+        lines += ["", "Each scheme's controller, and the command that ran it:", ""]
+        lines += [
+            f"- {figures.display_name(s)}: {r.controller}; `{r.command or command}`"
+            for s, r in records.items()
+        ]
 
     lines += ["", "## Summary (mean [95% CI] over runs)", ""]
     lines += summary_table(summary)
@@ -545,11 +560,29 @@ def write_report(folder: str | os.PathLike[str], command: str | None = None) -> 
     return atomic_write_text(folder / REPORT, render_report(folder, command))
 
 
-def write_all(folder: str | os.PathLike[str], command: str | None = None) -> list[Path]:
-    """From ``episodes.csv`` on: the summary, every figure with data, and the report."""
+def write_outputs(folder: str | os.PathLike[str], log: Callable[[str], None] = print) -> list[Path]:
+    """From the verified episodes on: the summary, every figure with data, and report.md.
+
+    Serves both ``reproduce`` and ``plot``. The summary is recomputed from the episodes every
+    time, so it cannot disagree with them. A folder whose planned schemes have not all finished,
+    or whose data differ from what the manifest recorded, is refused with
+    :class:`ResultsDamagedError`.
+    """
     folder = Path(folder)
-    write_summary(folder)
-    paths = [folder / "summary.csv", folder / "summary.json"]
-    paths += figures.draw_all(folder)
-    paths.append(write_report(folder, command))
-    return paths
+    manifest = read_manifest(folder)
+    unfinished = [s for s in manifest["schemes"] if s not in manifest["completed"]]
+    if unfinished:
+        raise ResultsDamagedError(
+            f"{folder}: {', '.join(unfinished)} did not finish; "
+            f"`reverb-twin reproduce --resume --out {folder}` completes the run"
+        )
+    columns = read_episodes(folder)
+    write_summary(folder, columns)
+    notes: list[str] = []
+    drawn = figures.draw_all(folder, notes)
+    for note in notes:
+        log(note)
+    written = [folder / SUMMARY_CSV, folder / SUMMARY_JSON, *drawn]
+    written.append(write_report(folder))
+    log(f"wrote {len(drawn)} figures, summary and report.md to {folder}")
+    return written

@@ -3,23 +3,29 @@
 Every file is written atomically (:mod:`reverb_twin.atomic`): a crash or a full disk leaves
 either the old file or the new one, never half of one (DESIGN.md, 'Conventions').
 
-A results folder holds ``manifest.json`` (what was run: config, fingerprint, runs, seed, schemes,
-which schemes are complete), ``episodes.csv`` (one row per scheme and run), ``trajectories/`` and
-``state_space.npz``; :mod:`reverb_twin.experiments.metrics`, ``figures`` and ``report`` add the
-summary, the figures and ``report.md``.
+A results folder holds ``manifest.json`` (what was run: config, fingerprint, runs, seed,
+controller, schemes), ``episodes/<scheme>.csv`` (one row per run), ``trajectories/<scheme>.npz``
+and ``state_space.npz``; :mod:`reverb_twin.experiments.metrics`, ``figures`` and ``report`` add
+the summary, the figures and ``report.md``.
+
+Completeness is proven by the data, not by a flag: for each finished scheme the manifest records
+its row count, its run indices and the sha256 of every file it wrote (:class:`SchemeRecord`).
+Resume and every reader check them (:func:`verify_files`).
 """
 
 from __future__ import annotations
 
 import csv
 import datetime as _dt
+import hashlib
 import io
 import json
 import os
 import subprocess
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -28,7 +34,9 @@ from reverb_twin.atomic import atomic_write_bytes as atomic_write_bytes  # re-ex
 from reverb_twin.atomic import atomic_write_text as atomic_write_text  # re-exported
 
 MANIFEST = "manifest.json"
-EPISODES = "episodes.csv"
+MANIFEST_VERSION = 2
+EPISODES = "episodes"
+"""Folder of ``<scheme>.csv`` episode tables, one per finished scheme."""
 TRAJECTORIES = "trajectories"
 STATE_SPACE = "state_space.npz"
 STATE_SPACE_ARRAYS = (
@@ -44,6 +52,10 @@ STATE_SPACE_ARRAYS = (
 
 class ResultsConflictError(ValueError):
     """A results folder already holds results of a different experiment."""
+
+
+class ResultsDamagedError(ValueError):
+    """A results file is missing, unreadable, or differs from what the manifest recorded."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -102,6 +114,74 @@ def write_csv(
     return atomic_write_text(path, buffer.getvalue())
 
 
+def write_columns_csv(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
+    """Write equal-length columns as a CSV, atomically, streaming row by row (no big string)."""
+    names = list(columns)
+    lengths = {len(columns[n]) for n in names}
+    if len(lengths) != 1:
+        raise ValueError(f"write_columns_csv: columns of unequal lengths {sorted(lengths)}")
+    lists = [np.asarray(columns[n]).tolist() for n in names]
+
+    def write(handle: IO[bytes]) -> None:
+        text = io.TextIOWrapper(handle, encoding="utf-8", newline="", write_through=True)
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(names)
+        for row in zip(*lists, strict=True):
+            writer.writerow([_cell(v) for v in row])
+        text.flush()
+        text.detach()  # leave the binary handle open for atomic_write's fsync
+
+    return atomic_write(path, write)
+
+
+def _typed(values: list[str]) -> np.ndarray:
+    text = np.array(values)
+    for dtype in (np.int64, np.float64):
+        try:
+            return text.astype(dtype)
+        except ValueError:
+            continue
+    return text
+
+
+def read_columns_csv(path: str | os.PathLike[str], block: int = 65536) -> dict[str, np.ndarray]:
+    """Read a CSV with a header into typed columns (int64, float64 or str), block by block.
+
+    A row with the wrong number of cells (a file cut mid-row) is a :class:`ResultsDamagedError`
+    naming the file and line.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            if not header:
+                raise ResultsDamagedError(f"{path} is empty: it has no header row")
+            parts: list[list[np.ndarray]] = [[] for _ in header]
+            pending: list[list[str]] = []
+            for line, row in enumerate(reader, start=2):
+                if len(row) != len(header):
+                    raise ResultsDamagedError(
+                        f"{path}, line {line}: {len(row)} cells, expected {len(header)}"
+                    )
+                pending.append(row)
+                if len(pending) == block:
+                    _flush(pending, parts)
+            _flush(pending, parts)
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise ResultsDamagedError(f"{path} is not a readable CSV: {err}") from None
+    return {
+        name: (np.concatenate(p) if p else np.array([], dtype=np.float64))
+        for name, p in zip(header, parts, strict=True)
+    }
+
+
+def _flush(pending: list[list[str]], parts: list[list[np.ndarray]]) -> None:
+    for i, column in enumerate(zip(*pending, strict=True)):
+        parts[i].append(_typed(list(column)))
+    pending.clear()
+
+
 def _number(text: str) -> Any:
     try:
         return int(text)
@@ -125,34 +205,106 @@ def read_csv(path: str | os.PathLike[str], numeric: bool = True) -> list[dict[st
 
 
 # --------------------------------------------------------------------------------------------
-# Manifest
+# Manifest: what was run, and what each finished scheme wrote (with checksums)
 # --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SchemeRecord:
+    """What a finished scheme wrote: the proof that its results are complete.
+
+    ``files`` maps each data file (relative to the folder) to its sha256; ``rows`` and
+    ``run_range`` (first, stop) say which episode rows ``episodes/<scheme>.csv`` must hold.
+    """
+
+    rows: int
+    run_range: tuple[int, int]
+    files: dict[str, str]
+    controller: str
+    command: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "rows": self.rows,
+            "run_range": list(self.run_range),
+            "files": dict(self.files),
+            "controller": self.controller,
+            "command": self.command,
+        }
+
+    @classmethod
+    def from_json(cls, where: str, data: Any) -> SchemeRecord:
+        """Parse a record; :class:`ResultsDamagedError` naming ``where`` and the field if bad."""
+        if not isinstance(data, Mapping):
+            raise ResultsDamagedError(f"{where} is not an object")
+        try:
+            rows, (first, stop) = data["rows"], data["run_range"]
+            files, controller = data["files"], data["controller"]
+            command = data.get("command")
+        except (KeyError, TypeError, ValueError) as err:
+            raise ResultsDamagedError(f"{where} lacks or garbles {err}") from None
+        if not all(_is_int(v) for v in (rows, first, stop)) or rows != stop - first:
+            raise ResultsDamagedError(f"{where}: rows {rows!r} and run_range do not agree")
+        if not isinstance(files, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in files.items()
+        ):
+            raise ResultsDamagedError(f"{where}.files must map file names to sha256 digests")
+        if not isinstance(controller, str) or not isinstance(command, str | None):
+            raise ResultsDamagedError(f"{where}: controller and command must be strings")
+        return cls(rows, (first, stop), dict(files), controller, command)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """The sha256 hex digest of a file, read in blocks."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def make_manifest(
     config: Any,
     runs: int,
     seed: int,
     schemes: Sequence[str],
-    policies: Mapping[str, str] | None = None,
-    completed: Sequence[str] = (),
+    controller: str,
+    completed: Mapping[str, SchemeRecord] | None = None,
+    command: str | None = None,
 ) -> dict[str, Any]:
     """A manifest dict for a :class:`reverb_twin.config.Config` (see the module docstring)."""
     return {
+        "format_version": MANIFEST_VERSION,
         "config": config.to_dict(),
         "config_fingerprint": config.fingerprint(),
         "git_revision": git_revision(),
         "runs": int(runs),
         "seed": int(seed),
         "schemes": list(schemes),
-        "completed": list(completed),
-        "policies": dict(policies or {}),
+        "controller": controller,
+        "completed": {s: r.to_json() for s, r in (completed or {}).items()},
+        "command": command,
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
 
 
+_MANIFEST_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "format_version": int,
+    "config": dict,
+    "config_fingerprint": str,
+    "runs": int,
+    "seed": int,
+    "schemes": list,
+    "controller": str,
+    "completed": dict,
+}
+
+
 def write_manifest(folder: str | os.PathLike[str], manifest: Mapping[str, Any]) -> Path:
     """Write ``manifest.json`` into ``folder`` atomically."""
-    required = {"config", "config_fingerprint", "runs", "seed", "schemes", "completed"}
-    missing = sorted(required - set(manifest))
+    missing = sorted(set(_MANIFEST_FIELDS) - set(manifest))
     if missing:
         raise ValueError(f"manifest is missing {missing}")
     text = json.dumps(manifest, indent=2, sort_keys=False, allow_nan=False)
@@ -160,47 +312,105 @@ def write_manifest(folder: str | os.PathLike[str], manifest: Mapping[str, Any]) 
 
 
 def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read ``manifest.json`` from ``folder``; a clear error when it is missing or corrupt."""
+    """Read and check ``manifest.json``; :class:`ResultsDamagedError` naming what is wrong.
+
+    A manifest of an older format (reverb-twin 0.1.0 kept no checksums) is refused too: its
+    completeness cannot be proven.
+    """
     path = Path(folder) / MANIFEST
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist: {folder} is not a results folder")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path} is not valid JSON: {err}") from None
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
+    if not isinstance(manifest, dict):
+        raise ResultsDamagedError(f"{path} holds a {type(manifest).__name__}, not an object")
+    if manifest.get("format_version") != MANIFEST_VERSION:
+        raise ResultsDamagedError(
+            f"{path} has format version {manifest.get('format_version')!r}, not "
+            f"{MANIFEST_VERSION}: it was written without checksums (reverb-twin 0.1.0), so "
+            "its completeness cannot be verified; rerun reproduce into a new folder"
+        )
+    for name, kind in _MANIFEST_FIELDS.items():
+        value = manifest.get(name)
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise ResultsDamagedError(f"{path}: field {name!r} is missing or not a {kind.__name__}")
+    for scheme, record in manifest["completed"].items():
+        SchemeRecord.from_json(f"{path}: completed.{scheme}", record)
+    return manifest
 
 
-def mark_completed(folder: str | os.PathLike[str], scheme: str) -> dict[str, Any]:
-    """Record that ``scheme`` finished (for resume); returns the updated manifest."""
+def scheme_records(manifest: Mapping[str, Any]) -> dict[str, SchemeRecord]:
+    """The manifest's finished schemes, in the order they finished."""
+    return {
+        scheme: SchemeRecord.from_json(f"completed.{scheme}", record)
+        for scheme, record in manifest["completed"].items()
+    }
+
+
+def record_scheme(
+    folder: str | os.PathLike[str],
+    scheme: str,
+    files: Sequence[Path],
+    run_range: tuple[int, int],
+    controller: str,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Mark ``scheme`` finished, with the checksums of ``files``; returns the new manifest."""
+    folder = Path(folder)
     manifest = read_manifest(folder)
-    if scheme not in manifest["completed"]:
-        manifest["completed"].append(scheme)
+    record = SchemeRecord(
+        rows=run_range[1] - run_range[0],
+        run_range=run_range,
+        files={p.relative_to(folder).as_posix(): sha256_file(p) for p in files},
+        controller=controller,
+        command=command,
+    )
+    manifest["completed"].pop(scheme, None)
+    manifest["completed"][scheme] = record.to_json()
     write_manifest(folder, manifest)
     return manifest
 
 
+def verify_files(folder: str | os.PathLike[str], record: SchemeRecord) -> list[str]:
+    """What is wrong with a finished scheme's files (missing, or changed since written)."""
+    folder = Path(folder)
+    problems = []
+    for name, digest in record.files.items():
+        path = folder / name
+        if not path.is_file():
+            problems.append(f"{path} is missing")
+        elif sha256_file(path) != digest:
+            problems.append(f"{path} has changed since it was written (sha256 differs)")
+    return problems
+
+
 def check_compatible(
     folder: str | os.PathLike[str],
-    config_fingerprint: str,
-    runs: int,
-    seed: int,
+    manifest: Mapping[str, Any],
     force: bool = False,
 ) -> list[str]:
-    """Check that ``folder`` holds nothing, or results of the same config, runs and seed.
+    """Check that ``folder`` holds nothing, or results of the same experiment as ``manifest``.
 
-    Returns the list of differences (empty when compatible or when there is no manifest).
-    Raises :class:`ResultsConflictError` when there are differences, unless ``force``; with
-    ``force`` the caller should start afresh rather than resume, since the old results belong
-    to another experiment.
+    The same experiment means the same config, runs, seed and controller. Returns the list of
+    differences (empty when compatible or when there is no manifest). Raises
+    :class:`ResultsConflictError` when there are differences, unless ``force``; with ``force``
+    the caller should start afresh rather than resume, since the old results belong to another
+    experiment. A damaged or old-format manifest counts as a difference.
     """
-    path = Path(folder) / MANIFEST
-    if not path.is_file():
+    if not (Path(folder) / MANIFEST).is_file():
         return []
-    old = read_manifest(folder)
-    differences = []
-    for name, new in (("config_fingerprint", config_fingerprint), ("runs", runs), ("seed", seed)):
-        if old.get(name) != new:
-            differences.append(f"{name}: folder has {old.get(name)!r}, this run has {new!r}")
+    try:
+        old = read_manifest(folder)
+    except ResultsDamagedError as err:
+        differences = [str(err)]
+    else:
+        differences = [
+            f"{name}: folder has {old.get(name)!r}, this run has {manifest[name]!r}"
+            for name in ("config_fingerprint", "runs", "seed", "controller")
+            if old.get(name) != manifest[name]
+        ]
     if differences and not force:
         raise ResultsConflictError(
             f"{folder} already holds results of a different experiment ("
@@ -208,13 +418,6 @@ def check_compatible(
             + "). Choose another output folder, or pass force to overwrite them."
         )
     return differences
-
-
-def completed_schemes(folder: str | os.PathLike[str]) -> list[str]:
-    """The schemes the manifest marks complete, in order; [] when there is no manifest."""
-    if not (Path(folder) / MANIFEST).is_file():
-        return []
-    return list(read_manifest(folder).get("completed", []))
 
 
 # --------------------------------------------------------------------------------------------
