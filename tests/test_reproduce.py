@@ -11,13 +11,18 @@ import pytest
 from reverb_twin import cli
 from reverb_twin.config import SCHEMES, Config
 from reverb_twin.experiments import montecarlo, reproduce
-from reverb_twin.experiments.metrics import read_episodes, read_summary
-from reverb_twin.experiments.storage import ResultsConflictError, read_manifest
+from reverb_twin.experiments.metrics import read_summary
+from reverb_twin.experiments.storage import (
+    ResultsConflictError,
+    read_csv,
+    read_manifest,
+    scheme_records,
+)
 
 RUNS = 12
 FILES = [
     "manifest.json",
-    "episodes.csv",
+    *[f"episodes/{s}.csv" for s in SCHEMES],
     "summary.csv",
     "summary.json",
     "state_space.npz",
@@ -52,17 +57,23 @@ def _same_npz(a: Path, b: Path) -> bool:
     )
 
 
-def test_every_file_is_written(results):
+def test_every_file_is_written_and_recorded(results):
     for name in FILES:
         assert (results / name).is_file(), name
-    assert read_manifest(results)["completed"] == list(SCHEMES)
+    records = scheme_records(read_manifest(results))
+    assert list(records) == list(SCHEMES)
+    assert records["reverb"].files.keys() == {
+        "episodes/reverb.csv",
+        "trajectories/reverb.npz",
+        "state_space.npz",
+    }
+    assert all(r.rows == RUNS and r.run_range == (0, RUNS) for r in records.values())
 
 
 def test_summary_agrees_with_episodes(results):
-    rows = read_episodes(results)
     summary = read_summary(results)
     for scheme in SCHEMES:
-        mine = [r for r in rows if r["scheme"] == scheme]
+        mine = read_csv(results / "episodes" / f"{scheme}.csv")
         assert len(mine) == RUNS == summary[scheme]["n_runs"]
         for metric, column in (
             ("steps", "steps"),
@@ -80,7 +91,7 @@ def test_summary_agrees_with_episodes(results):
 def test_same_seed_gives_identical_files(results, tmp_path):
     again = _reproduce(tmp_path / "again")
     for name in (
-        "episodes.csv",
+        *[f"episodes/{s}.csv" for s in SCHEMES],
         "summary.csv",
         "summary.json",
         "fig4_power_mrmse.png",
@@ -105,16 +116,16 @@ def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_
     monkeypatch.setattr(reproduce, "run_monte_carlo", interrupted)
     with pytest.raises(KeyboardInterrupt):
         _reproduce(out)
-    done = read_manifest(out)["completed"]
+    done = list(read_manifest(out)["completed"])
     assert done == list(SCHEMES[:2])
-    kept = (out / "episodes.csv").read_bytes()
-    assert {r["scheme"] for r in read_episodes(out)} == set(done)
+    kept = {s: (out / "episodes" / f"{s}.csv").read_bytes() for s in done}
 
     monkeypatch.setattr(reproduce, "run_monte_carlo", real)
     calls.clear()
     _reproduce(out, resume=True)
-    assert (out / "episodes.csv").read_bytes().startswith(kept.rstrip(b"\n").rsplit(b"\n")[0])
-    for name in ("episodes.csv", "summary.csv", "summary.json"):
+    for scheme, data in kept.items():  # verified and kept, not rerun
+        assert (out / "episodes" / f"{scheme}.csv").read_bytes() == data
+    for name in (*FILES[1:6], "summary.csv", "summary.json"):
         assert (out / name).read_bytes() == (results / name).read_bytes(), name
     assert _same_npz(out / "state_space.npz", results / "state_space.npz")
 
@@ -166,56 +177,36 @@ def test_shipped_policies_drive_a_small_reproduction(tmp_path):
     )
     summary = json.loads((out / "summary.json").read_text())["schemes"]
     assert summary["reverb"]["success_rate"]["mean"] == 1.0
-    assert "PPO" in read_manifest(out)["policies"]["reverb"]
+    assert "PPO" in scheme_records(read_manifest(out))["reverb"].controller
 
 
 def test_resume_after_sigkill_loses_nothing(tmp_path):
-    """Kill the real command mid-run, then resume: the result equals an uninterrupted run."""
+    """Kill the real command after its first scheme, then resume: equal to an unbroken run."""
     import signal
     import subprocess
     import sys
     import time
 
-    base = [
-        sys.executable,
-        "-m",
-        "reverb_twin.cli",
-        "reproduce",
-        "--runs",
-        "150",
-        "--seed",
-        "2",
-        "--heuristic",
-        "--quiet",
-    ]
+    schemes = ["perfect", "error", "cost"]
+    args = ["reproduce", "--runs", "60", "--seed", "2", "--heuristic", "--quiet"]
+    args += ["--schemes", *schemes]
     killed = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [*base, "--out", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    command = [sys.executable, "-m", "reverb_twin.cli", *args, "--out", str(killed)]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         try:
             if read_manifest(killed)["completed"]:
                 break
-        except (FileNotFoundError, ValueError, KeyError):
+        except (FileNotFoundError, ValueError):
             pass
         time.sleep(0.005)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    done = read_manifest(killed)["completed"]
-    assert 1 <= len(done) < len(SCHEMES)  # killed mid-run, after a scheme was saved
-    subprocess.run(
-        [*base, "--out", str(killed), "--resume"],
-        check=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    done = list(read_manifest(killed)["completed"])
+    assert 1 <= len(done) < len(schemes)  # killed mid-run, after a scheme was saved
+    assert cli.main([*args, "--out", str(killed), "--resume"]) == 0
     whole = tmp_path / "whole"
-    subprocess.run(
-        [*base, "--out", str(whole)],
-        check=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    for name in ("episodes.csv", "summary.csv", "summary.json"):
+    assert cli.main([*args, "--out", str(whole)]) == 0
+    for name in (*[f"episodes/{s}.csv" for s in schemes], "summary.csv", "summary.json"):
         assert (killed / name).read_bytes() == (whole / name).read_bytes(), name

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import subprocess
@@ -14,16 +15,20 @@ from reverb_twin.config import Config
 from reverb_twin.experiments import storage
 from reverb_twin.experiments.storage import (
     ResultsConflictError,
+    ResultsDamagedError,
     atomic_save_npz,
     atomic_write_bytes,
     atomic_write_text,
     check_compatible,
-    completed_schemes,
     git_revision,
     make_manifest,
-    mark_completed,
+    read_columns_csv,
     read_csv,
     read_manifest,
+    record_scheme,
+    scheme_records,
+    verify_files,
+    write_columns_csv,
     write_csv,
     write_manifest,
 )
@@ -108,22 +113,30 @@ def test_write_csv_rejects_mismatched_rows_before_writing(tmp_path, row, message
     assert target.read_text() == "keep"
 
 
-def _manifest(config=None, runs=10, seed=3):
-    return make_manifest(config or Config(), runs, seed, ["reverb", "perfect"], {"reverb": "p"})
+def _manifest(config=None, runs=10, seed=3, controller="shipped"):
+    return make_manifest(config or Config(), runs, seed, ["reverb", "perfect"], controller)
 
 
-def test_manifest_round_trip_and_resume(tmp_path):
+def test_manifest_round_trip_and_records(tmp_path):
     manifest = _manifest()
     write_manifest(tmp_path, manifest)
     back = read_manifest(tmp_path)
     assert back == json.loads(json.dumps(manifest))
     assert back["config_fingerprint"] == Config().fingerprint()
-    assert completed_schemes(tmp_path) == []
-    mark_completed(tmp_path, "reverb")
-    mark_completed(tmp_path, "reverb")  # idempotent
-    mark_completed(tmp_path, "perfect")
-    assert completed_schemes(tmp_path) == ["reverb", "perfect"]
-    assert completed_schemes(tmp_path / "nothing-here") == []
+    assert scheme_records(back) == {}
+    data = atomic_write_text(tmp_path / "episodes" / "reverb.csv", "run\n0\n1\n")
+    record_scheme(tmp_path, "reverb", [data], (0, 2), "PPO", "reverb-twin reproduce")
+    record_scheme(tmp_path, "reverb", [data], (0, 2), "PPO", "reverb-twin reproduce")  # once
+    (record,) = scheme_records(read_manifest(tmp_path)).values()
+    assert record.files == {"episodes/reverb.csv": hashlib.sha256(b"run\n0\n1\n").hexdigest()}
+    assert record.rows == 2 and record.run_range == (0, 2) and record.controller == "PPO"
+    assert verify_files(tmp_path, record) == []
+    data.write_text("run\n0\n")
+    assert verify_files(tmp_path, record) == [
+        f"{data} has changed since it was written (sha256 differs)"
+    ]
+    data.unlink()
+    assert verify_files(tmp_path, record) == [f"{data} is missing"]
 
 
 def test_write_manifest_rejects_incomplete(tmp_path):
@@ -131,32 +144,86 @@ def test_write_manifest_rejects_incomplete(tmp_path):
         write_manifest(tmp_path, {"config": {}})
 
 
-def test_read_manifest_errors_are_clear(tmp_path):
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("{broken", "not valid JSON"),
+        ("[]", "holds a list, not an object"),
+        ("[1, 2]", "holds a list, not an object"),
+        ("{}", "format version None"),
+        ('{"format_version": 1, "completed": ["reverb"]}', "format version 1.*0.1.0"),
+        ('{"format_version": 2}', "field 'config' is missing"),
+    ],
+)
+def test_read_manifest_errors_are_clear(tmp_path, text, message):
     with pytest.raises(FileNotFoundError, match="not a results folder"):
         read_manifest(tmp_path)
-    (tmp_path / "manifest.json").write_text("{broken")
-    with pytest.raises(ValueError, match="not valid JSON"):
+    (tmp_path / "manifest.json").write_text(text)
+    with pytest.raises(ResultsDamagedError, match=message):
+        read_manifest(tmp_path)
+
+
+@pytest.mark.parametrize(
+    "record, message",
+    [
+        ("x", "is not an object"),
+        ({"rows": 2}, "lacks or garbles"),
+        ({"rows": 3, "run_range": [0, 2], "files": {}, "controller": "c"}, "do not agree"),
+        ({"rows": 2, "run_range": [0, 2], "files": [], "controller": "c"}, "files must map"),
+        ({"rows": 2, "run_range": [0, 2], "files": {}, "controller": 5}, "must be strings"),
+    ],
+)
+def test_a_garbled_scheme_record_is_refused(tmp_path, record, message):
+    manifest = _manifest()
+    manifest["completed"] = {"reverb": record}
+    write_manifest(tmp_path, manifest)
+    with pytest.raises(ResultsDamagedError, match=message):
         read_manifest(tmp_path)
 
 
 def test_check_compatible(tmp_path):
     config = Config()
     fp = config.fingerprint()
-    assert check_compatible(tmp_path, fp, 10, 3) == []  # empty folder: fine
+    assert check_compatible(tmp_path, _manifest(config)) == []  # empty folder: fine
     write_manifest(tmp_path, _manifest(config, runs=10, seed=3))
-    assert check_compatible(tmp_path, fp, 10, 3) == []
+    assert check_compatible(tmp_path, _manifest(config, runs=10, seed=3)) == []
 
-    other = config.with_overrides({"twin.max_sensors": 5}).fingerprint()
-    assert other != fp
-    for args, field in (((other, 10, 3), "config_fingerprint"), ((fp, 11, 3), "runs")):
+    other = config.with_overrides({"twin.max_sensors": 5})
+    assert other.fingerprint() != fp
+    for manifest, field in (
+        (_manifest(other), "config_fingerprint"),
+        (_manifest(config, runs=11), "runs"),
+        (_manifest(config, controller="heuristic"), "controller"),
+    ):
         with pytest.raises(ResultsConflictError, match=field):
-            check_compatible(tmp_path, *args)
+            check_compatible(tmp_path, manifest)
     with pytest.raises(ResultsConflictError, match="seed: folder has 3, this run has 4"):
-        check_compatible(tmp_path, fp, 10, 4)
+        check_compatible(tmp_path, _manifest(config, seed=4))
     assert issubclass(ResultsConflictError, ValueError)
 
-    differences = check_compatible(tmp_path, other, 11, 4, force=True)
-    assert len(differences) == 3
+    differences = check_compatible(tmp_path, _manifest(other, 11, 4, "train"), force=True)
+    assert len(differences) == 4
+
+
+def test_column_csv_round_trip_and_damage(tmp_path):
+    columns = {
+        "scheme": np.array(["a", "a", "a"]),
+        "run": np.arange(3),
+        "x": np.array([0.1, 1e-300, -2.5]),
+    }
+    path = write_columns_csv(tmp_path / "t.csv", columns)
+    assert path.read_text().splitlines()[1] == "a,0,0.1"
+    back = read_columns_csv(path, block=2)  # several blocks
+    assert back["run"].dtype == np.int64 and np.array_equal(back["run"], columns["run"])
+    assert back["x"].tolist() == columns["x"].tolist()  # floats round-trip exactly
+    path.write_text(path.read_text()[:-7])  # cut mid-row: "a,2,-2.5" becomes "a,"
+    with pytest.raises(ResultsDamagedError, match="line 4: 2 cells, expected 3"):
+        read_columns_csv(path)
+    path.write_text("")
+    with pytest.raises(ResultsDamagedError, match="is empty"):
+        read_columns_csv(path)
+    with pytest.raises(ValueError, match="unequal lengths"):
+        write_columns_csv(tmp_path / "u.csv", {"a": np.arange(2), "b": np.arange(3)})
 
 
 def test_git_revision_format_and_never_fails(monkeypatch):

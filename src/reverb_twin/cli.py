@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from reverb_twin.config import SCHEMES, Config, load_config, parse_override
+from reverb_twin.lock import folder_lock
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,6 +52,31 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _policy_path(text: str) -> str | Path:
+    if text == "heuristic":
+        return text
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty: give a policy file, or 'heuristic'")
+    return Path(text)
+
+
+def _scheme_policy(text: str) -> tuple[str, Path]:
+    scheme, sep, path = text.partition("=")
+    if not sep or not path.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} must look like SCHEME=FILE")
+    return _scheme(scheme), Path(path)
+
+
+def _distance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} is out of range: allowed (0, inf) metres")
+    return value
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -75,30 +103,32 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         config=_load(args),
         progress=not args.quiet,
         command=args.command_line,
+        policy_files=dict(args.policies),
     )
     print(f"report: {Path(args.out) / 'report.md'}")
     return 0
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from reverb_twin.experiments import figures, metrics, report
+    from reverb_twin.experiments import report, storage
 
-    if not (args.results / "summary.json").is_file():
-        metrics.write_summary(args.results)
-    notes: list[str] = []
-    for path in figures.draw_all(args.results, notes):
-        print(f"wrote {path}")
-    for note in notes:
-        print(note)
-    report.write_report(args.results)
+    storage.read_manifest(args.results)  # a clear error for a folder that holds no results
+    with folder_lock(args.results, args.command_line):
+        for path in report.write_outputs(args.results, log=print):
+            print(f"wrote {path}")
     return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    config = _load(args)
+    with folder_lock(args.out, args.command_line):
+        return _train_into(args, config)
+
+
+def _train_into(args: argparse.Namespace, config: Config) -> int:
     from reverb_twin.agents.ppo import train
     from reverb_twin.experiments.evaluation import print_evaluation
 
-    config = _load(args)
     policy = train(
         args.scheme,
         config,
@@ -135,7 +165,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.policy == "heuristic":
         controller = EnergyPumpingController(args.scheme, config)
     else:
-        path = Path(args.policy) if args.policy else shipped_policy_path(args.scheme)
+        path = args.policy or shipped_policy_path(args.scheme)
         controller = load_policy(path, config, args.scheme)
     print_evaluation(
         args.scheme, controller, config, args.episodes, seed=args.seed, progress=not args.quiet
@@ -188,7 +218,20 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="use the energy-pumping heuristic instead of PPO policies",
     )
-    p.add_argument("--resume", action="store_true", help="skip the schemes already finished")
+    p.add_argument(
+        "--policy",
+        dest="policies",
+        action="append",
+        type=_scheme_policy,
+        default=[],
+        metavar="SCHEME=FILE",
+        help="evaluate SCHEME with this policy file (repeatable)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the schemes whose results are verified complete, run the rest",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -230,7 +273,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", type=_scheme, required=True)
     p.add_argument("--episodes", type=_positive_int, default=200)
     p.add_argument(
-        "--policy", default=None, help="policy file, or 'heuristic' (default: the shipped policy)"
+        "--policy",
+        type=_policy_path,
+        default=None,
+        help="policy file, or 'heuristic' (default: the shipped policy)",
     )
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--quiet", action="store_true")
@@ -238,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("power", help="print Lemma 1's transmit power, exact and Azari")
-    p.add_argument("--distances", type=float, nargs="+", default=[1.0, 10.0, 20.0])
+    p.add_argument("--distances", type=_distance, nargs="+", default=[1.0, 10.0, 20.0])
     _config_arguments(p)
     p.set_defaults(func=cmd_power)
 
@@ -255,8 +301,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as err:  # ConfigError, PolicyError, ... included
+    except BrokenPipeError:
+        # The reader went away (`reverb-twin config | head`): nothing more to say to it.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except ValueError as err:  # ConfigError, PolicyError, ResultsDamagedError, ... included
         print(f"reverb-twin: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a path that cannot be read or written: name it
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"reverb-twin: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(

@@ -10,7 +10,8 @@ for REVERB the requested accuracy and number of SAs are binned over (position, v
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +21,7 @@ from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
+from reverb_twin.sensors import network_from_config
 
 STATE_SPACE_BINS = (24, 24)
 """Grid of the (position, velocity) aggregation of Fig. 3(d)-(f)."""
@@ -76,15 +78,63 @@ class StateSpaceGrid:
 
 @dataclass
 class MonteCarloResult:
-    """Per-episode rows (``metrics.EPISODE_COLUMNS``), recorded trajectories, state-space grid."""
+    """Per-episode columns (``metrics.EPISODE_COLUMNS``), recorded trajectories, state-space grid.
+
+    ``columns`` holds one array per metric with one entry per run; ``rows`` gives the same as
+    dicts, for small results.
+    """
 
     scheme: str
-    rows: list[dict]
+    columns: dict[str, np.ndarray]
     trajectories: dict[int, dict[str, np.ndarray]]
     state_space: StateSpaceGrid | None
 
+    @property
+    def rows(self) -> list[dict]:
+        names = list(self.columns)
+        lists = [self.columns[n].tolist() for n in names]
+        return [dict(zip(names, values, strict=True)) for values in zip(*lists, strict=True)]
+
 
 _TRAJECTORY_KEYS = ("true_state", "mean", "variance", "xi2_bar", "force", "eta", "mask", "power")
+
+CHUNK_RUNS = 4096
+"""Runs stepped side by side at most. Larger batches gain little speed and cost memory in
+proportion; chunks keep the peak memory of any ``runs`` at that of one chunk plus the results."""
+
+_COLUMN_BYTES = 8 * 14 * 3  # 13 metric columns of 8 bytes, the run ids, and copies when merging
+
+
+def _available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes, or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(runs: int, config: Config, chunk_runs: int = CHUNK_RUNS) -> int:
+    """Refuse, before any work, a job whose arrays cannot fit in memory; returns its bytes.
+
+    The largest arrays are the results (a few columns per run) and one chunk's engine state
+    (per episode: belief, readings and the scheduler's (M, D) work arrays).
+    """
+    m, d, k = network_from_config(config).H.shape
+    per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
+    needed = runs * _COLUMN_BYTES + min(runs, chunk_runs) * per_episode
+    available = _available_memory()
+    if available is not None and needed > 0.8 * available:
+        raise ValueError(
+            f"runs = {runs} needs about {needed / 2**30:.1f} GiB, more than this machine has "
+            f"free ({available / 2**30:.1f} GiB): allowed up to about "
+            f"{int(0.8 * available / _COLUMN_BYTES):,} runs per call; split a larger job "
+            "with run_offset"
+        )
+    return needed
 
 
 def run_monte_carlo(
@@ -96,24 +146,25 @@ def run_monte_carlo(
     record: Sequence[int] = (0,),
     progress: bool = True,
     run_offset: int = 0,
+    chunk_runs: int = CHUNK_RUNS,
+    log: Callable[[str], None] | None = None,
 ) -> MonteCarloResult:
-    """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``."""
+    """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``.
+
+    The runs go in chunks of at most ``chunk_runs``; a run's numbers depend only on its index,
+    so the result equals one batch of all runs. With ``log``, a job expected to take over a
+    minute says how long, after its first chunk.
+    """
     check_runs(runs)
-    engine = TwinEngine(config, scheme, n_episodes=runs)
-    run_ids = np.arange(run_offset, run_offset + runs)
-    rngs = [run_generator(seed, int(r)) for r in run_ids]
-    obs = engine.reset(np.arange(runs), rngs)
-    env_return, shaped_return = np.zeros(runs), np.zeros(runs)
-    success = np.zeros(runs, dtype=bool)
-    recorded = {int(r) - run_offset for r in record if run_offset <= r < run_offset + runs}
-    traces: dict[int, dict[str, list]] = {i: {k: [] for k in _TRAJECTORY_KEYS} for i in recorded}
+    check_runs(chunk_runs)
+    check_memory(runs, config, chunk_runs)
+    engine = TwinEngine(config, scheme, n_episodes=min(runs, chunk_runs))
     grid = None
     if scheme == "reverb":
         grid = StateSpaceGrid(
             np.linspace(engine.plant.low[0], engine.plant.high[0], STATE_SPACE_BINS[0] + 1),
             np.linspace(engine.plant.low[1], engine.plant.high[1], STATE_SPACE_BINS[1] + 1),
         )
-    active = np.arange(runs)
     # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
     bar = tqdm(
         total=runs,
@@ -123,6 +174,44 @@ def run_monte_carlo(
         dynamic_ncols=True,
         mininterval=1.0,
     )
+    parts: list[dict[str, np.ndarray]] = []
+    trajectories: dict[int, dict[str, np.ndarray]] = {}
+    started = time.perf_counter()
+    with bar:
+        for first in range(run_offset, run_offset + runs, chunk_runs):
+            n = min(chunk_runs, run_offset + runs - first)
+            if n != engine.n:
+                engine = TwinEngine(config, scheme, n_episodes=n)
+            columns, traces = _run_chunk(engine, controller, seed, first, record, grid, bar)
+            parts.append(columns)
+            trajectories |= traces
+            if log is not None and first == run_offset and n < runs:
+                left = (time.perf_counter() - started) * (runs - n) / n
+                if left > 60:
+                    log(f"{scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
+    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    return MonteCarloResult(scheme, columns, trajectories, grid)
+
+
+def _run_chunk(
+    engine: TwinEngine,
+    controller: Controller,
+    seed: int,
+    run_offset: int,
+    record: Sequence[int],
+    grid: StateSpaceGrid | None,
+    bar: tqdm,
+) -> tuple[dict[str, np.ndarray], dict[int, dict[str, np.ndarray]]]:
+    """Run episodes run_offset .. run_offset + engine.n - 1 to their end, one batch."""
+    runs = engine.n
+    run_ids = np.arange(run_offset, run_offset + runs)
+    rngs = [run_generator(seed, int(r)) for r in run_ids]
+    obs = engine.reset(np.arange(runs), rngs)
+    env_return, shaped_return = np.zeros(runs), np.zeros(runs)
+    success = np.zeros(runs, dtype=bool)
+    recorded = {int(r) - run_offset for r in record if run_offset <= r < run_offset + runs}
+    traces: dict[int, dict[str, list]] = {i: {k: [] for k in _TRAJECTORY_KEYS} for i in recorded}
+    active = np.arange(runs)
     while active.size:
         action = controller.act(obs[active])
         out = engine.step(action, [rngs[i] for i in active], active)
@@ -138,12 +227,23 @@ def run_monte_carlo(
         done = out.terminated | out.truncated
         active = active[~done]
         bar.update(int(done.sum()))
-    bar.close()
-    rows = _episode_rows(scheme, engine, run_ids, seed, success, env_return, shaped_return)
+    columns = _episode_columns(engine, run_ids, seed, success, env_return, shaped_return)
+    _check_finite(engine.scheme, columns)
     trajectories = {
         int(run_ids[i]): {k: np.asarray(v) for k, v in t.items()} for i, t in traces.items()
     }
-    return MonteCarloResult(scheme=scheme, rows=rows, trajectories=trajectories, state_space=grid)
+    return columns, trajectories
+
+
+def _check_finite(scheme: str, columns: dict[str, np.ndarray]) -> None:
+    """Refuse results that hold a non-finite number, before anything is saved."""
+    for name, values in columns.items():
+        if values.dtype.kind == "f" and not np.isfinite(values).all():
+            i = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise ValueError(
+                f"{scheme}, run {int(columns['run'][i])}: {name} is {values[i]}, not finite; "
+                "nothing of this scheme is saved (check the config's channel and noise values)"
+            )
 
 
 def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: int) -> None:
@@ -157,33 +257,30 @@ def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: in
     trace["power"].append(info["power"][pos])
 
 
-def _episode_rows(
-    scheme: str,
+def _episode_columns(
     engine: TwinEngine,
     run_ids: np.ndarray,
     seed: int,
     success: np.ndarray,
     env_return: np.ndarray,
     shaped_return: np.ndarray,
-) -> list[dict]:
+) -> dict[str, np.ndarray]:
     t = engine.twin.tallies
     steps = np.maximum(t.steps, 1)
     rmse = np.sqrt(t.squared_error / steps[:, None])
-    return [
-        {
-            "scheme": scheme,
-            "run": int(run_ids[i]),
-            "seed": int(seed),
-            "success": int(success[i]),
-            "steps": int(t.steps[i]),
-            "power_sum_w": float(t.power_sum[i]),
-            "energy_j": float(t.energy[i]),
-            "sensors_per_qi": float(t.sensors_sum[i] / steps[i]),
-            "rmse_position": float(rmse[i, 0]),
-            "rmse_velocity": float(rmse[i, 1]),
-            "requirement_share": float(t.requirement_met[i] / steps[i]),
-            "env_return": float(env_return[i]),
-            "shaped_return": float(shaped_return[i]),
-        }
-        for i in range(len(run_ids))
-    ]
+    n = len(run_ids)
+    return {
+        "scheme": np.full(n, engine.scheme),
+        "run": run_ids.astype(np.int64),
+        "seed": np.full(n, seed, dtype=np.int64),
+        "success": success.astype(np.int64),
+        "steps": t.steps.astype(np.int64),
+        "power_sum_w": t.power_sum.astype(np.float64),
+        "energy_j": t.energy.astype(np.float64),
+        "sensors_per_qi": t.sensors_sum / steps,
+        "rmse_position": rmse[:, 0],
+        "rmse_velocity": rmse[:, 1],
+        "requirement_share": t.requirement_met / steps,
+        "env_return": env_return,
+        "shaped_return": shaped_return,
+    }

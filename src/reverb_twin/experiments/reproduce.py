@@ -1,16 +1,18 @@
 """The paper's evaluation in one call: Monte Carlo runs of every scheme, then tables, figures and
 a report (Section V). This is what ``reverb-twin reproduce`` runs.
 
-Results are written scheme by scheme, each file atomically, and the manifest records which
-schemes are complete, so an interrupted reproduction resumes with ``resume=True`` and loses
-nothing already written. A folder that holds another experiment's results is refused unless
-``force=True``.
+Results are written scheme by scheme, each file atomically, under the folder's lock (one writer
+per folder). For each finished scheme the manifest records its rows, run indices, controller
+and the sha256 of every file it wrote, so ``resume=True`` keeps exactly the schemes whose data
+prove them complete and reruns the rest, saying why. A folder that holds another experiment's
+results (config, runs, seed or controller) is refused unless ``force=True``.
 """
 
 from __future__ import annotations
 
+import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,32 +22,60 @@ from reverb_twin.agents.base import Controller
 from reverb_twin.config import SCHEMES, Config, load_config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.experiments import figures, metrics, report, storage
-from reverb_twin.experiments.montecarlo import MonteCarloResult, check_runs, run_monte_carlo
+from reverb_twin.experiments.montecarlo import (
+    MonteCarloResult,
+    check_memory,
+    check_runs,
+    run_monte_carlo,
+)
+from reverb_twin.lock import folder_lock
 from reverb_twin.plants import make_plant
 
 CONTROLLERS = ("shipped", "train", "heuristic")
+POLICIES = "policies"
+
+
+def controller_id(how: str, policy_files: Mapping[str, Path]) -> str:
+    """The controller of a whole run, as the manifest records it: ``how``, then each scheme
+    evaluated with a given policy file, by the file's sha256 (its name may be reused)."""
+    given = [f"{s}=policy file {storage.sha256_file(p)[:16]}" for s, p in policy_files.items()]
+    return "; ".join([how, *sorted(given)])
 
 
 def _controller(
-    scheme: str, how: str, config: Config, seed: int, out: Path, resume: bool, progress: bool
+    scheme: str,
+    how: str,
+    config: Config,
+    seed: int,
+    out: Path,
+    policy_files: Mapping[str, Path],
+    trained: dict[str, str],
+    log: Callable[[str], None],
+    progress: bool,
 ) -> Controller:
-    """The controller a scheme is evaluated with: shipped policy, freshly trained, or heuristic."""
+    """The controller a scheme is evaluated with: a given policy file, the shipped policy, one
+    trained here (reused on resume only if its sha256 is the one recorded), or the heuristic."""
+    if scheme in policy_files:
+        return load_policy(policy_files[scheme], config, scheme)
     if how == "heuristic":
         return EnergyPumpingController(scheme, config)
     if how == "shipped":
         return load_policy(shipped_policy_path(scheme), config, scheme)
     from reverb_twin.agents.ppo import train  # local: torch only when training
 
-    path = out / "policies" / f"{scheme}.zip"
-    if resume and path.is_file():
-        return load_policy(path, config, scheme)
+    path = out / POLICIES / f"{scheme}.zip"
+    if path.is_file() and scheme in trained:
+        if storage.sha256_file(path) == trained[scheme]:
+            return load_policy(path, config, scheme)
+        log(f"retraining {scheme}: {path} is not the policy trained here (sha256 differs)")
     policy = train(scheme, config, seed=seed, progress=progress)
     policy.save(path)
+    trained[scheme] = storage.sha256_file(path)
     return policy
 
 
-def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> None:
-    """Write one finished scheme: its trajectories, its state-space grid, and episodes.csv."""
+def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> list[Path]:
+    """Write one finished scheme's episodes, trajectories and state-space grid; their paths."""
     plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     arrays = {
         "feature_names": np.array(plant.feature_names),
@@ -56,13 +86,48 @@ def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> None:
         for run, trace in result.trajectories.items()
         for key, value in trace.items()
     }
-    storage.atomic_save_npz(out / storage.TRAJECTORIES / f"{result.scheme}.npz", **arrays)
+    files = [
+        storage.write_columns_csv(metrics.episodes_path(out, result.scheme), result.columns),
+        storage.atomic_save_npz(out / storage.TRAJECTORIES / f"{result.scheme}.npz", **arrays),
+    ]
     if result.state_space is not None:
-        storage.atomic_save_npz(out / storage.STATE_SPACE, **result.state_space.arrays())
-    done = set(storage.completed_schemes(out))
-    old = metrics.read_episodes(out) if (out / storage.EPISODES).is_file() else []
-    kept = [row for row in old if row["scheme"] in done and row["scheme"] != result.scheme]
-    storage.write_csv(out / storage.EPISODES, kept + result.rows, metrics.EPISODE_COLUMNS)
+        files.append(
+            storage.atomic_save_npz(out / storage.STATE_SPACE, **result.state_space.arrays())
+        )
+    return files
+
+
+def _verified(out: Path, schemes: Sequence[str], log: Callable[[str], None]) -> dict:
+    """The finished schemes of the folder's manifest whose data prove them complete."""
+    try:
+        old = storage.read_manifest(out)
+    except storage.ResultsDamagedError as err:
+        log(f"rerunning every scheme: {err}")
+        return {}
+    done = {}
+    for scheme, record in storage.scheme_records(old).items():
+        if scheme not in schemes:
+            continue
+        problem = metrics.check_scheme_results(out, scheme, record)
+        if problem:
+            log(f"rerunning {scheme}: {problem}")
+        else:
+            done[scheme] = record
+    return done
+
+
+def _clear_outputs(out: Path) -> None:
+    """Remove the data and outputs of an earlier experiment before starting afresh."""
+    for folder in (storage.EPISODES, storage.TRAJECTORIES):
+        shutil.rmtree(out / folder, ignore_errors=True)
+    for name in (
+        storage.STATE_SPACE,
+        metrics.SUMMARY_CSV,
+        metrics.SUMMARY_JSON,
+        report.REPORT,
+        *figures.FIGURES,
+    ):
+        (out / name).unlink(missing_ok=True)
 
 
 def reproduce(
@@ -77,48 +142,57 @@ def reproduce(
     progress: bool = True,
     log: Callable[[str], None] = print,
     command: str | None = None,
+    policy_files: Mapping[str, str | Path] | None = None,
 ) -> Path:
-    """Run every scheme, write episodes.csv, summary.csv/json, the figures and report.md.
+    """Run every scheme, write its episodes, then the summary, the figures and report.md.
 
-    ``command`` is the command line recorded in the manifest and shown in the report.
+    ``controller`` is how every scheme acts (:data:`CONTROLLERS`); ``policy_files`` maps a
+    scheme to a policy file that replaces it for that scheme. ``command`` is the command line
+    recorded in the manifest and shown in the report.
     """
     config = config or load_config()
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
     if controller not in CONTROLLERS:
         raise ValueError(f"controller {controller!r} is unknown: allowed {CONTROLLERS}")
+    policy_files = {check_scheme(s): Path(p) for s, p in (policy_files or {}).items()}
+    for scheme, path in policy_files.items():
+        load_policy(path, config, scheme)  # refuse a bad file before any work
     check_runs(runs)
+    check_memory(runs, config)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    conflicts = storage.check_compatible(out, config.fingerprint(), runs, seed, force)
-    done = storage.completed_schemes(out) if resume and not conflicts else []
-    if resume and done:
-        log(f"resuming in {out}: {', '.join(done)} already complete")
-    if not done:
-        # Starting afresh: results of a previous experiment in this folder are discarded.
-        for stale in (storage.EPISODES, storage.STATE_SPACE):
-            (out / stale).unlink(missing_ok=True)
-    kept = storage.read_manifest(out).get("policies", {}) if done else {}
-    manifest = storage.make_manifest(config, runs, seed, schemes, policies=kept, completed=done)
-    if command:
-        manifest["command"] = command
-    storage.write_manifest(out, manifest)
-    started = time.perf_counter()
-    for scheme in schemes:
-        if scheme in done:
-            continue
-        agent = _controller(scheme, controller, config, seed, out, resume, progress)
-        result = run_monte_carlo(scheme, agent, config, runs, seed=seed, progress=progress)
-        _save_scheme(out, result, config)
-        manifest = storage.mark_completed(out, scheme)
-        manifest["policies"][scheme] = agent.describe()
+    with folder_lock(out, command or "reproduce"):
+        identity = controller_id(controller, policy_files)
+        manifest = storage.make_manifest(config, runs, seed, schemes, identity, command=command)
+        conflicts = storage.check_compatible(out, manifest, force)
+        done = _verified(out, schemes, log) if resume and not conflicts else {}
+        trained = {}
+        if done:
+            log(f"resuming in {out}: {', '.join(done)} verified complete")
+            trained = storage.read_manifest(out).get("trained_policies", {})
+        else:
+            _clear_outputs(out)
+        manifest["completed"] = {s: r.to_json() for s, r in done.items()}
+        manifest["trained_policies"] = trained
         storage.write_manifest(out, manifest)
-    manifest["wall_seconds"] = round(time.perf_counter() - started, 2)
-    storage.write_manifest(out, manifest)
-    metrics.write_summary(out)
-    notes: list[str] = []
-    drawn = figures.draw_all(out, notes)
-    for note in notes:
-        log(note)
-    report.write_report(out)
-    log(f"wrote {len(drawn)} figures, summary and report.md to {out}")
+        started = time.perf_counter()
+        for scheme in schemes:
+            if scheme in done:
+                continue
+            agent = _controller(
+                scheme, controller, config, seed, out, policy_files, trained, log, progress
+            )
+            if trained:
+                manifest = storage.read_manifest(out)
+                manifest["trained_policies"] = trained
+                storage.write_manifest(out, manifest)
+            result = run_monte_carlo(
+                scheme, agent, config, runs, seed=seed, progress=progress, log=log
+            )
+            files = _save_scheme(out, result, config)
+            manifest = storage.record_scheme(
+                out, scheme, files, (0, runs), agent.describe(), command
+            )
+        manifest["wall_seconds"] = round(time.perf_counter() - started, 2)
+        storage.write_manifest(out, manifest)
+        report.write_outputs(out, log)
     return out
