@@ -11,6 +11,11 @@ Order of a QI, for every episode at once:
 How the twin turns readings into a belief depends on the scheme: ``ekf`` (the schemes with a
 filter), ``oracle`` (Perfect: the DT knows the true state) or ``raw`` (Traditional: no filter,
 the belief is the least-squares reading of the scheduled SAs alone).
+
+The twin checks what it is given (batch size, shapes, index ranges) and raises ValueError naming
+the argument and the expected shape. Every QI it checks that its inputs and what it produced are
+finite, and raises :class:`NonFiniteError` (a ValueError) naming the episode, the QI and the
+quantity, before the belief or the tallies change.
 """
 
 from __future__ import annotations
@@ -26,6 +31,87 @@ from reverb_twin.gaussian import RandomSource
 from reverb_twin.plants import Plant, make_plant
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import SensorNetwork, network_from_config
+
+
+class NonFiniteError(ValueError):
+    """A quantity of one QI is NaN or infinite; nothing of that QI was kept.
+
+    Attributes, for a caller that words the error its own way:
+
+    ``episode``
+        The batch row (0 .. B-1) of the first episode affected. A Monte Carlo runner whose batch
+        holds runs ``run_offset .. run_offset + B - 1`` names run ``run_offset + episode``.
+    ``qi``
+        That episode's QI: 1 for its first, in general ``tallies.steps[episode] + 1`` (the QIs it
+        had completed, plus this one); 0 for the initial state given to ``reset``.
+    ``quantity``
+        An input (``true_state``, ``force``, ``eta``, ``action``) or what the twin computed
+        (``observations``, ``belief covariance``, ``belief mean``, ``power``: the first of them
+        that is not finite, since each may make the next one so).
+    """
+
+    def __init__(self, episode: int, qi: int, quantity: str) -> None:
+        self.episode, self.qi, self.quantity = episode, qi, quantity
+        super().__init__(f"non-finite {quantity} in episode {episode} at QI {qi}")
+
+
+def check_count(value: object, name: str) -> int:
+    """``value`` as an int >= 1 (a batch size), or a ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer in [1, inf), got {value!r}")
+    return int(value)
+
+
+def check_index(index: object, size: int, name: str = "index") -> np.ndarray:
+    """Episode indices (1-D integers in [0, size), none repeated) or a boolean mask of length
+    ``size``, as int64 indices; a ValueError naming ``name`` otherwise."""
+    index = np.asarray(index)
+    if index.dtype == bool:
+        if index.shape != (size,):
+            raise ValueError(
+                f"a boolean {name} must have shape (B,) = ({size},), got {index.shape}"
+            )
+        return np.flatnonzero(index)
+    if index.ndim != 1 or (index.size and index.dtype.kind not in "iu"):
+        raise ValueError(
+            f"{name} must be 1-D episode indices or a boolean mask of shape (B,) = ({size},), "
+            f"got {index.dtype} of shape {index.shape}"
+        )
+    index = index.astype(np.int64, copy=False)
+    if index.size and (index.min() < 0 or index.max() >= size):
+        bad = index[(index < 0) | (index >= size)][0]
+        raise ValueError(f"{name} must hold episodes in [0, {size}), got {bad}")
+    repeated = np.flatnonzero(np.bincount(index, minlength=size) > 1)
+    if repeated.size:
+        raise ValueError(f"{name} must not repeat an episode, got {repeated[0]} more than once")
+    return index
+
+
+def check_shape(value: object, name: str, shape: tuple[int, ...], symbols: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``, or a ValueError naming ``name`` and the shape,
+    both in ``symbols`` (e.g. "(B, K)") and in numbers."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape {symbols} = {shape}") from None
+    if array.shape != shape:
+        raise ValueError(f"{name} must have shape {symbols} = {shape}, got {array.shape}")
+    return array
+
+
+def check_finite(finite: dict[str, np.ndarray], episodes: np.ndarray, qi: np.ndarray) -> None:
+    """Raise :class:`NonFiniteError` unless every entry of ``finite`` is all True.
+
+    ``finite`` maps each quantity to a boolean array (n, ...), True where its value is finite,
+    for n episodes with batch rows ``episodes`` (n,) in QIs ``qi`` (n,). The check is one
+    ``all()`` per quantity; only when one fails is the first episode (then quantity) looked for.
+    """
+    if all(ok.all() for ok in finite.values()):
+        return
+    bad = np.array([~ok.reshape(len(ok), -1).all(axis=1) for ok in finite.values()])
+    pos = np.flatnonzero(bad.any(axis=0))[0]
+    quantity = list(finite)[np.flatnonzero(bad[:, pos])[0]]
+    raise NonFiniteError(int(episodes[pos]), int(qi[pos]), quantity)
 
 
 @dataclass(frozen=True)
@@ -98,10 +184,11 @@ class DigitalTwin:
         if self.belief_kind == "raw" and not self.network.measures.any(axis=0).all():
             raise ValueError("the traditional scheme needs every feature measured by some SA")
         self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)
-        self.max_sensors = config.twin.max_sensors
+        # C, capped at M: a scheduler sizes its (B, C) order by it, and C > M picks as C = M.
+        self.max_sensors = min(config.twin.max_sensors, self.network.n_sensors)
         self.sensor_power = required_power(self.network.distance, config.channel)  # (M,) [W]
         self.slot_seconds = config.channel.max_latency_s
-        self.batch_size = batch_size
+        self.batch_size = check_count(batch_size, "batch_size")
         self.reset()
 
     # ---------------------------------------------------------------------------------------
@@ -114,30 +201,37 @@ class DigitalTwin:
     def reset(self, index: np.ndarray | None = None, true_state: np.ndarray | None = None) -> None:
         """Start episodes ``index`` (all by default) afresh: initial belief, zero tallies.
 
-        ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart.
-        Perfect's oracle belief starts at the true state when it is given.
+        ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart, and
+        ``true_state`` (len(index), K) their initial states; Perfect's oracle belief starts at
+        the true state when it is given.
         """
         k = self.plant.state_dim
+        rows = np.arange(self.batch_size) if index is None else check_index(index, self.batch_size)
+        if true_state is not None:  # checked before anything changes
+            true_state = check_shape(true_state, "true_state", (len(rows), k), "(len(index), K)")
+            check_finite({"true_state": np.isfinite(true_state)}, rows, np.zeros_like(rows))
         if index is None:
             self.mean, self.cov = self.initial_belief(self.batch_size)
             self.tallies = Tallies.zeros(self.batch_size, k)
-            index = np.arange(self.batch_size)
         else:
-            index = np.asarray(index)
-            if index.dtype == bool:  # a "done" mask: len(index) would count every episode
-                index = np.flatnonzero(index)
-            self.mean[index], self.cov[index] = self.initial_belief(len(index))
-            self.tallies.clear(index)
+            self.mean[rows], self.cov[rows] = self.initial_belief(len(rows))
+            self.tallies.clear(rows)
         if self.belief_kind == "oracle" and true_state is not None:
-            self.mean[index] = true_state
-            self.cov[index] = 0.0
+            self.mean[rows] = true_state
+            self.cov[rows] = 0.0
 
     def requirement(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
-        """eq. glob_qos: xi_bar^2 = min(xi^2, 1 / eta), per episode and feature (B, K)."""
+        """eq. glob_qos: xi_bar^2 = min(xi^2, 1 / eta), per episode and feature (B, K).
+
+        ``eta`` (batch, K) must be positive and finite; ``batch`` defaults to B.
+        """
         xi2 = np.broadcast_to(self.xi2, (batch or self.batch_size, len(self.xi2)))
         if eta is None:
             return xi2.copy()
-        return np.minimum(xi2, 1.0 / np.asarray(eta, dtype=np.float64))
+        eta = check_shape(eta, "eta", xi2.shape, "(B, K)")
+        if not ((eta > 0) & (eta < np.inf)).all():
+            raise ValueError("eta must be positive and finite: allowed (0, inf)")
+        return np.minimum(xi2, 1.0 / eta)
 
     def step(
         self,
@@ -153,10 +247,23 @@ class DigitalTwin:
         ``eta`` (B, K) is the agent's requested accuracy (None for the schemes without it).
         With ``index``, only those episodes take the QI (the arrays then hold just them): an
         episode that has ended, or waits to be reset, neither changes nor draws random numbers.
+        A non-finite input or result raises :class:`NonFiniteError`, and the QI is not kept.
         """
-        rows = slice(None) if index is None else np.asarray(index)
-        batch = len(true_state)
-        force = np.asarray(force, dtype=np.float64).reshape(batch)
+        if index is None:
+            rows, batch, b = slice(None), self.batch_size, "B"
+            episodes = np.arange(batch)
+        else:
+            rows = episodes = check_index(index, self.batch_size)
+            batch, b = len(rows), "len(index)"
+        k = self.plant.state_dim
+        true_state = check_shape(true_state, "true_state", (batch, k), f"({b}, K)")
+        force = check_shape(force, "force", (batch,), f"({b},)")
+        finite = {"true_state": np.isfinite(true_state), "force": np.isfinite(force)}
+        if eta is not None:
+            eta = check_shape(eta, "eta", (batch, k), f"({b}, K)")
+            finite["eta"] = np.isfinite(eta)
+        qi = self.tallies.steps[rows] + 1
+        check_finite(finite, episodes, qi)
         prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, force)
         xi2_bar = self.requirement(eta, batch)
         schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
@@ -174,6 +281,13 @@ class DigitalTwin:
         else:
             mean, cov = self._least_squares(readings, schedule.mask)
         power = schedule.mask @ self.sensor_power
+        finite = {
+            "observations": np.isfinite(readings) | ~schedule.mask[..., None],  # NaN: unscheduled
+            "belief covariance": np.isfinite(cov),  # before the mean, which it makes non-finite
+            "belief mean": np.isfinite(mean),
+            "power": np.isfinite(power),
+        }
+        check_finite(finite, episodes, qi)
         self.mean[rows], self.cov[rows] = mean, cov
         self._tally(rows, true_state, mean, cov, schedule.mask, power, xi2_bar)
         return TwinStep(
