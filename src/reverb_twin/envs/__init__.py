@@ -1,7 +1,8 @@
 """Gymnasium environments of the DT-controlled Mountain Car, and their registration.
 
 ``gymnasium.make("reverb_twin/MountainCarTwin-v0", scheme="reverb")`` gives the single env with
-Gymnasium's 999-step limit.
+Gymnasium's 999-step limit. Bad input raises ValueError; a NaN or infinite action, state or
+result raises :class:`NonFiniteError` (a ValueError) naming the episode, the QI and the quantity.
 """
 
 import gymnasium as gym
@@ -13,6 +14,7 @@ from reverb_twin.envs.vector import (
     MountainCarTwinVectorEnv,
     episode_streams,
 )
+from reverb_twin.twin import NonFiniteError
 
 ENV_ID = "reverb_twin/MountainCarTwin-v0"
 
@@ -28,6 +30,7 @@ __all__ = [
     "MountainCarTwinEnv",
     "MountainCarTwinVecEnv",
     "MountainCarTwinVectorEnv",
+    "NonFiniteError",
     "TwinEngine",
     "episode_streams",
 ]

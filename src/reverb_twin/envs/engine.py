@@ -8,7 +8,8 @@ One step of the engine, for every episode at once (paper Sec. III, DESIGN.md cyc
     reward          r_t - kappa * mean_k eta_{t,k}             (eq. reward_shaping, as a cost)
 
 The single env, the native vector env and the SB3 adapter all drive this class, so they cannot
-drift apart. Each episode draws from its own Generator.
+drift apart. Each episode draws from its own Generator. The engine checks its batch size,
+indices and actions (shape and finiteness) as the twin does (:mod:`reverb_twin.twin`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from gymnasium import spaces
 from reverb_twin.config import Config
 from reverb_twin.plants import noisy_step
 from reverb_twin.schemes import get_scheme
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.twin import DigitalTwin, check_count, check_finite, check_index, check_shape
 
 _LOG_STD_FLOOR = 1e-12  # Perfect's oracle belief has zero variance
 
@@ -51,7 +52,7 @@ class TwinEngine:
     def __init__(self, config: Config, scheme: str, n_episodes: int) -> None:
         self.config = config
         self.scheme = check_scheme(scheme)
-        self.n = n_episodes
+        self.n = n_episodes = check_count(n_episodes, "n_episodes")
         self.twin = DigitalTwin(config, scheme, batch_size=n_episodes)
         self.plant = self.twin.plant
         self.k = self.plant.state_dim
@@ -65,10 +66,14 @@ class TwinEngine:
 
     # --- spaces ------------------------------------------------------------------------------
     @property
+    def action_dim(self) -> int:
+        """1 (force) or, for REVERB, 1 + K (force and eta per feature)."""
+        return 1 + (self.k if self.uses_eta else 0)
+
+    @property
     def action_space(self) -> spaces.Box:
         """[force] or, for REVERB, [force, eta_1 .. eta_K], each in [-1, 1]."""
-        dim = 1 + (self.k if self.uses_eta else 0)
-        return spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
 
     @property
     def observation_space(self) -> spaces.Box:
@@ -98,8 +103,9 @@ class TwinEngine:
         return np.clip(np.concatenate(parts, axis=1), -5.0, 5.0).astype(np.float32)
 
     def reset(self, index: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
-        """Start episodes ``index`` afresh and return their first observations."""
-        index = np.asarray(index, dtype=np.int64)
+        """Start episodes ``index`` (indices or a boolean mask (N,)) afresh and return their
+        first observations."""
+        index = check_index(index, self.n)
         self.true_state[index] = self.plant.initial_state(len(index), list(rngs))
         self.steps[index] = 0
         self.twin.reset(index, self.true_state[index])
@@ -114,16 +120,22 @@ class TwinEngine:
         """Advance episodes ``index`` (all by default) one QI under ``action`` (n, action_dim).
 
         ``rngs`` are those episodes' Generators; the others neither change nor draw.
-        Every returned array holds just the stepped episodes, in ``index`` order.
+        Every returned array holds just the stepped episodes, in ``index`` order. Finite actions
+        outside [-1, 1] are clipped; a non-finite one raises
+        :class:`~reverb_twin.twin.NonFiniteError`, as does a non-finite result of the twin.
         """
-        index = np.arange(self.n) if index is None else np.asarray(index, dtype=np.int64)
-        action = np.asarray(action, dtype=np.float64).reshape(len(index), -1)
+        if index is None:
+            index, n = np.arange(self.n), "N"
+        else:
+            index, n = check_index(index, self.n), "len(index)"
+        action = check_shape(action, "action", (len(index), self.action_dim), f"({n}, action_dim)")
+        check_finite({"action": np.isfinite(action)}, index, self.steps[index] + 1)
         force = action[:, 0]
         eta = self.eta_from_action(action)
         rngs = list(rngs)
         true_state = noisy_step(self.plant, self.true_state[index], force, rngs)
-        self.true_state[index] = true_state
         out = self.twin.step(true_state, force, eta, rngs, index=index)
+        self.true_state[index] = true_state
         self.steps[index] += 1
         env_reward = self.plant.reward(true_state, force)
         cost = 0.0 if eta is None else self.config.agent.kappa * eta.mean(axis=1)

@@ -3,7 +3,9 @@
 The agent acts on the twin's belief. For REVERB its action carries the requested accuracy:
 ``[force, eta_pos, eta_vel]`` in [-1, 1]^3, with eta mapped log-scale onto [eta_min, eta_max];
 the other schemes act with ``[force]`` alone. The reward is the plant's reward minus
-kappa * mean(eta) (DESIGN.md explains why the paper's '+' must be a cost).
+kappa * mean(eta) (DESIGN.md explains why the paper's '+' must be a cost). As Gymnasium's
+MountainCarContinuous does, a finite action outside [-1, 1] is clipped; an action of another shape
+raises ValueError, and a non-finite one :class:`~reverb_twin.twin.NonFiniteError` (a ValueError).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 
 from reverb_twin.config import Config, load_config
 from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.twin import check_shape
 
 
 class MountainCarTwinEnv(gym.Env):
@@ -53,7 +56,8 @@ class MountainCarTwinEnv(gym.Env):
         return obs[0], {"true_state": self.engine.true_state[0].copy()}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        out = self.engine.step(np.asarray(action, dtype=np.float64)[None], [self.np_random])
+        action = check_shape(action, "action", self.action_space.shape, "(action_dim,)")
+        out = self.engine.step(action[None], [self.np_random])
         info = {key: value[0] for key, value in out.info.items()}
         info["env_reward"] = float(out.env_reward[0])
         return (

@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from reverb_twin.config import Config, load_config
 from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.twin import check_count, check_shape
 
 
 def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> list[np.random.Generator]:
@@ -38,10 +39,9 @@ def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> list[np.
 def _make_engine(
     num_envs: int, scheme: str, config: Config | None, overrides: dict[str, Any] | None
 ) -> TwinEngine:
+    num_envs = check_count(num_envs, "num_envs")
     config = config or load_config()
     config = config.with_overrides(overrides) if overrides else config
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs = {num_envs!r} is out of range: allowed [1, inf)")
     return TwinEngine(config, scheme, n_episodes=num_envs)
 
 
@@ -87,7 +87,10 @@ class MountainCarTwinVectorEnv(VectorEnv):
 
     def step(self, actions: np.ndarray):
         n = self.num_envs
-        actions = np.asarray(actions).reshape(n, -1)
+        # Every row has the action's shape; the engine checks that the stepped ones are finite
+        # (an episode to restart ignores its action).
+        shape = (n, self.engine.action_dim)
+        actions = check_shape(actions, "actions", shape, "(num_envs, action_dim)")
         live_mask = ~self._needs_reset
         restart = np.flatnonzero(self._needs_reset)
         live = np.flatnonzero(live_mask)
