@@ -88,3 +88,43 @@ def test_state_space_grid_counts_every_reverb_qi(config):
 def test_bad_run_count_is_refused(config):
     with pytest.raises(ValueError, match="runs = 0 is out of range"):
         _run(config, runs=0)
+
+
+def test_chunks_give_the_result_of_one_batch(config):
+    whole = _run(config, scheme="reverb", runs=10, seed=6, record=(0, 7))
+    chunked = _run(config, scheme="reverb", runs=10, seed=6, record=(0, 7), chunk_runs=3)
+    for name, column in whole.columns.items():
+        if column.dtype.kind == "f":
+            np.testing.assert_allclose(chunked.columns[name], column, rtol=1e-12, atol=1e-15)
+        else:
+            assert np.array_equal(chunked.columns[name], column), name
+    assert whole.trajectories.keys() == chunked.trajectories.keys() == {0, 7}
+    for run in (0, 7):
+        for key, value in whole.trajectories[run].items():
+            np.testing.assert_allclose(chunked.trajectories[run][key], value, rtol=1e-12)
+    np.testing.assert_array_equal(chunked.state_space.count, whole.state_space.count)
+    np.testing.assert_allclose(chunked.state_space.sum_sensors, whole.state_space.sum_sensors)
+
+
+def test_a_non_finite_state_names_the_run_and_the_qi(config, monkeypatch):
+    """Run 5's plant state turns infinite at its third QI: the error names run 5 and QI 3."""
+    from reverb_twin.envs import engine as engine_module
+
+    real = engine_module.noisy_step
+    qi = {"n": 0}
+
+    def poisoned(plant, state, force, rngs):
+        qi["n"] += 1
+        out = real(plant, state, force, rngs)
+        if qi["n"] == 3:
+            out[5 - 4, 0] = np.inf  # the chunk starts at run 4: its row 1 is run 5
+        return out
+
+    monkeypatch.setattr(engine_module, "noisy_step", poisoned)
+    with pytest.raises(ValueError, match=r"reverb, run 5, QI 3: the true_state is not finite"):
+        _run(config, runs=4, run_offset=4, record=())
+
+
+def test_a_job_too_large_for_memory_is_refused_up_front(config):
+    with pytest.raises(ValueError, match=r"runs = 1000000000 needs about [0-9.]+ GiB"):
+        _run(config, runs=10**9)

@@ -22,6 +22,7 @@ from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
 from reverb_twin.sensors import network_from_config
+from reverb_twin.twin import NonFiniteError
 
 STATE_SPACE_BINS = (24, 24)
 """Grid of the (position, velocity) aggregation of Fig. 3(d)-(f)."""
@@ -214,7 +215,14 @@ def _run_chunk(
     active = np.arange(runs)
     while active.size:
         action = controller.act(obs[active])
-        out = engine.step(action, [rngs[i] for i in active], active)
+        try:
+            out = engine.step(action, [rngs[i] for i in active], active)
+        except NonFiniteError as err:
+            raise ValueError(
+                f"{engine.scheme}, run {run_offset + err.episode}, QI {err.qi}: the "
+                f"{err.quantity} is not finite; nothing of this scheme is saved (check the "
+                "config's channel and noise values)"
+            ) from None
         obs[active] = out.observation
         env_return[active] += out.env_reward
         shaped_return[active] += out.reward

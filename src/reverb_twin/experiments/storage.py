@@ -397,20 +397,19 @@ def check_compatible(
     differences (empty when compatible or when there is no manifest). Raises
     :class:`ResultsConflictError` when there are differences, unless ``force``; with ``force``
     the caller should start afresh rather than resume, since the old results belong to another
-    experiment. A damaged or old-format manifest counts as a difference.
+    experiment. A damaged or old-format manifest holds nothing verifiable: no differences.
     """
     if not (Path(folder) / MANIFEST).is_file():
         return []
     try:
         old = read_manifest(folder)
-    except ResultsDamagedError as err:
-        differences = [str(err)]
-    else:
-        differences = [
-            f"{name}: folder has {old.get(name)!r}, this run has {manifest[name]!r}"
-            for name in ("config_fingerprint", "runs", "seed", "controller")
-            if old.get(name) != manifest[name]
-        ]
+    except ResultsDamagedError:
+        return []  # nothing in the folder can be verified, so nothing of value is lost
+    differences = [
+        f"{name}: folder has {old.get(name)!r}, this run has {manifest[name]!r}"
+        for name in ("config_fingerprint", "runs", "seed", "controller")
+        if old.get(name) != manifest[name]
+    ]
     if differences and not force:
         raise ResultsConflictError(
             f"{folder} already holds results of a different experiment ("

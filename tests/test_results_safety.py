@@ -1,0 +1,275 @@
+"""A results folder under a hostile or unlucky user: damage, concurrent writers, mixed
+controllers, impossible sizes and failing paths. Each test reproduces one probe of issue 7.
+
+Every damaged folder is either repaired by ``--resume`` (rows equal runs afterwards, verified)
+or refused by ``plot`` with exit code 2 and a message naming the file; never exit 0 on partial
+data.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reverb_twin import cli
+from reverb_twin.experiments import metrics, montecarlo
+from reverb_twin.experiments.storage import read_manifest, scheme_records
+from reverb_twin.lock import LOCK_FILE, folder_lock
+
+RUNS = 8
+SCHEMES = ["perfect", "error", "cost"]
+ARGS = ["--runs", str(RUNS), "--seed", "3", "--heuristic", "--quiet", "--schemes", *SCHEMES]
+
+
+def _reproduce(out: Path, *extra: str) -> int:
+    return cli.main(["reproduce", *ARGS, "--out", str(out), *extra])
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("pristine") / "results"
+    assert _reproduce(out) == 0
+    return out
+
+
+@pytest.fixture
+def folder(pristine, tmp_path) -> Path:
+    copy = tmp_path / "results"
+    shutil.copytree(pristine, copy)
+    return copy
+
+
+def _verified_rows(out: Path) -> dict[str, int]:
+    columns = metrics.read_episodes(out)  # raises unless every scheme is proven complete
+    schemes, counts = np.unique(columns["scheme"], return_counts=True)
+    return dict(zip(schemes.tolist(), counts.tolist(), strict=True))
+
+
+def _same_results(a: Path, b: Path) -> bool:
+    names = [f"episodes/{s}.csv" for s in SCHEMES] + ["summary.csv", "summary.json"]
+    return all((a / n).read_bytes() == (b / n).read_bytes() for n in names)
+
+
+def _one_line_error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("reverb-twin: error: ") and "\n" not in err, err
+    return err
+
+
+# --- damaged data: plot refuses by name, resume repairs ---------------------------------------
+def _keep_lines(n):
+    return lambda p: p.write_text("".join(p.read_text().splitlines(keepends=True)[:n]))
+
+
+DAMAGE = {
+    "deleted": lambda p: p.unlink(),
+    "truncated": _keep_lines(4),
+    "header only": _keep_lines(1),
+    "empty": lambda p: p.write_bytes(b""),
+    "garbage": lambda p: p.write_bytes(os.urandom(300)),
+    "cut mid-row": lambda p: p.write_bytes(p.read_bytes()[:-9]),
+}
+
+
+@pytest.mark.parametrize("damage", DAMAGE.values(), ids=DAMAGE.keys())
+def test_damaged_episodes_are_refused_by_plot_and_repaired_by_resume(
+    folder, pristine, damage, capsys
+):
+    path = folder / "episodes" / "error.csv"
+    damage(path)
+    assert cli.main(["plot", str(folder)]) == 2
+    assert str(path) in _one_line_error(capsys)
+    assert _reproduce(folder, "--resume") == 0
+    assert "rerunning error" in capsys.readouterr().out
+    assert _verified_rows(folder) == dict.fromkeys(SCHEMES, RUNS)
+    assert _same_results(folder, pristine)
+
+
+def test_the_first_120_lines_of_a_results_folder_do_not_pass_as_complete(folder, pristine):
+    """0.1.0 kept one episodes.csv; here the tables are cut as keeping its first lines would
+    cut them: the first scheme whole, the second partly, the rest gone."""
+    _keep_lines(3)(folder / "episodes" / "error.csv")
+    (folder / "episodes" / "cost.csv").unlink()
+    assert _reproduce(folder, "--resume") == 0
+    assert _verified_rows(folder) == dict.fromkeys(SCHEMES, RUNS)
+    assert _same_results(folder, pristine)
+
+
+@pytest.mark.parametrize("text", ["{}", "[1, 2]", "garbage", ""])
+def test_a_damaged_summary_is_recomputed_from_the_episodes(folder, pristine, text):
+    (folder / "summary.json").write_text(text)
+    assert cli.main(["plot", str(folder)]) == 0
+    assert _same_results(folder, pristine)
+
+
+@pytest.mark.parametrize("text", ["[]", "{broken", "{}"])
+def test_a_damaged_manifest_is_refused_by_plot_and_repaired_by_resume(
+    folder, pristine, text, capsys
+):
+    (folder / "manifest.json").write_text(text)
+    assert cli.main(["plot", str(folder)]) == 2
+    assert "manifest.json" in _one_line_error(capsys)
+    assert _reproduce(folder, "--resume") == 0
+    assert "rerunning every scheme" in capsys.readouterr().out
+    assert _same_results(folder, pristine)
+
+
+def test_a_truncated_trajectory_file_reruns_only_its_scheme(folder, pristine, capsys):
+    path = folder / "trajectories" / "cost.npz"
+    path.write_bytes(path.read_bytes()[:100])
+    assert cli.main(["plot", str(folder)]) == 2
+    assert str(path) in _one_line_error(capsys)
+    kept = (folder / "episodes" / "error.csv").stat().st_mtime_ns
+    assert _reproduce(folder, "--resume") == 0
+    out = capsys.readouterr().out
+    assert "rerunning cost" in out and "rerunning error" not in out
+    assert (folder / "episodes" / "error.csv").stat().st_mtime_ns == kept
+    assert _same_results(folder, pristine)
+
+
+def test_plot_refuses_an_unfinished_run(folder, capsys):
+    manifest = read_manifest(folder)
+    del manifest["completed"]["cost"]
+    (folder / "manifest.json").write_text(__import__("json").dumps(manifest))
+    assert cli.main(["plot", str(folder)]) == 2
+    assert "cost did not finish" in _one_line_error(capsys)
+
+
+# --- one run, one controller ------------------------------------------------------------------
+def test_resume_refuses_a_change_of_controller(tmp_path, monkeypatch, capsys):
+    real, calls = montecarlo.run_monte_carlo, []
+
+    def killed_after_three(scheme, *args, **kwargs):
+        calls.append(scheme)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return real(scheme, *args, **kwargs)
+
+    from reverb_twin.experiments import reproduce
+
+    monkeypatch.setattr(reproduce, "run_monte_carlo", killed_after_three)
+    out = tmp_path / "mixed"
+    assert _reproduce(out, "--schemes", *SCHEMES, "traditional") == 130
+    assert len(read_manifest(out)["completed"]) == 3
+    capsys.readouterr()
+    monkeypatch.setattr(reproduce, "run_monte_carlo", real)
+    shipped = ["reproduce", "--runs", str(RUNS), "--seed", "3", "--quiet", "--out", str(out)]
+    shipped += ["--schemes", *SCHEMES, "traditional"]
+    assert cli.main([*shipped, "--resume"]) == 2
+    assert "controller: folder has 'heuristic', this run has 'shipped'" in _one_line_error(capsys)
+    assert _reproduce(out, "--resume", "--schemes", *SCHEMES, "traditional") == 0
+    records = scheme_records(read_manifest(out))
+    assert all(r.controller.startswith("energy-pumping heuristic") for r in records.values())
+
+
+# --- one writer per folder --------------------------------------------------------------------
+def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path, capsys):
+    out = tmp_path / "busy"
+    with folder_lock(out, "reverb-twin reproduce --out busy"):
+        for argv in (
+            ["reproduce", *ARGS, "--out", str(out)],
+            ["reproduce", *ARGS, "--out", str(out), "--force"],
+            ["train", "--scheme", "perfect", "--out", str(out), "--quiet"],
+        ):
+            started = time.monotonic()
+            assert cli.main(argv) == 2
+            assert time.monotonic() - started < 5
+            err = _one_line_error(capsys)
+            assert f"in use by another reverb-twin (pid {os.getpid()}: reverb-twin" in err
+    assert _reproduce(out) == 0  # released when the holder is done
+
+
+LONG_RUN = [sys.executable, "-m", "reverb_twin.cli", "reproduce", "--runs", "2000", "--heuristic"]
+LONG_RUN += ["--quiet"]
+
+
+def test_two_processes_one_folder(tmp_path):
+    """The probe as written: a long run, and one second later a forced run of another config."""
+    out = tmp_path / "shared"
+    first = subprocess.Popen(
+        [*LONG_RUN, "--schemes", "perfect", "error", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while f"pid {first.pid}" not in _read(out / LOCK_FILE) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    second = subprocess.run(
+        [*LONG_RUN, "--force", "--set", "channel.path_loss_exponent=3", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert second.returncode == 2 and f"pid {first.pid}" in second.stderr
+    assert first.wait(timeout=300) == 0, first.stderr.read()
+    assert read_manifest(out)["config"]["channel"]["path_loss_exponent"] == 2.5
+    assert _verified_rows(out) == {"perfect": 2000, "error": 2000}
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        return ""
+
+
+# --- impossible sizes and non-finite numbers ------------------------------------------------
+def test_a_billion_runs_are_refused_before_anything_is_written(tmp_path, capsys):
+    out = tmp_path / "huge"
+    assert cli.main(["reproduce", "--runs", "1000000000", "--heuristic", "--out", str(out)]) == 2
+    assert "runs = 1000000000 needs about" in _one_line_error(capsys)
+    assert not (out / "manifest.json").exists()
+
+
+def test_non_finite_power_is_never_marked_complete(tmp_path, monkeypatch, capsys):
+    from reverb_twin import twin
+
+    def nan_power(distance, channel, method=None):
+        return np.full(np.shape(distance), np.nan)
+
+    monkeypatch.setattr(twin, "required_power", nan_power)
+    out = tmp_path / "nan"
+    assert _reproduce(out, "--schemes", "error") == 2
+    assert "power" in _one_line_error(capsys)
+    assert read_manifest(out)["completed"] == {}
+    assert not (out / "episodes" / "error.csv").exists()
+
+
+# --- paths that cannot be written -------------------------------------------------------------
+def test_out_at_a_file_or_under_a_file(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    for out in (afile, afile / "below"):
+        assert _reproduce(out) == 2
+        assert str(afile) in _one_line_error(capsys)
+    assert afile.read_text() == "keep"
+
+
+@pytest.mark.parametrize(
+    "target, code, names_path",
+    [
+        ("reverb_twin.lock.os.open", errno.EROFS, True),  # open() names its path itself
+        ("reverb_twin.atomic.os.fsync", errno.ENOSPC, False),  # fsync(fd) does not
+    ],
+)
+def test_read_only_mounts_and_full_disks_name_the_path(
+    tmp_path, monkeypatch, capsys, target, code, names_path
+):
+    def fail(*args, **kwargs):
+        raise OSError(code, os.strerror(code), *(args[:1] if names_path else ()))
+
+    out = tmp_path / "disk"
+    out.mkdir()
+    monkeypatch.setattr(target, fail)
+    assert _reproduce(out) == 2
+    err = _one_line_error(capsys)
+    assert os.strerror(code) in err and str(out) in err
