@@ -110,7 +110,7 @@ def trained(small_config, tmp_path_factory):
 
 
 def parameters(policy: TrainedPolicy) -> dict[str, torch.Tensor]:
-    return dict(policy.model.policy.state_dict())
+    return dict(policy.actor_critic.state_dict())
 
 
 def test_training_smoke_run_gives_a_policy_that_acts(trained, small_config):

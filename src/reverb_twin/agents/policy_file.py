@@ -1,31 +1,54 @@
-"""Policy files: a trained PPO agent with its normalization statistics and its config.
+"""Policy files: a trained PPO actor-critic with its normalization statistics and its config.
 
-One zip holds ``model.zip`` (Stable-Baselines3's own format), ``normalization.npz`` (the
-observation running mean and variance of VecNormalize) and ``meta.json`` (scheme, the config it
-was trained with, training facts). Loading checks that the config is compatible with the one in
-use and refuses a mismatch, a corrupted file or a missing one with a clear :class:`PolicyError`.
+A policy file is a zip of exactly three members, none of which can hold code:
+
+- ``meta.json``: scheme, format version, the config it was trained with, the architecture of
+  the network (``net_arch``, ``use_sde``, ``log_std_init``), VecNormalize's ``clip_obs`` and
+  ``epsilon``, and training facts (seed, timesteps, seconds);
+- ``weights.npz``: the actor-critic's state dict, one plain float array per key;
+- ``normalization.npz``: the observation running ``mean`` and ``var`` of VecNormalize.
+
+Loading never unpickles. It reads each member with a bounded size, parses JSON, checks each
+``.npy`` header (a float dtype, a data size that matches its shape) before
+``np.load(allow_pickle=False)``, rebuilds Stable-Baselines3's ``ActorCriticPolicy`` from the
+config and architecture, and loads the weights into it only if every key, shape and dtype
+matches and every value is finite. Anything else is a :class:`PolicyError` naming the file.
 """
 
 from __future__ import annotations
 
 import io
+import itertools
 import json
+import math
 import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from reverb_twin.atomic import atomic_write_bytes
 from reverb_twin.config import SCHEMES, Config, ConfigError, config_from_dict
 
+if TYPE_CHECKING:
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
 COMPATIBLE_SECTIONS = ("plant", "network", "twin", "agent")
 """Config sections a policy depends on: the dynamics, what it observes, its action and reward.
 The channel (watts only, which the agent never sees) and PPO's own settings may differ."""
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+MEMBERS = ("meta.json", "weights.npz", "normalization.npz")
+MAX_FILE_BYTES = 64 << 20
+"""The largest policy file read at all; a (2048, 2048) network takes about 35 MB."""
+MAX_MEMBER_BYTES = 64 << 20
+"""The largest uncompressed member, declared or actually read."""
+MAX_COMPRESSION_RATIO = 100
+"""Float weights deflate about 1.1x and JSON about 3x; a zip bomb reaches 1000x."""
+MAX_MEMBERS = 64
+"""Far more than an MlpPolicy state dict holds (13 arrays with two hidden layers)."""
 
 
 class PolicyError(ValueError):
@@ -37,7 +60,7 @@ class TrainedPolicy:
     """A PPO policy ready to act on raw env observations (it normalizes them itself)."""
 
     scheme: str
-    model: Any  # stable_baselines3.PPO
+    actor_critic: ActorCriticPolicy
     obs_mean: np.ndarray
     obs_var: np.ndarray
     config: Config
@@ -62,7 +85,7 @@ class TrainedPolicy:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            actions, _ = self.model.predict(obs, deterministic=True)
+            actions, _ = self.actor_critic.predict(obs, deterministic=True)
         finally:
             torch.set_num_threads(threads)
         return np.clip(actions, -1.0, 1.0)
@@ -72,25 +95,79 @@ class TrainedPolicy:
         return f"PPO, {steps} timesteps, seed {self.meta.get('seed', '?')}"
 
     def save(self, path: str | Path) -> Path:
-        """Write the policy file atomically (a temp file in the same folder, then rename)."""
+        """Write the policy file atomically (a temp file in the same folder, then rename).
+
+        Refuses a network that :func:`load_policy` would not rebuild as it is: another class,
+        other spaces than the env's for this scheme and config, or other constructor settings.
+        """
         path = Path(path)
-        model_bytes = io.BytesIO()
-        self.model.save(model_bytes)
-        norm_bytes = io.BytesIO()
-        np.savez(norm_bytes, mean=self.obs_mean, var=self.obs_var)
+        architecture = {
+            "net_arch": self.actor_critic.net_arch,
+            "use_sde": self.actor_critic.use_sde,
+            "log_std_init": self.actor_critic.log_std_init,
+        }
+        rebuilt = build_actor_critic(self.scheme, self.config, architecture)
+        ours, theirs = (
+            {k: v for k, v in p._get_constructor_parameters().items() if k != "lr_schedule"}
+            for p in (self.actor_critic, rebuilt)
+        )
+        if type(self.actor_critic) is not type(rebuilt) or ours != theirs:
+            raise ValueError(
+                "only Stable-Baselines3's MlpPolicy for this scheme's env, with net_arch, use_sde "
+                "and log_std_init as its only settings, can be saved as a policy file"
+            )
+        weights = {k: v.detach().cpu().numpy() for k, v in self.actor_critic.state_dict().items()}
         meta = dict(
             self.meta,
             scheme=self.scheme,
             format_version=FORMAT_VERSION,
             config=self.config.to_dict(),
+            policy=architecture,
+            clip_obs=float(self.clip_obs),
+            epsilon=float(self.epsilon),
         )
         archive_bytes = io.BytesIO()
         with zipfile.ZipFile(archive_bytes, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-            archive.writestr("model.zip", model_bytes.getvalue())
-            archive.writestr("normalization.npz", norm_bytes.getvalue())
             archive.writestr("meta.json", json.dumps(meta, indent=2))
+            archive.writestr("weights.npz", _npz_bytes(weights))
+            archive.writestr(
+                "normalization.npz", _npz_bytes({"mean": self.obs_mean, "var": self.obs_var})
+            )
         atomic_write_bytes(path, archive_bytes.getvalue())
         return path
+
+
+def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def build_actor_critic(
+    scheme: str, config: Config, architecture: dict[str, Any]
+) -> ActorCriticPolicy:
+    """A fresh ``ActorCriticPolicy``, as ``PPO("MlpPolicy")`` builds it, for ``scheme``'s env
+    under ``config`` (its observation and action spaces come from the env's engine).
+
+    Its random initial weights come from a forked torch generator, so that building one (as
+    every load does) leaves the caller's random stream alone.
+    """
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from reverb_twin.envs.engine import TwinEngine  # local: gymnasium only when one is built
+
+    engine = TwinEngine(config, scheme, 1)
+    with torch.random.fork_rng(devices=[]):
+        policy = ActorCriticPolicy(
+            engine.observation_space,
+            engine.action_space,
+            lambda _: 0.0,  # the optimizer's learning rate: a loaded policy is never trained
+            net_arch=architecture["net_arch"],
+            use_sde=architecture["use_sde"],
+            log_std_init=architecture["log_std_init"],
+        )
+    return policy.to("cpu")
 
 
 def config_differences(
@@ -103,89 +180,226 @@ def config_differences(
     ]
 
 
+# --- reading, bounded and without pickle --------------------------------------------------------
+def _members(archive: zipfile.ZipFile, what: str) -> dict[str, zipfile.ZipInfo]:
+    """The archive's members by name, refusing duplicates, paths, odd compression and bombs."""
+    infos = archive.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise ValueError(f"{what} has {len(infos)} members, more than {MAX_MEMBERS}")
+    members: dict[str, zipfile.ZipInfo] = {}
+    for info in infos:
+        name = info.filename
+        if name in members:
+            raise ValueError(f"{what} holds {name!r} twice")
+        if not name or "/" in name or "\\" in name or name.startswith("."):
+            raise ValueError(f"{what} holds {name!r}, a path rather than a plain member name")
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            raise ValueError(f"{what}: {name!r} uses compression method {info.compress_type}")
+        if info.file_size > MAX_MEMBER_BYTES:
+            raise ValueError(
+                f"{what}: {name!r} unpacks to {info.file_size} bytes, over {MAX_MEMBER_BYTES}"
+            )
+        if info.file_size > MAX_COMPRESSION_RATIO * max(info.compress_size, 1):
+            raise ValueError(
+                f"{what}: {name!r} is compressed {info.file_size / max(info.compress_size, 1):.0f}"
+                f"x, over {MAX_COMPRESSION_RATIO}x (a zip bomb?)"
+            )
+        members[name] = info
+    return members
+
+
+def _read(archive: zipfile.ZipFile, info: zipfile.ZipInfo, what: str) -> bytes:
+    """A member's bytes, inflating at most one byte past its declared size (at most the cap):
+    a header that lies about the size can neither make the reader inflate more nor pass."""
+    with archive.open(info) as handle:
+        data = handle.read(info.file_size + 1)
+    if len(data) != info.file_size:
+        raise ValueError(
+            f"{what}: {info.filename!r} unpacks to other than the {info.file_size} bytes its "
+            "header says"
+        )
+    return data
+
+
+_NPY_HEADERS = {
+    (1, 0): np.lib.format.read_array_header_1_0,
+    (2, 0): np.lib.format.read_array_header_2_0,
+}
+
+
+def _read_npy(data: bytes, what: str) -> np.ndarray:
+    """One ``.npy``: its header must give a float dtype and the size of the data that follows."""
+    stream = io.BytesIO(data)
+    read_header = _NPY_HEADERS.get(np.lib.format.read_magic(stream))
+    if read_header is None:
+        raise ValueError(f"{what} is not a .npy array of format 1.0 or 2.0")
+    shape, _, dtype = read_header(stream)
+    if dtype.hasobject or dtype.kind != "f":
+        raise ValueError(f"{what} holds an array of {dtype}, not of floats")
+    if len(data) - stream.tell() != math.prod(shape) * dtype.itemsize:
+        raise ValueError(f"{what}: its data does not match its shape {shape}")
+    stream.seek(0)
+    return np.load(stream, allow_pickle=False)
+
+
+def _read_npz(data: bytes, names: set[str], what: str) -> dict[str, np.ndarray]:
+    """The arrays ``names`` of an ``.npz``, refusing any missing or extra array."""
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        members = _members(archive, what)
+        found = {name.removesuffix(".npy") for name in members}
+        extra = sorted(found - names) or sorted(n for n in members if not n.endswith(".npy"))
+        if extra:
+            raise ValueError(f"{what} holds an unexpected array {extra[0]!r}")
+        missing = sorted(names - found)
+        if missing:
+            raise ValueError(f"{what} has no array {missing[0]!r}")
+        return {
+            name: _read_npy(_read(archive, members[f"{name}.npy"], what), f"{what}[{name!r}]")
+            for name in sorted(names)
+        }
+
+
+def _architecture(meta: dict[str, Any]) -> dict[str, Any]:
+    """meta.json's network architecture, checked: ``net_arch`` a list of widths or a dict of
+    ``pi`` and ``vf`` lists, ``use_sde`` a bool, ``log_std_init`` a finite number."""
+    arch = meta.get("policy")
+    if not isinstance(arch, dict) or set(arch) != {"net_arch", "use_sde", "log_std_init"}:
+        raise ValueError("meta.json's 'policy' must hold net_arch, use_sde and log_std_init")
+    net_arch = arch["net_arch"]
+    nets = net_arch if isinstance(net_arch, dict) else {"pi": net_arch, "vf": net_arch}
+    if set(nets) != {"pi", "vf"} or not all(
+        isinstance(widths, list)
+        and all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in widths)
+        for widths in nets.values()
+    ):
+        raise ValueError(f"meta.json's net_arch {net_arch!r} is not a list of positive widths")
+    # The hidden layers alone must fit the weights member (4 bytes per float32 weight).
+    weights = sum(
+        (a + 1) * b for widths in nets.values() for a, b in itertools.pairwise([1, *widths])
+    )
+    if 4 * weights > MAX_MEMBER_BYTES:
+        raise ValueError(f"meta.json's net_arch {net_arch!r} is too large")
+    if not isinstance(arch["use_sde"], bool):
+        raise ValueError(f"meta.json's use_sde {arch['use_sde']!r} is not a boolean")
+    if not _finite_number(arch["log_std_init"]):
+        raise ValueError(f"meta.json's log_std_init {arch['log_std_init']!r} is not a number")
+    return arch
+
+
+def _finite_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _corrupted(name: str, err: Exception) -> PolicyError:
+    """A one-line error for a damaged file, whatever the reader's message looked like."""
+    return PolicyError(f"{name} is corrupted ({type(err).__name__}: {' '.join(str(err).split())})")
+
+
+def _read_archive(path: Path) -> tuple[set[str], dict[str, bytes]]:
+    """A policy zip's member names, and the bytes of those of :data:`MEMBERS` it holds."""
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ValueError(f"it is larger than {MAX_FILE_BYTES} bytes")
+    with zipfile.ZipFile(path) as archive:
+        members = _members(archive, "the policy zip")
+        data = {n: _read(archive, members[n], "the policy zip") for n in MEMBERS if n in members}
+    return set(members), data
+
+
+_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, RuntimeError)
+"""What reading a damaged file raises: zipfile, zlib, numpy's header parser, json (a
+RecursionError, too deeply nested, is a RuntimeError), an encrypted member."""
+
+
 def load_policy(
     path: str | Path, config: Config | None = None, scheme: str | None = None
 ) -> TrainedPolicy:
     """Load a policy file; refuse it if its scheme or config does not match the ones given."""
-    from stable_baselines3 import PPO  # local: keeps `import reverb_twin` light
+    import torch  # local: keeps `import reverb_twin` light
 
     path = Path(path)
+    name = f"policy file {str(path)!r}"
     if not path.is_file():
-        raise PolicyError(f"policy file {str(path)!r} does not exist")
+        raise PolicyError(f"{name} does not exist")
     try:
-        with zipfile.ZipFile(path) as archive:
-            meta = json.loads(archive.read("meta.json"))
-            norm = np.load(io.BytesIO(archive.read("normalization.npz")))
-            obs_mean, obs_var = norm["mean"], norm["var"]
-            model_bytes = archive.read("model.zip")
-        if not isinstance(meta, dict):
-            raise ValueError(f"meta.json holds a {type(meta).__name__}, not an object")
-    except (
-        zipfile.BadZipFile,
-        zlib.error,
-        EOFError,
-        KeyError,
-        json.JSONDecodeError,
-        ValueError,
-        OSError,
-    ) as err:
-        raise PolicyError(
-            f"policy file {str(path)!r} is corrupted or not a reverb-twin "
-            f"policy ({type(err).__name__}: {err})"
-        ) from None
+        names, data = _read_archive(path)
+        meta = json.loads(data["meta.json"]) if "meta.json" in data else None
+    except _ERRORS as err:
+        raise _corrupted(name, err) from None
+    if not isinstance(meta, dict):
+        raise PolicyError(f"{name} is corrupted: it has no meta.json object")
     if meta.get("format_version") != FORMAT_VERSION:
         raise PolicyError(
-            f"policy file {str(path)!r} has format version "
-            f"{meta.get('format_version')!r}; this reverb-twin reads {FORMAT_VERSION}"
+            f"{name} has format version {meta.get('format_version')!r}; this reverb-twin "
+            f"reads only version {FORMAT_VERSION} (plain arrays, no pickled objects). Retrain "
+            f"it with `reverb-twin train --scheme {meta.get('scheme')}`."
+        )
+    if names != set(MEMBERS):
+        odd = sorted(names ^ set(MEMBERS))[0]
+        raise PolicyError(
+            f"{name} is corrupted: it {'lacks' if odd in MEMBERS else 'holds an unexpected'} "
+            f"member {odd!r} (a policy file holds exactly {', '.join(MEMBERS)})"
         )
     if meta.get("scheme") not in SCHEMES:
         raise PolicyError(
-            f"policy file {str(path)!r} is corrupted: it names scheme {meta.get('scheme')!r} "
+            f"{name} is corrupted: it names scheme {meta.get('scheme')!r} "
             f"(allowed {', '.join(SCHEMES)})"
         )
     try:
         trained_config = config_from_dict(meta["config"])
     except (ConfigError, KeyError, TypeError, ValueError, AttributeError) as err:
-        raise PolicyError(
-            f"policy file {str(path)!r} holds an invalid config ({type(err).__name__}: {err})"
-        ) from None
-    if scheme is not None and meta.get("scheme") != scheme:
-        raise PolicyError(
-            f"policy file {str(path)!r} was trained for scheme "
-            f"{meta.get('scheme')!r}, not {scheme!r}"
-        )
+        raise PolicyError(f"{name} holds an invalid config ({type(err).__name__}: {err})") from None
+    if scheme is not None and meta["scheme"] != scheme:
+        raise PolicyError(f"{name} was trained for scheme {meta['scheme']!r}, not {scheme!r}")
     if config is not None:
         diffs = config_differences(trained_config, config)
         if diffs:
             raise PolicyError(
-                f"policy file {str(path)!r} was trained under another config; these fields "
+                f"{name} was trained under another config; these fields "
                 f"differ (trained -> current): {'; '.join(diffs)}. Retrain with "
-                f"`reverb-twin train --scheme {meta.get('scheme')}` under this config."
+                f"`reverb-twin train --scheme {meta['scheme']}` under this config."
             )
     try:
-        model = PPO.load(io.BytesIO(model_bytes), device="cpu")
-    except Exception as err:  # SB3 raises many types for a damaged archive
-        raise PolicyError(
-            f"policy file {str(path)!r} holds a damaged model ({type(err).__name__}: {err})"
-        ) from None
-    shape = model.observation_space.shape
+        architecture = _architecture(meta)
+        for key in ("clip_obs", "epsilon"):
+            if not (_finite_number(meta.get(key)) and meta[key] > 0):
+                raise ValueError(f"meta.json's {key} {meta.get(key)!r} is not a positive number")
+        norm = _read_npz(data["normalization.npz"], {"mean", "var"}, "normalization.npz")
+        actor_critic = build_actor_critic(meta["scheme"], trained_config, architecture)
+        expected = actor_critic.state_dict()
+        weights = _read_npz(data["weights.npz"], set(expected), "weights.npz")
+    except _ERRORS as err:
+        raise _corrupted(name, err) from None
+    shape = actor_critic.observation_space.shape
+    obs_mean, obs_var = norm["mean"], norm["var"]
     if obs_mean.shape != shape or obs_var.shape != shape:
         raise PolicyError(
-            f"policy file {str(path)!r} is corrupted: its normalization statistics (mean "
+            f"{name} is corrupted: its normalization statistics (mean "
             f"{obs_mean.shape}, var {obs_var.shape}) do not fit the model's observations {shape}"
         )
     if not (np.all(np.isfinite(obs_mean)) and np.all(np.isfinite(obs_var) & (obs_var >= 0))):
         raise PolicyError(
-            f"policy file {str(path)!r} is corrupted: its normalization statistics are not "
+            f"{name} is corrupted: its normalization statistics are not "
             "finite, or a variance is negative"
         )
+    for key, tensor in expected.items():
+        array, want = weights[key], (tuple(tensor.shape), tensor.numpy().dtype)
+        if (array.shape, array.dtype) != want:
+            raise PolicyError(
+                f"{name} is corrupted: weight {key!r} is {array.dtype} {array.shape}, the "
+                f"network needs {want[1]} {want[0]}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise PolicyError(f"{name} is corrupted: weight {key!r} is not finite")
+    actor_critic.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()}, strict=True)
     return TrainedPolicy(
         scheme=meta["scheme"],
-        model=model,
+        actor_critic=actor_critic,
         obs_mean=obs_mean,
         obs_var=obs_var,
         config=trained_config,
         meta=meta,
+        clip_obs=float(meta["clip_obs"]),
+        epsilon=float(meta["epsilon"]),
     )
 
 

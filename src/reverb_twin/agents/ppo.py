@@ -149,7 +149,7 @@ def train(
             }
             return TrainedPolicy(
                 scheme=scheme,
-                model=model,
+                actor_critic=model.policy,
                 obs_mean=mean,
                 obs_var=var,
                 config=config,
