@@ -1,15 +1,25 @@
 """The controllers: the energy-pumping heuristic solves every scheme, its eta rule, and PPO
-training through Stable-Baselines3 (a smoke run, reproducibility per seed, checkpoints, logs)."""
+training through Stable-Baselines3 (a smoke run, reproducibility per seed, checkpoints, logs,
+and a diverged training named as such)."""
 
 from __future__ import annotations
 
 import csv
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
 
-from reverb_twin.agents import EnergyPumpingController, TrainedPolicy, load_policy
+from reverb_twin.agents import (
+    EnergyPumpingController,
+    TrainedPolicy,
+    TrainingDivergedError,
+    load_policy,
+    ppo,
+)
 from reverb_twin.agents.ppo import train
 from reverb_twin.config import SCHEMES, load_config
 from reverb_twin.envs import MountainCarTwinEnv, MountainCarTwinVectorEnv
@@ -170,3 +180,62 @@ def test_train_bad_arguments(small_config, tmp_path):
         train("ppo", small_config, total_timesteps=10, progress=False)
     with pytest.raises(ValueError, match="need out_dir"):
         train("reverb", small_config, total_timesteps=10, progress=False, csv_log=True)
+
+
+# --- a diverged training -----------------------------------------------------------------------
+TINY_PPO = {"ppo.n_envs": 2, "ppo.n_steps": 64, "ppo.batch_size": 64, "ppo.n_epochs": 1}
+
+
+@pytest.mark.parametrize("scheme", ["cost", "reverb"])
+@pytest.mark.parametrize("override", [{"ppo.learning_rate": 1e10}, {"ppo.log_std_init": 700.0}])
+def test_a_diverged_training_is_named_in_one_line(override, scheme):
+    config = load_config(overrides=TINY_PPO | override)
+    with pytest.raises(TrainingDivergedError) as err:
+        train(scheme, config, seed=3, total_timesteps=512, progress=False)
+    message = str(err.value)
+    assert "\n" not in message and len(message) < 300
+    found = re.search(rf"scheme '{scheme}' \(seed 3\) diverged at timestep (\d+): ", message)
+    assert found, message
+    # A huge initial std is caught before the first rollout; a huge step after an update.
+    at = int(found[1])
+    if "ppo.log_std_init" in override:
+        assert at == 0
+    else:
+        assert 0 < at <= 512 and at % 128 == 0
+    assert "smaller ppo.learning_rate" in message and "ppo.log_std_init" in message
+    assert isinstance(err.value, ValueError)
+
+
+def test_a_divergence_inside_an_update_is_named_too(monkeypatch):
+    """Without the check before each rollout, torch's Normal fails mid-update on NaN weights."""
+    monkeypatch.setattr(ppo._DivergenceGuard, "_on_rollout_start", lambda self: None)
+    config = load_config(overrides=TINY_PPO | {"ppo.learning_rate": 1e10})
+    with pytest.raises(TrainingDivergedError, match=r"diverged at timestep \d+: "):
+        train("reverb", config, seed=0, total_timesteps=512, progress=False)
+
+
+def test_other_value_errors_in_training_are_not_called_divergence(monkeypatch):
+    def fail(*args, **kwargs):
+        raise ValueError("not a divergence")
+
+    monkeypatch.setattr(ppo.PPO, "train", fail)
+    config = load_config(overrides=TINY_PPO)
+    with pytest.raises(ValueError, match="not a divergence") as err:
+        train("reverb", config, seed=0, total_timesteps=512, progress=False)
+    assert not isinstance(err.value, TrainingDivergedError)
+
+
+def test_cli_train_exits_2_with_one_line_for_a_diverged_training(tmp_path):
+    argv = [
+        sys.executable, "-m", "reverb_twin.cli", "train", "--scheme", "perfect",
+        "--timesteps", "512", "--out", str(tmp_path), "--quiet", "--set", "ppo.n_envs=2",
+        "--set", "ppo.n_steps=64", "--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=1",
+        "--set", "ppo.learning_rate=1e10",
+    ]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith("reverb-twin: error: PPO training of scheme 'perfect' (seed 0)")
+    assert "diverged at timestep" in lines[0]
+    assert not (tmp_path / "perfect.zip").exists()

@@ -12,6 +12,16 @@ __all__ = [
     "EnergyPumpingController",
     "PolicyError",
     "TrainedPolicy",
+    "TrainingDivergedError",
     "load_policy",
     "shipped_policy_path",
 ]
+
+
+def __getattr__(name: str) -> type:
+    """``TrainingDivergedError`` on first use: it lives with PPO, which imports torch."""
+    if name == "TrainingDivergedError":
+        from reverb_twin.agents.ppo import TrainingDivergedError
+
+        return TrainingDivergedError
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

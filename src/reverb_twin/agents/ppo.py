@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm.auto import tqdm
 
@@ -41,6 +43,34 @@ class _ProgressBar(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.bar.close()
+
+
+class TrainingDivergedError(ValueError):
+    """PPO's updates left the policy without a valid action distribution (too large a step)."""
+
+
+def _diverged(policy: ActorCriticPolicy) -> bool:
+    """Whether a parameter is no longer finite, or the exploration variance exp(log_std)^2 has
+    overflowed to inf or underflowed to 0 (in float32, log_std above about 44 or below -52)."""
+    with torch.no_grad():
+        variance = policy.log_std.exp() ** 2
+        finite = all(bool(torch.isfinite(p).all()) for p in policy.parameters())
+        return not finite or not bool(((variance > 0) & torch.isfinite(variance)).all())
+
+
+class _DivergenceGuard(BaseCallback):
+    """Stop before each rollout (the first included) if the policy has diverged."""
+
+    def __init__(self, error: Callable[[int], TrainingDivergedError]) -> None:
+        super().__init__()
+        self.error = error
+
+    def _on_rollout_start(self) -> None:
+        if _diverged(self.model.policy):
+            raise self.error(self.num_timesteps)
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class _Checkpoint(BaseCallback):
@@ -158,14 +188,30 @@ def train(
                 epsilon=venv.epsilon,
             )
 
-        callbacks = []
+        def diverged(at: int) -> TrainingDivergedError:
+            return TrainingDivergedError(
+                f"PPO training of scheme {scheme!r} (seed {seed}) diverged at timestep {at}: "
+                "its weights or its exploration std are no longer finite and positive; try a "
+                f"smaller ppo.learning_rate (now {hp.learning_rate:g}) or ppo.log_std_init "
+                f"(now {hp.log_std_init:g})"
+            )
+
+        callbacks: list[BaseCallback] = [_DivergenceGuard(diverged)]
         if progress:
             callbacks.append(_ProgressBar(steps, f"train {scheme} (seed {seed})"))
         if out is not None and checkpoint_every:
             callbacks.append(
                 _Checkpoint(checkpoint_every, out / f"{scheme}-checkpoint.zip", snapshot)
             )
-        model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
+        try:
+            model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
+        except ValueError as err:
+            # Mid-update, a diverged policy fails in torch's Normal, which validates its
+            # arguments: "Expected parameter loc (or scale) ... to satisfy the constraint".
+            invalid = str(err).startswith("Expected parameter")
+            if isinstance(err, TrainingDivergedError) or not (invalid or _diverged(model.policy)):
+                raise
+            raise diverged(model.num_timesteps) from None
         return snapshot(model.num_timesteps)
     finally:
         torch.set_num_threads(threads)
