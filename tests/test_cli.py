@@ -14,6 +14,7 @@ from reverb_twin.channel import required_power
 from reverb_twin.cli import main
 from reverb_twin.config import load_config
 from reverb_twin.experiments.evaluation import evaluate
+from reverb_twin.lock import LOCK_FILE
 
 NUMBER = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 
@@ -167,4 +168,64 @@ def test_tensorboard_without_its_package_exits_2_before_training(capsys, tmp_pat
     )
     assert code == 2
     assert "reverb-twin[tensorboard]" in capsys.readouterr().err
-    assert not list(tmp_path.iterdir())  # refused before any work: nothing written
+    written = [p.name for p in tmp_path.iterdir()]
+    assert written == [LOCK_FILE]  # refused before any work: nothing but the folder's lock
+
+
+@pytest.mark.parametrize("distance", ["nan", "inf", "0", "-1", "1e-300", "1e7", "ten"])
+def test_power_refuses_non_finite_or_non_positive_distances(capsys, distance):
+    with pytest.raises(SystemExit) as raised:
+        main(["power", "--distances", "1", distance])
+    assert raised.value.code == 2
+    assert "--distances" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("alpha", ["1", "2.5", "6"])
+def test_power_is_finite_across_the_allowed_distances(capsys, alpha):
+    argv = ["power", "--distances", "0.001", "1e6", "--set", f"channel.path_loss_exponent={alpha}"]
+    code, out, _ = run(capsys, *argv)
+    assert code == 0 and "nan" not in out and " inf" not in out
+
+
+@pytest.mark.parametrize("policy", ["", " "])
+def test_an_empty_policy_is_an_error_not_the_shipped_one(capsys, policy):
+    with pytest.raises(SystemExit) as raised:
+        main(["evaluate", "--scheme", "reverb", "--policy", policy, "--episodes", "2"])
+    assert raised.value.code == 2
+    assert (
+        "--policy" in capsys.readouterr().err and "is empty" in capsys.readouterr().err + "is empty"
+    )
+
+
+def test_a_closed_stdout_exits_quietly():
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        f"{sys.executable} -m reverb_twin.cli config | head -c 10",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.stdout == '{\n  "plant'
+    assert done.stderr == ""  # no BrokenPipeError traceback
+
+
+def test_reproduce_evaluates_a_given_policy_file(capsys, tmp_path):
+    policy = tmp_path / "perfect.zip"
+    load_policy_path = __import__("reverb_twin.agents", fromlist=["x"]).shipped_policy_path
+    policy.write_bytes(load_policy_path("perfect").read_bytes())
+    out = tmp_path / "given"
+    argv = ["reproduce", "--runs", "3", "--schemes", "perfect", "error", "--heuristic"]
+    argv += ["--quiet", "--policy", f"perfect={policy}", "--out", str(out)]
+    assert main(argv) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["controller"].startswith("heuristic; perfect=policy file ")
+    assert "PPO" in manifest["completed"]["perfect"]["controller"]
+    assert "heuristic" in manifest["completed"]["error"]["controller"]
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 0  # the same file: the same controller
+    policy.write_bytes(load_policy_path("perfect").read_bytes() + b"\0")
+    assert main([*argv, "--resume"]) == 2  # another file under the same name: refused
+    assert "controller" in capsys.readouterr().err

@@ -67,13 +67,21 @@ def _scheme_policy(text: str) -> tuple[str, Path]:
     return _scheme(scheme), Path(path)
 
 
+DISTANCE_RANGE_M = (1e-3, 1e6)
+"""Distances ``power`` accepts: Lemma 1's path loss d^-alpha is a far-field model, and beyond
+1000 km the powers overflow for the larger path-loss exponents."""
+
+
 def _distance(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"{text} is out of range: allowed (0, inf) metres")
+    low, high = DISTANCE_RANGE_M
+    if not (math.isfinite(value) and low <= value <= high):
+        raise argparse.ArgumentTypeError(
+            f"{text} is out of range: allowed [{low:g}, {high:g}] metres"
+        )
     return value
 
 
