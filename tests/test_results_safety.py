@@ -187,32 +187,50 @@ def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path, capsys):
     assert _reproduce(out) == 0  # released when the holder is done
 
 
-LONG_RUN = [sys.executable, "-m", "reverb_twin.cli", "reproduce", "--runs", "2000", "--heuristic"]
-LONG_RUN += ["--quiet"]
+# A real `reproduce` whose first scheme waits for a file to appear: it holds the folder's lock
+# for as long as the test needs, however slow the machine.
+HELD_RUN = """
+import sys, time
+from pathlib import Path
+from reverb_twin import cli
+from reverb_twin.experiments import reproduce
+real = reproduce.run_monte_carlo
+def waiting(*args, **kwargs):
+    while not Path(sys.argv[1]).exists():
+        time.sleep(0.01)
+    return real(*args, **kwargs)
+reproduce.run_monte_carlo = waiting
+sys.exit(cli.main(sys.argv[2:]))
+"""
+
+
+OTHER_ALPHA = "channel.path_loss_exponent=3"
 
 
 def test_two_processes_one_folder(tmp_path):
-    """The probe as written: a long run, and one second later a forced run of another config."""
-    out = tmp_path / "shared"
+    """The probe as written: a long run, then a forced run of another config into its folder."""
+    out, go = tmp_path / "shared", tmp_path / "go"
+    args = ["reproduce", "--runs", "300", "--heuristic", "--quiet", "--out", str(out)]
     first = subprocess.Popen(
-        [*LONG_RUN, "--schemes", "perfect", "error", "--out", str(out)],
+        [sys.executable, "-c", HELD_RUN, str(go), *args, "--schemes", "perfect", "error"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120
     while f"pid {first.pid}" not in _read(out / LOCK_FILE) and time.monotonic() < deadline:
         time.sleep(0.02)
     second = subprocess.run(
-        [*LONG_RUN, "--force", "--set", "channel.path_loss_exponent=3", "--out", str(out)],
+        [sys.executable, "-m", "reverb_twin.cli", *args, "--force", "--set", OTHER_ALPHA],
         capture_output=True,
         text=True,
         timeout=120,
     )
-    assert second.returncode == 2 and f"pid {first.pid}" in second.stderr
+    go.touch()
+    assert second.returncode == 2 and f"pid {first.pid}" in second.stderr, second.stderr
     assert first.wait(timeout=300) == 0, first.stderr.read()
     assert read_manifest(out)["config"]["channel"]["path_loss_exponent"] == 2.5
-    assert _verified_rows(out) == {"perfect": 2000, "error": 2000}
+    assert _verified_rows(out) == {"perfect": 300, "error": 300}
 
 
 def _read(path: Path) -> str:
