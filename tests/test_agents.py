@@ -206,6 +206,16 @@ def test_a_diverged_training_is_named_in_one_line(override, scheme):
     assert isinstance(err.value, ValueError)
 
 
+def test_a_diverged_training_clears_its_progress_bar(capsys):
+    """On a terminal, the one-line error that follows then stands alone."""
+    config = load_config(overrides=TINY_PPO | {"ppo.learning_rate": 1e10})
+    with pytest.raises(TrainingDivergedError):
+        train("perfect", config, total_timesteps=512, progress=True)
+    err = capsys.readouterr().err
+    assert "train perfect (seed 0)" in err  # the bar was drawn
+    assert err.rsplit("\r", 1)[-1] == ""  # and then erased: the line ends blank
+
+
 def test_a_divergence_inside_an_update_is_named_too(monkeypatch):
     """Without the check before each rollout, torch's Normal fails mid-update on NaN weights."""
     monkeypatch.setattr(ppo._DivergenceGuard, "_on_rollout_start", lambda self: None)

@@ -44,6 +44,11 @@ class _ProgressBar(BaseCallback):
     def _on_training_end(self) -> None:
         self.bar.close()
 
+    def abandon(self) -> None:
+        """Clear the bar after a failed training, so that the error which follows stands alone."""
+        self.bar.leave = False
+        self.bar.close()
+
 
 class TrainingDivergedError(ValueError):
     """PPO's updates left the policy without a valid action distribution (too large a step)."""
@@ -56,6 +61,15 @@ def _diverged(policy: ActorCriticPolicy) -> bool:
         variance = policy.log_std.exp() ** 2
         finite = all(bool(torch.isfinite(p).all()) for p in policy.parameters())
         return not finite or not bool(((variance > 0) & torch.isfinite(variance)).all())
+
+
+def _is_divergence(err: BaseException, policy: ActorCriticPolicy) -> bool:
+    """Whether ``err``, raised inside SB3's learn, is a diverged policy. Mid-update, one fails
+    in torch's Normal, which checks its arguments ("Expected parameter loc ... to satisfy the
+    constraint"); the guard's own error needs no translation."""
+    if not isinstance(err, ValueError) or isinstance(err, TrainingDivergedError):
+        return False
+    return str(err).startswith("Expected parameter") or _diverged(policy)
 
 
 class _DivergenceGuard(BaseCallback):
@@ -205,13 +219,13 @@ def train(
             )
         try:
             model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
-        except ValueError as err:
-            # Mid-update, a diverged policy fails in torch's Normal, which validates its
-            # arguments: "Expected parameter loc (or scale) ... to satisfy the constraint".
-            invalid = str(err).startswith("Expected parameter")
-            if isinstance(err, TrainingDivergedError) or not (invalid or _diverged(model.policy)):
-                raise
-            raise diverged(model.num_timesteps) from None
+        except BaseException as err:
+            for callback in callbacks:
+                if isinstance(callback, _ProgressBar):
+                    callback.abandon()
+            if _is_divergence(err, model.policy):
+                raise diverged(model.num_timesteps) from None
+            raise
         return snapshot(model.num_timesteps)
     finally:
         torch.set_num_threads(threads)
