@@ -350,7 +350,8 @@ def test_corrupted_files_give_a_clear_policy_error(corrupted, cfg):
         ),
         ("net_arch huge", "is too large"),
         ("use_sde a string", "use_sde 'yes' is not a boolean"),
-        ("future format", "format version 99"),
+        ("future format", "format version 99; this reverb-twin reads only version 2"),
+        ("format as a string", "its meta.json has no format_version"),
     ],
 )
 def test_each_corruption_is_named(corrupted, case, says):

@@ -327,11 +327,15 @@ def load_policy(
         raise _corrupted(name, err) from None
     if not isinstance(meta, dict):
         raise PolicyError(f"{name} is corrupted: it has no meta.json object")
-    if meta.get("format_version") != FORMAT_VERSION:
+    version = meta.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise PolicyError(f"{name} is corrupted: its meta.json has no format_version")
+    if version != FORMAT_VERSION:
+        scheme_hint = meta.get("scheme") if meta.get("scheme") in SCHEMES else "SCHEME"
         raise PolicyError(
-            f"{name} has format version {meta.get('format_version')!r}; this reverb-twin "
-            f"reads only version {FORMAT_VERSION} (plain arrays, no pickled objects). Retrain "
-            f"it with `reverb-twin train --scheme {meta.get('scheme')}`."
+            f"{name} has format version {version}; this reverb-twin reads only version "
+            f"{FORMAT_VERSION} (plain arrays, no pickled objects). Retrain it with "
+            f"`reverb-twin train --scheme {scheme_hint}`."
         )
     if names != set(MEMBERS):
         odd = sorted(names ^ set(MEMBERS))[0]
