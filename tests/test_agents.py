@@ -249,3 +249,27 @@ def test_cli_train_exits_2_with_one_line_for_a_diverged_training(tmp_path):
     assert lines[0].startswith("reverb-twin: error: PPO training of scheme 'perfect' (seed 0)")
     assert "diverged at timestep" in lines[0]
     assert not (tmp_path / "perfect.zip").exists()
+
+
+def test_train_passes_user_callbacks_through(small_config):
+    """An SB3 callback of the user's sees every step and the end of training."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Counter(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.steps, self.ended = 0, False
+
+        def _on_step(self) -> bool:
+            self.steps += 1
+            return True
+
+        def _on_training_end(self) -> None:
+            self.ended = True
+
+    one, two = Counter(), Counter()
+    policy = train("perfect", small_config, total_timesteps=256, progress=False, callback=one)
+    train("perfect", small_config, total_timesteps=256, progress=False, callback=[two])
+    n_envs = small_config.ppo.n_envs
+    assert one.steps * n_envs == policy.meta["total_timesteps"] == two.steps * n_envs
+    assert one.ended and two.ended

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -148,11 +148,14 @@ def train(
     checkpoint_every: int | None = None,
     tensorboard: bool = False,
     csv_log: bool = False,
+    callback: BaseCallback | Sequence[BaseCallback] = (),
 ) -> TrainedPolicy:
     """Train PPO for ``scheme`` under ``config`` and return the policy.
 
     With ``out_dir``, checkpoints go to ``out_dir/<scheme>-checkpoint.zip`` (atomically) and the
     optional TensorBoard / CSV logs to ``out_dir/logs``. ``total_timesteps`` overrides the config.
+    ``callback`` is one or more Stable-Baselines3 callbacks (an ``EvalCallback``, an experiment
+    tracker, ...), run after ours.
     """
     check_scheme(scheme)
     hp = config.ppo
@@ -217,6 +220,7 @@ def train(
             callbacks.append(
                 _Checkpoint(checkpoint_every, out / f"{scheme}-checkpoint.zip", snapshot)
             )
+        callbacks += [callback] if isinstance(callback, BaseCallback) else list(callback)
         try:
             model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
         except BaseException as err:
