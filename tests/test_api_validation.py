@@ -71,10 +71,10 @@ def test_numpy_integer_batch_size_is_fine():
             (_state(3), np.zeros(B), None),
             r"true_state must have shape \(B, K\) = \(4, 2\), got \(3, 2\)",
         ),
-        ((_state(), np.zeros(3), None), r"force must have shape \(B,\) = \(4,\), got \(3,\)"),
+        ((_state(), np.zeros(3), None), r"action must have shape \(B, A\) = \(4, 1\), got \(3, 1\)"),
         (
             (_state(), np.zeros((B, 2)), None),
-            r"force must have shape \(B,\) = \(4,\), got \(4, 2\)",
+            r"action must have shape \(B, A\) = \(4, 1\), got \(4, 2\)",
         ),
         (
             (_state(), np.zeros(B), np.ones((B, 3))),
@@ -166,10 +166,10 @@ def test_a_nan_force_is_refused_and_the_belief_stays_finite(twin):
     twin.step(_state(), np.ones(B), np.full((B, 2), 10.0), rng)
     before = _snapshot(twin)
     force = np.array([1.0, 1.0, np.nan, 1.0])
-    with pytest.raises(ValueError, match=r"^non-finite force in episode 2 at QI 2$") as caught:
+    with pytest.raises(ValueError, match=r"^non-finite action in episode 2 at QI 2$") as caught:
         twin.step(_state(), force, np.full((B, 2), 10.0), rng)
     assert isinstance(caught.value, NonFiniteError)
-    assert (caught.value.episode, caught.value.qi, caught.value.quantity) == (2, 2, "force")
+    assert (caught.value.episode, caught.value.qi, caught.value.quantity) == (2, 2, "action")
     _assert_unchanged(twin, before)
     assert np.isfinite(twin.mean).all() and np.isfinite(twin.cov).all()
 

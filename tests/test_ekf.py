@@ -155,7 +155,7 @@ def test_a_million_qis_stay_finite_symmetric_and_psd():
         scheduled += out.mask.sum()
         # Pump energy: push along the believed velocity; restart the episodes at the goal.
         force = np.where(out.mean[:, 1] >= 0, 1.0, -1.0)
-        done = car.reached_goal(state)
+        done = car.at_goal(state)
         if done.any():
             state[done] = car.initial_state(int(done.sum()), rng)
             twin.reset(np.flatnonzero(done))

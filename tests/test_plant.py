@@ -32,7 +32,7 @@ def test_step_reward_and_goal_match_gymnasium():
     state, force = _random_cases(rng, N)
     car = MountainCar()
     ours = car.step(state, force)
-    reward, done = car.reward(ours, force), car.reached_goal(ours)
+    reward, done = car.reward(ours, force), car.at_goal(ours)
     theirs = np.empty((N, 2), dtype=np.float32)
     their_reward, their_done = np.empty(N), np.empty(N, dtype=bool)
     for i in range(N):

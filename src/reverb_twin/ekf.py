@@ -21,13 +21,14 @@ from reverb_twin.plants import Plant
 
 
 def predict(
-    mean: np.ndarray, cov: np.ndarray, plant: Plant, force: np.ndarray
+    mean: np.ndarray, cov: np.ndarray, plant: Plant, action: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """EKF prior (eq. mu_prior, prior_error): (B, K) mean and (B, K, K) covariance."""
-    jac = batch_last(plant.jacobian(mean, force))
+    """EKF prior (eq. mu_prior, prior_error): (B, K) mean and (B, K, K) covariance, after the
+    plant's ``action`` (B, A)."""
+    jac = batch_last(plant.jacobian(mean, action))
     # Batch last (see below): numpy's matmul over B tiny matrices is several times slower.
     prior_cov = _mm(_mm(jac, batch_last(cov)), _t(jac)) + plant.process_noise_cov[..., None]
-    return plant.step(mean, force), symmetrize(batch_first(prior_cov))
+    return plant.step(mean, action), symmetrize(batch_first(prior_cov))
 
 
 # The kernels below hold the batch on the LAST axis: a covariance is (K, K, B). For the tiny

@@ -1,7 +1,7 @@
 """The digital twin: one query interval (QI) for a whole batch of episodes (DESIGN.md cycle).
 
 Order of a QI, for every episode at once:
-    1. predict   the EKF prior from the last belief and the applied force (eq. prior_error);
+    1. predict   the EKF prior from the last belief and the applied action (eq. prior_error);
     2. require   xi_bar^2 = min(xi^2, 1 / eta_t) (eq. glob_qos);
     3. schedule  a scheduler picks at most C SAs (Algorithm 1 for REVERB);
     4. observe   the scheduled SAs read the true state;
@@ -29,6 +29,7 @@ from reverb_twin.channel import required_power
 from reverb_twin.config import Config
 from reverb_twin.gaussian import RandomSource
 from reverb_twin.plants import Plant, make_plant
+from reverb_twin.plants.base import action_dim, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import SensorNetwork, network_from_config
 
@@ -45,7 +46,7 @@ class NonFiniteError(ValueError):
         That episode's QI: 1 for its first, in general ``tallies.steps[episode] + 1`` (the QIs it
         had completed, plus this one); 0 for the initial state given to ``reset``.
     ``quantity``
-        An input (``true_state``, ``force``, ``eta``, ``action``) or what the twin computed
+        An input (``true_state``, ``action``, ``eta``) or what the twin computed
         (``observations``, ``belief covariance``, ``belief mean``, ``power``: the first of them
         that is not finite, since each may make the next one so).
     """
@@ -158,7 +159,7 @@ class DigitalTwin:
     """The DT of one scheme over a batch of B episodes.
 
     >>> twin = DigitalTwin(load_config(), scheme="reverb", batch_size=8)
-    >>> out = twin.step(true_state, force, eta, rng)      # one QI for all 8 episodes
+    >>> out = twin.step(true_state, action, eta, rng)      # one QI for all 8 episodes
     """
 
     def __init__(
@@ -236,14 +237,15 @@ class DigitalTwin:
     def step(
         self,
         true_state: np.ndarray,
-        force: np.ndarray,
+        action: np.ndarray,
         eta: np.ndarray | None,
         rng: RandomSource,
         index: np.ndarray | None = None,
     ) -> TwinStep:
         """Run one QI for the batch: predict, require, schedule, observe, update, power.
 
-        ``true_state`` (B, K) is the plant's state s_t after ``force`` a_{t-1} (B,) was applied;
+        ``true_state`` (B, K) is the plant's state s_t after the plant's ``action`` a_{t-1}
+        (B, A) was applied (for a plant with one action component, (B,) will do);
         ``eta`` (B, K) is the agent's requested accuracy (None for the schemes without it).
         With ``index``, only those episodes take the QI (the arrays then hold just them): an
         episode that has ended, or waits to be reset, neither changes nor draws random numbers.
@@ -255,16 +257,18 @@ class DigitalTwin:
         else:
             rows = episodes = check_index(index, self.batch_size)
             batch, b = len(rows), "len(index)"
-        k = self.plant.state_dim
+        k, a = state_dim(self.plant), action_dim(self.plant)
         true_state = check_shape(true_state, "true_state", (batch, k), f"({b}, K)")
-        force = check_shape(force, "force", (batch,), f"({b},)")
-        finite = {"true_state": np.isfinite(true_state), "force": np.isfinite(force)}
+        if a == 1 and np.ndim(action) == 1:
+            action = np.asarray(action)[:, None]
+        action = check_shape(action, "action", (batch, a), f"({b}, A)")
+        finite = {"true_state": np.isfinite(true_state), "action": np.isfinite(action)}
         if eta is not None:
             eta = check_shape(eta, "eta", (batch, k), f"({b}, K)")
             finite["eta"] = np.isfinite(eta)
         qi = self.tallies.steps[rows] + 1
         check_finite(finite, episodes, qi)
-        prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, force)
+        prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
         xi2_bar = self.requirement(eta, batch)
         schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
         readings = self.network.observe(true_state, schedule.mask, rng)

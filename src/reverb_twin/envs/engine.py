@@ -60,6 +60,8 @@ class TwinEngine:
         self.max_steps = config.plant.max_episode_steps
         self.log_eta_min = np.log(config.agent.eta_min)
         self.log_eta_max = np.log(config.agent.eta_max)
+        self._action_low = np.asarray(self.plant.action_low, dtype=np.float64)
+        self._action_high = np.asarray(self.plant.action_high, dtype=np.float64)
         self.true_state = np.zeros((n_episodes, self.k))
         self.steps = np.zeros(n_episodes, dtype=np.int64)
         self._last: dict[str, np.ndarray] = {}
@@ -67,12 +69,12 @@ class TwinEngine:
     # --- spaces ------------------------------------------------------------------------------
     @property
     def action_dim(self) -> int:
-        """1 (force) or, for REVERB, 1 + K (force and eta per feature)."""
-        return 1 + (self.k if self.uses_eta else 0)
+        """A (the plant's action) or, for REVERB, A + K (the action and eta per feature)."""
+        return len(self._action_low) + (self.k if self.uses_eta else 0)
 
     @property
     def action_space(self) -> spaces.Box:
-        """[force] or, for REVERB, [force, eta_1 .. eta_K], each in [-1, 1]."""
+        """[action] or, for REVERB, [action, eta_1 .. eta_K], each in [-1, 1]."""
         return spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
 
     @property
@@ -82,11 +84,22 @@ class TwinEngine:
         return spaces.Box(-5.0, 5.0, shape=(dim,), dtype=np.float32)
 
     # --- the agent's interface ---------------------------------------------------------------
+    def plant_action(self, action: np.ndarray) -> np.ndarray:
+        """Map the policy's first A outputs from [-1, 1] onto the plant's action bounds.
+
+        Not clipped: the plant clips, and its reward may see the raw action (Gymnasium's
+        Mountain Car does). Written as centre + u * half-width, so [-1, 1] maps exactly onto
+        itself.
+        """
+        centre = (self._action_high + self._action_low) / 2.0
+        half = (self._action_high - self._action_low) / 2.0
+        return centre + action[:, : len(centre)] * half
+
     def eta_from_action(self, action: np.ndarray) -> np.ndarray | None:
         """Map the policy's eta outputs in [-1, 1] log-scale onto [eta_min, eta_max]."""
         if not self.uses_eta:
             return None
-        u = np.clip(action[:, 1:], -1.0, 1.0)
+        u = np.clip(action[:, len(self._action_low) :], -1.0, 1.0)
         return np.exp(self.log_eta_min + (u + 1.0) / 2.0 * (self.log_eta_max - self.log_eta_min))
 
     def observation(self, index: np.ndarray | None = None) -> np.ndarray:
@@ -130,16 +143,20 @@ class TwinEngine:
             index, n = check_index(index, self.n), "len(index)"
         action = check_shape(action, "action", (len(index), self.action_dim), f"({n}, action_dim)")
         check_finite({"action": np.isfinite(action)}, index, self.steps[index] + 1)
-        force = action[:, 0]
+        plant_action = self.plant_action(action)
         eta = self.eta_from_action(action)
         rngs = list(rngs)
-        true_state = noisy_step(self.plant, self.true_state[index], force, rngs)
-        out = self.twin.step(true_state, force, eta, rngs, index=index)
+        previous = self.true_state[index]
+        true_state = noisy_step(self.plant, previous, plant_action, rngs)
+        out = self.twin.step(true_state, plant_action, eta, rngs, index=index)
         self.true_state[index] = true_state
         self.steps[index] += 1
-        env_reward = self.plant.reward(true_state, force)
+        env_reward = self.plant.reward(true_state, plant_action, previous)
         cost = 0.0 if eta is None else self.config.agent.kappa * eta.mean(axis=1)
-        terminated = self.plant.reached_goal(true_state)
+        if self.plant.terminates_at_goal:
+            terminated = self.plant.at_goal(true_state)
+        else:
+            terminated = np.zeros(len(index), dtype=bool)
         truncated = ~terminated & (self.steps[index] >= self.max_steps)
         info = {
             "true_state": true_state,
@@ -148,7 +165,7 @@ class TwinEngine:
             "selected": out.mask,
             "power": out.power,
             "xi2_bar": out.xi2_bar,
-            "force": np.clip(force, -1.0, 1.0),
+            "force": np.clip(plant_action, self._action_low, self._action_high)[:, 0],
         }
         if eta is not None:
             info["eta"] = eta

@@ -12,13 +12,30 @@ from typing import ClassVar
 import numpy as np
 
 from reverb_twin.gaussian import RandomSource, uniform
+from reverb_twin.plants.base import Feature
+
+
+def _force(action: np.ndarray, batch: int) -> np.ndarray:
+    """The one action component, (B,), from an action of shape (B, 1) or (B,)."""
+    return np.asarray(action, dtype=np.float64).reshape(batch, -1)[:, 0]
 
 
 class MountainCar:
     """Batched MountainCarContinuous-v0 dynamics, reward and goal test, in float64."""
 
-    state_dim: ClassVar[int] = 2
-    feature_names: ClassVar[tuple[str, ...]] = ("position", "velocity")
+    name: ClassVar[str] = "mountain_car"
+    features: ClassVar[tuple[Feature, ...]] = (
+        Feature("position", "m"),
+        Feature("velocity", "m/QI"),
+    )
+    state_dim: ClassVar[int] = len(features)
+    feature_names: ClassVar[tuple[str, ...]] = tuple(f.name for f in features)
+    action_low: ClassVar[tuple[float, ...]] = (-1.0,)
+    action_high: ClassVar[tuple[float, ...]] = (1.0,)
+    max_episode_steps: ClassVar[int] = 999  # Gymnasium's TimeLimit
+    terminates_at_goal: ClassVar[bool] = True
+    success_window: ClassVar[int] = 1
+    default_config: ClassVar[str] = "paper.toml"
 
     power = 0.0015
     hill = 0.0025
@@ -45,8 +62,8 @@ class MountainCar:
     def high(self) -> np.ndarray:
         return np.array([self.max_position, self.max_speed])
 
-    def _velocity_and_position(self, state: np.ndarray, force: np.ndarray):
-        force = np.clip(force, -1.0, 1.0)
+    def _velocity_and_position(self, state: np.ndarray, action: np.ndarray):
+        force = np.clip(_force(action, len(state)), -1.0, 1.0)
         raw_velocity = state[:, 1] + force * self.power - self.hill * np.cos(3 * state[:, 0])
         velocity = np.clip(raw_velocity, -self.max_speed, self.max_speed)
         raw_position = state[:, 0] + velocity
@@ -54,17 +71,17 @@ class MountainCar:
         on_left_wall = (position == self.min_position) & (velocity < 0)
         return raw_velocity, velocity, raw_position, position, on_left_wall
 
-    def step(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
-        """f(s) + B a for a batch: state (B, 2), force (B,) -> next state (B, 2)."""
-        _, velocity, _, position, on_left_wall = self._velocity_and_position(state, force)
+    def step(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """f(s) + B a for a batch: state (B, 2), force (B, 1) -> next state (B, 2)."""
+        _, velocity, _, position, on_left_wall = self._velocity_and_position(state, action)
         return np.stack([position, np.where(on_left_wall, 0.0, velocity)], axis=1)
 
-    def jacobian(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
+    def jacobian(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         """P = d step / d state (B, 2, 2), the EKF's linearization (eq. prior_error).
 
         Where a clip is active the clipped output no longer depends on the input, so its row is 0.
         """
-        raw_v, _, raw_x, _, on_left_wall = self._velocity_and_position(state, force)
+        raw_v, _, raw_x, _, on_left_wall = self._velocity_and_position(state, action)
         dv_dx = 3 * self.hill * np.sin(3 * state[:, 0])
         v_free = np.abs(raw_v) < self.max_speed
         x_free = (raw_x > self.min_position) & (raw_x < self.max_position)
@@ -79,7 +96,7 @@ class MountainCar:
     def clip(self, state: np.ndarray) -> np.ndarray:
         return np.clip(state, self.low, self.high)
 
-    def reached_goal(self, state: np.ndarray) -> np.ndarray:
+    def at_goal(self, state: np.ndarray) -> np.ndarray:
         return (state[:, 0] >= self.goal_position) & (state[:, 1] >= self.goal_velocity)
 
     def initial_state(self, n: int, rng: RandomSource) -> np.ndarray:
@@ -87,6 +104,10 @@ class MountainCar:
         position = uniform(rng, n, (), self.reset_low, self.reset_high)
         return np.stack([position, np.zeros(n)], axis=1)
 
-    def reward(self, state: np.ndarray, force: np.ndarray) -> np.ndarray:
-        """Gymnasium's reward: -0.1 a^2 per step, +100 on reaching the goal (a unclipped)."""
-        return np.where(self.reached_goal(state), 100.0, 0.0) - 0.1 * np.asarray(force) ** 2
+    def reward(
+        self, state: np.ndarray, action: np.ndarray, previous: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Gymnasium's reward on arriving in ``state``: -0.1 a^2 per step, +100 at the goal
+        (a unclipped). ``previous`` is not needed."""
+        force = _force(action, len(state))
+        return np.where(self.at_goal(state), 100.0, 0.0) - 0.1 * force**2
