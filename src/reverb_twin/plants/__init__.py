@@ -2,8 +2,9 @@
 
 from reverb_twin.plants.base import Plant, noisy_step
 from reverb_twin.plants.mountain_car import MountainCar
+from reverb_twin.plants.pendulum import Pendulum
 
-PLANTS: dict[str, type] = {"mountain_car": MountainCar}
+PLANTS: dict[str, type] = {"mountain_car": MountainCar, "pendulum": Pendulum}
 
 
 def make_plant(name: str, process_noise_cov=None) -> Plant:
@@ -13,4 +14,4 @@ def make_plant(name: str, process_noise_cov=None) -> Plant:
     return PLANTS[name](process_noise_cov)
 
 
-__all__ = ["PLANTS", "MountainCar", "Plant", "make_plant", "noisy_step"]
+__all__ = ["PLANTS", "MountainCar", "Pendulum", "Plant", "make_plant", "noisy_step"]
