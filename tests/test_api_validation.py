@@ -37,9 +37,7 @@ def _state(n: int = B) -> np.ndarray:
 
 
 def _snapshot(twin: DigitalTwin) -> dict[str, np.ndarray]:
-    return {"mean": twin.mean.copy(), "cov": twin.cov.copy()} | {
-        name: value.copy() for name, value in vars(twin.tallies).items()
-    }
+    return {"mean": twin.mean.copy(), "cov": twin.cov.copy(), "qi": twin.qi.copy()}
 
 
 def _assert_unchanged(twin: DigitalTwin, before: dict[str, np.ndarray]) -> None:
@@ -71,7 +69,10 @@ def test_numpy_integer_batch_size_is_fine():
             (_state(3), np.zeros(B), None),
             r"true_state must have shape \(B, K\) = \(4, 2\), got \(3, 2\)",
         ),
-        ((_state(), np.zeros(3), None), r"action must have shape \(B, A\) = \(4, 1\), got \(3, 1\)"),
+        (
+            (_state(), np.zeros(3), None),
+            r"action must have shape \(B, A\) = \(4, 1\), got \(3, 1\)",
+        ),
         (
             (_state(), np.zeros((B, 2)), None),
             r"action must have shape \(B, A\) = \(4, 1\), got \(4, 2\)",
@@ -142,7 +143,7 @@ def test_a_wrong_length_mask_passed_to_reset_is_refused(twin):
             twin.reset(mask)
     _assert_unchanged(twin, before)
     twin.reset(np.array([False, True, False, True]))  # the right length still works
-    np.testing.assert_array_equal(twin.tallies.steps, [1, 0, 1, 0])
+    np.testing.assert_array_equal(twin.qi, [1, 0, 1, 0])
 
 
 def test_reset_checks_the_true_state():
@@ -188,7 +189,7 @@ def test_a_non_finite_state_or_eta_is_refused(twin, value):
     # With index, the error names the twin's episode, not the position in the arrays.
     with pytest.raises(ValueError, match=r"^non-finite true_state in episode 3 at QI 1$"):
         twin.step(state[:2], np.zeros(2), None, rng, index=[0, 3])
-    assert np.isfinite(twin.mean).all() and np.all(twin.tallies.steps == 0)
+    assert np.isfinite(twin.mean).all() and np.all(twin.qi == 0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -227,9 +228,8 @@ def _assert_stops_at(twin, qis, episode, qi, quantity):
     assert (err.episode, err.qi, err.quantity) == (episode, qi, quantity)
     assert str(err) == f"non-finite {quantity} in episode {episode} at QI {qi}"
     # Nothing of that QI was kept: every episode has completed qi - 1 QIs, with a finite belief.
-    np.testing.assert_array_equal(twin.tallies.steps, qi - 1)
+    np.testing.assert_array_equal(twin.qi, qi - 1)
     assert np.isfinite(twin.mean).all() and np.isfinite(twin.cov).all()
-    assert np.isfinite(twin.tallies.power_sum).all()
 
 
 @POISONED
@@ -290,7 +290,7 @@ def test_a_clean_run_never_raises(scheme):
         out = engine.step(controller.act(obs[active]), [rngs[i] for i in active], active)
         obs[active] = out.observation
         active = active[~(out.terminated | out.truncated)]
-    assert engine.twin.tallies.steps.min() > 0 and np.isfinite(engine.twin.tallies.power_sum).all()
+    assert engine.twin.qi.min() > 0 and np.isfinite(engine.twin.mean).all()
 
 
 # --------------------------------------------------------------------------------------------

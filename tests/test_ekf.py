@@ -160,4 +160,4 @@ def test_a_million_qis_stay_finite_symmetric_and_psd():
             state[done] = car.initial_state(int(done.sum()), rng)
             twin.reset(np.flatnonzero(done))
     assert scheduled > b * steps  # the filter really was updated, not just predicted
-    assert twin.tallies.steps.max() < steps  # and episodes did reach the goal and restart
+    assert twin.qi.max() < steps  # and episodes did reach the goal and restart

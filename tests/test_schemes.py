@@ -8,6 +8,7 @@ from gymnasium.utils.env_checker import check_env
 
 from reverb_twin import schemes
 from reverb_twin.agents import EnergyPumpingController
+from reverb_twin.beliefs import KalmanBelief, LeastSquaresBelief, OracleBelief
 from reverb_twin.config import SCHEMES, Config
 from reverb_twin.envs import MountainCarTwinEnv
 from reverb_twin.experiments.montecarlo import run_monte_carlo
@@ -28,8 +29,17 @@ def registered(monkeypatch):
 
 def test_the_paper_schemes_are_registered_with_their_belief():
     assert set(SCHEMES) | {"all"} == set(schemes.SCHEME_REGISTRY)
-    assert schemes.get_scheme("perfect").belief == "oracle"
-    assert schemes.get_scheme("traditional").belief == "raw"
+    assert schemes.get_scheme("perfect").belief is OracleBelief
+    assert schemes.get_scheme("traditional").belief is LeastSquaresBelief
+    assert schemes.get_scheme("error").belief is KalmanBelief
+    assert [schemes.display_name(s) for s in SCHEMES] == [
+        "REVERB",
+        "Perfect",
+        "Cost-based",
+        "Error-based",
+        "Traditional",
+    ]
+    assert len({schemes.get_scheme(s).color for s in SCHEMES}) == len(SCHEMES)
     assert [s for s in SCHEMES if schemes.get_scheme(s).requests_accuracy] == ["reverb"]
 
 
@@ -48,7 +58,7 @@ def test_a_registered_scheme_runs_in_the_env_and_the_runner(registered):
 def test_registration_refuses_bad_input(registered):
     with pytest.raises(ValueError, match="already registered"):
         schemes.register_scheme(registered, two_nearest)
-    with pytest.raises(ValueError, match="belief = 'kalman' is unknown"):
+    with pytest.raises(ValueError, match="belief = 'kalman' is not a belief class"):
         schemes.register_scheme("other", two_nearest, belief="kalman")
     with pytest.raises(ValueError, match="plain identifier"):
         schemes.register_scheme("two nearest", two_nearest)

@@ -1,4 +1,4 @@
-"""The digital twin: the order of a QI, its tallies and resets, and determinism per scheme."""
+"""The digital twin: the order of a QI, its QI count and resets, and determinism per scheme."""
 
 from __future__ import annotations
 
@@ -79,35 +79,19 @@ def test_eta_none_keeps_the_dt_requirement():
     )
 
 
-def test_tallies_accumulate_and_reset_clears_only_those_episodes():
+def test_qi_counts_and_reset_restarts_only_those_episodes():
     cfg = Config()
     twin = DigitalTwin(cfg, "reverb", batch_size=8)
     rng = np.random.default_rng(43)
     state = twin.plant.initial_state(8, rng)
-    power, sensors, sq_err, met = np.zeros(8), np.zeros(8), np.zeros((8, 2)), np.zeros(8)
     for _ in range(5):
         state = noisy_step(twin.plant, state, np.ones(8), rng)
-        out = twin.step(state, np.ones(8), _eta(rng, 8, cfg), rng)
-        power += out.power
-        sensors += out.mask.sum(axis=1)
-        sq_err += (out.mean - state) ** 2
-        met += np.all(np.diagonal(out.cov, axis1=1, axis2=2) <= out.xi2_bar, axis=1)
-    t = twin.tallies
-    np.testing.assert_array_equal(t.steps, 5)
-    np.testing.assert_allclose(t.power_sum, power, rtol=1e-14)
-    np.testing.assert_allclose(t.energy, power * cfg.channel.max_latency_s, rtol=1e-14)
-    np.testing.assert_array_equal(t.sensors_sum, sensors)
-    np.testing.assert_allclose(t.squared_error, sq_err, rtol=1e-14)
-    np.testing.assert_array_equal(t.requirement_met, met)
-    assert t.power_sum.min() > 0
-
-    before = {name: np.copy(value) for name, value in vars(t).items()}
+        twin.step(state, np.ones(8), _eta(rng, 8, cfg), rng)
+    np.testing.assert_array_equal(twin.qi, 5)
     mean_before, cov_before = twin.mean.copy(), twin.cov.copy()
     twin.reset(np.array([1, 5]))
     keep = np.array([0, 2, 3, 4, 6, 7])
-    for name, value in vars(twin.tallies).items():
-        np.testing.assert_array_equal(value[[1, 5]], 0, err_msg=name)
-        np.testing.assert_array_equal(value[keep], before[name][keep], err_msg=name)
+    np.testing.assert_array_equal(twin.qi, [5, 0, 5, 5, 5, 0, 5, 5])
     init_mean, init_cov = twin.initial_belief(2)
     np.testing.assert_array_equal(twin.mean[[1, 5]], init_mean)
     np.testing.assert_array_equal(twin.cov[[1, 5]], init_cov)
@@ -117,7 +101,7 @@ def test_tallies_accumulate_and_reset_clears_only_those_episodes():
     done = np.zeros(8, dtype=bool)
     done[[0, 7]] = True
     twin.reset(done)
-    np.testing.assert_array_equal(twin.tallies.steps, [0, 0, 5, 5, 5, 0, 5, 0])
+    np.testing.assert_array_equal(twin.qi, [0, 0, 5, 5, 5, 0, 5, 0])
 
 
 def test_initial_belief_is_the_configured_one():

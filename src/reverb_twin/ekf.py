@@ -18,6 +18,7 @@ import numpy as np
 
 from reverb_twin.gaussian import symmetrize
 from reverb_twin.plants import Plant
+from reverb_twin.plants.base import wrap_residual
 
 
 def predict(
@@ -143,6 +144,7 @@ def update_mean(
     z: np.ndarray,
     mask: np.ndarray,
     weight: np.ndarray | None = None,
+    wrapped: np.ndarray | None = None,
 ) -> np.ndarray:
     """The posterior mean (eq. pos_update) when the posterior covariance is already known.
 
@@ -150,12 +152,15 @@ def update_mean(
     block-diagonal, K_t (o_t - H_t s_pr) = Psi_pos sum_{m in Q} H_m^T C_w_m^{-1} (o_m - H_m s_pr).
     The twin uses this with the posterior that the scheduler computed while choosing, so the
     covariance is not folded a second time. ``weight`` is H_m^T C_w_m^{-1} (M, K, D) if cached.
+    ``wrapped`` (M, D) marks the readings of an angle, whose innovations wrap to [-pi, pi).
     """
     if weight is None:
         weight = np.linalg.solve(R, H).swapaxes(1, 2)
     m, d, k = H.shape
     # The M readings of D values side by side: (B, M D) innovations against (M D, K) matrices.
     innovation = z.reshape(len(z), m * d) - mean @ H.reshape(m * d, k).T
+    if wrapped is not None:
+        innovation = wrap_residual(innovation, wrapped.reshape(m * d))
     innovation = np.where(np.repeat(np.asarray(mask, dtype=bool), d, axis=1), innovation, 0.0)
     info = innovation @ weight.swapaxes(1, 2).reshape(m * d, k)
     return mean + (posterior_cov @ info[:, :, None])[:, :, 0]

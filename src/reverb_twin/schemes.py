@@ -1,39 +1,56 @@
 """Schemes: who is queried each QI, what the DT believes, and whether the agent asks for accuracy.
 
-The paper's five (DESIGN.md, 'Schemes') and ``all`` are registered here. An extension, such as an
-energy-aware VoI, is a new scheme beside them: :func:`register_scheme` makes it usable everywhere
-a scheme name is, in the twin, the envs, the heuristic, training and the Monte Carlo runner.
+The paper's five (DESIGN.md, 'Schemes') and ``all`` are registered here, and this registry is
+the one list of scheme names: the config, policy files, the CLI, training, the runner, the
+figures and the report all look a scheme up here. An extension, such as an energy-aware VoI, is
+a new scheme beside them: :func:`register_scheme` makes it usable everywhere a scheme name is.
+A user's module registers its schemes when imported (``reverb-twin --import MODULE``, or the
+``reverb_twin.plugins`` entry-point group).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 from reverb_twin import scheduling
+from reverb_twin.beliefs import Belief, KalmanBelief, LeastSquaresBelief, OracleBelief
 from reverb_twin.scheduling import Scheduler
 
-BeliefKind = Literal["ekf", "oracle", "raw"]
-"""``ekf``: the filtered belief; ``oracle``: the true state (Perfect); ``raw``: this QI's
-readings alone, with no filter (Traditional)."""
+PAPER_SCHEMES = ("reverb", "perfect", "cost", "error", "traditional")
+"""The five schemes of the paper's Section V, in its order: what ``reproduce`` runs."""
 
 
 @dataclass(frozen=True)
 class Scheme:
-    """How one scheme runs."""
+    """How one scheme runs, and how it is shown."""
 
     scheduler: Scheduler
-    belief: BeliefKind = "ekf"
+    belief: type[Belief] = KalmanBelief
     requests_accuracy: bool = False  # the agent's action carries eta (REVERB)
+    display_name: str = ""
+    color: str | None = None  # a matplotlib colour; None: the next of the default cycle
 
 
 SCHEME_REGISTRY: dict[str, Scheme] = {
-    "reverb": Scheme(scheduling.voi_schedule, "ekf", requests_accuracy=True),
-    "perfect": Scheme(scheduling.perfect_schedule, "oracle"),
-    "cost": Scheme(scheduling.cost_schedule, "ekf"),
-    "error": Scheme(scheduling.error_schedule, "ekf"),
-    "traditional": Scheme(scheduling.traditional_schedule, "raw"),
-    "all": Scheme(scheduling.all_schedule, "ekf"),
+    "reverb": Scheme(
+        scheduling.voi_schedule, KalmanBelief, True, display_name="REVERB", color="tab:blue"
+    ),
+    "perfect": Scheme(
+        scheduling.perfect_schedule, OracleBelief, display_name="Perfect", color="tab:green"
+    ),
+    "cost": Scheme(
+        scheduling.cost_schedule, KalmanBelief, display_name="Cost-based", color="tab:orange"
+    ),
+    "error": Scheme(
+        scheduling.error_schedule, KalmanBelief, display_name="Error-based", color="tab:red"
+    ),
+    "traditional": Scheme(
+        scheduling.traditional_schedule,
+        LeastSquaresBelief,
+        display_name="Traditional",
+        color="tab:purple",
+    ),
+    "all": Scheme(scheduling.all_schedule, KalmanBelief, display_name="All SAs", color="tab:gray"),
 }
 
 
@@ -44,17 +61,38 @@ def get_scheme(name: str) -> Scheme:
     return SCHEME_REGISTRY[name]
 
 
+def scheme_names() -> tuple[str, ...]:
+    """Every registered scheme, the paper's first."""
+    return tuple(SCHEME_REGISTRY)
+
+
+def display_name(name: str) -> str:
+    """How a scheme is named in tables and figures (its registered name if it gave none)."""
+    scheme = SCHEME_REGISTRY.get(name)
+    return scheme.display_name if scheme and scheme.display_name else name
+
+
+BELIEFS: tuple[type[Belief], ...] = (KalmanBelief, OracleBelief, LeastSquaresBelief)
+
+
 def register_scheme(
-    name: str, scheduler: Scheduler, belief: BeliefKind = "ekf", requests_accuracy: bool = False
+    name: str,
+    scheduler: Scheduler,
+    belief: type[Belief] = KalmanBelief,
+    requests_accuracy: bool = False,
+    display_name: str = "",
+    color: str | None = None,
 ) -> Scheme:
-    """Add a scheme. ``scheduler`` has the signature of :func:`scheduling.voi_schedule`."""
+    """Add a scheme. ``scheduler`` has the signature of :func:`scheduling.voi_schedule`;
+    ``belief`` is one of :data:`BELIEFS` (or a class of your own with their interface)."""
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"scheme name {name!r} must be a plain identifier, e.g. 'energy_voi'")
     if name in SCHEME_REGISTRY:
         raise ValueError(f"scheme {name!r} is already registered")
-    if belief not in ("ekf", "oracle", "raw"):
-        raise ValueError(f"belief = {belief!r} is unknown: allowed 'ekf', 'oracle', 'raw'")
+    if not (isinstance(belief, type) and hasattr(belief, "update") and hasattr(belief, "check")):
+        names = ", ".join(b.__name__ for b in BELIEFS)
+        raise ValueError(f"belief = {belief!r} is not a belief class: allowed {names}, or yours")
     if not callable(scheduler):
         raise TypeError(f"scheduler must be callable, got {type(scheduler).__name__}")
-    SCHEME_REGISTRY[name] = Scheme(scheduler, belief, requests_accuracy)
+    SCHEME_REGISTRY[name] = Scheme(scheduler, belief, requests_accuracy, display_name, color)
     return SCHEME_REGISTRY[name]

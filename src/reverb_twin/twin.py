@@ -8,14 +8,14 @@ Order of a QI, for every episode at once:
     5. update    the EKF posterior with those readings (eq. pos_update);
     6. power     each scheduled SA transmits at its Lemma 1 power (eq. power_require).
 
-How the twin turns readings into a belief depends on the scheme: ``ekf`` (the schemes with a
-filter), ``oracle`` (Perfect: the DT knows the true state) or ``raw`` (Traditional: no filter,
-the belief is the least-squares reading of the scheduled SAs alone).
+How the twin turns readings into a belief is the scheme's belief type
+(:mod:`reverb_twin.beliefs`): the EKF (the schemes with a filter), the oracle (Perfect: the DT
+knows the true state) or least squares (Traditional: no filter, this QI's readings alone).
 
 The twin checks what it is given (batch size, shapes, index ranges) and raises ValueError naming
 the argument and the expected shape. Every QI it checks that its inputs and what it produced are
 finite, and raises :class:`NonFiniteError` (a ValueError) naming the episode, the QI and the
-quantity, before the belief or the tallies change.
+quantity, before the belief or the QI count change.
 """
 
 from __future__ import annotations
@@ -25,11 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from reverb_twin import ekf
+from reverb_twin.beliefs import Belief, Evidence
 from reverb_twin.channel import required_power
 from reverb_twin.config import Config
 from reverb_twin.gaussian import RandomSource
 from reverb_twin.plants import Plant, make_plant
-from reverb_twin.plants.base import action_dim, state_dim
+from reverb_twin.plants.base import action_dim, periodic, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import SensorNetwork, network_from_config
 
@@ -43,8 +44,8 @@ class NonFiniteError(ValueError):
         The batch row (0 .. B-1) of the first episode affected. A Monte Carlo runner whose batch
         holds runs ``run_offset .. run_offset + B - 1`` names run ``run_offset + episode``.
     ``qi``
-        That episode's QI: 1 for its first, in general ``tallies.steps[episode] + 1`` (the QIs it
-        had completed, plus this one); 0 for the initial state given to ``reset``.
+        That episode's QI: 1 for its first, in general ``qi[episode] + 1`` (the QIs it had
+        completed, plus this one); 0 for the initial state given to ``reset``.
     ``quantity``
         An input (``true_state``, ``action``, ``eta``) or what the twin computed
         (``observations``, ``belief covariance``, ``belief mean``, ``power``: the first of them
@@ -128,33 +129,6 @@ class TwinStep:
     readings: np.ndarray  # (B, M, D) the SAs' readings, NaN where not scheduled
 
 
-@dataclass
-class Tallies:
-    """Running per-episode sums, zeroed by :meth:`DigitalTwin.reset`."""
-
-    steps: np.ndarray
-    power_sum: np.ndarray
-    energy: np.ndarray
-    sensors_sum: np.ndarray
-    squared_error: np.ndarray
-    requirement_met: np.ndarray
-
-    @classmethod
-    def zeros(cls, batch: int, k: int) -> Tallies:
-        return cls(
-            steps=np.zeros(batch, np.int64),
-            power_sum=np.zeros(batch),
-            energy=np.zeros(batch),
-            sensors_sum=np.zeros(batch, np.int64),
-            squared_error=np.zeros((batch, k)),
-            requirement_met=np.zeros(batch, np.int64),
-        )
-
-    def clear(self, index: np.ndarray) -> None:
-        for value in vars(self).values():
-            value[index] = 0
-
-
 class DigitalTwin:
     """The DT of one scheme over a batch of B episodes.
 
@@ -173,22 +147,20 @@ class DigitalTwin:
         spec = get_scheme(scheme)
         self.config = config
         self.scheme = scheme
-        self.belief_kind = spec.belief
         self.scheduler = spec.scheduler
         self.plant = plant or make_plant(config.plant.name, config.plant.process_noise_cov)
         self.network = network or network_from_config(config)
-        if self.network.state_dim != self.plant.state_dim:
+        if self.network.state_dim != state_dim(self.plant):
             raise ValueError(
                 f"the network measures K = {self.network.state_dim} features but "
-                f"the plant has K = {self.plant.state_dim}"
+                f"the plant has K = {state_dim(self.plant)}"
             )
-        if self.belief_kind == "raw" and not self.network.measures.any(axis=0).all():
-            raise ValueError("the traditional scheme needs every feature measured by some SA")
+        self.belief: Belief = spec.belief(self.network, periodic(self.plant))
+        self.belief.check(self.network)
         self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)
         # C, capped at M: a scheduler sizes its (B, C) order by it, and C > M picks as C = M.
         self.max_sensors = min(config.twin.max_sensors, self.network.n_sensors)
         self.sensor_power = required_power(self.network.distance, config.channel)  # (M,) [W]
-        self.slot_seconds = config.channel.max_latency_s
         self.batch_size = check_count(batch_size, "batch_size")
         self.reset()
 
@@ -200,24 +172,24 @@ class DigitalTwin:
         return mean, cov
 
     def reset(self, index: np.ndarray | None = None, true_state: np.ndarray | None = None) -> None:
-        """Start episodes ``index`` (all by default) afresh: initial belief, zero tallies.
+        """Start episodes ``index`` (all by default) afresh: initial belief, QI count 0.
 
         ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart, and
         ``true_state`` (len(index), K) their initial states; Perfect's oracle belief starts at
         the true state when it is given.
         """
-        k = self.plant.state_dim
+        k = state_dim(self.plant)
         rows = np.arange(self.batch_size) if index is None else check_index(index, self.batch_size)
         if true_state is not None:  # checked before anything changes
             true_state = check_shape(true_state, "true_state", (len(rows), k), "(len(index), K)")
             check_finite({"true_state": np.isfinite(true_state)}, rows, np.zeros_like(rows))
         if index is None:
             self.mean, self.cov = self.initial_belief(self.batch_size)
-            self.tallies = Tallies.zeros(self.batch_size, k)
+            self.qi = np.zeros(self.batch_size, np.int64)
         else:
             self.mean[rows], self.cov[rows] = self.initial_belief(len(rows))
-            self.tallies.clear(rows)
-        if self.belief_kind == "oracle" and true_state is not None:
+            self.qi[rows] = 0
+        if self.belief.starts_exact and true_state is not None:
             self.mean[rows] = true_state
             self.cov[rows] = 0.0
 
@@ -266,24 +238,15 @@ class DigitalTwin:
         if eta is not None:
             eta = check_shape(eta, "eta", (batch, k), f"({b}, K)")
             finite["eta"] = np.isfinite(eta)
-        qi = self.tallies.steps[rows] + 1
+        qi = self.qi[rows] + 1
         check_finite(finite, episodes, qi)
         prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
         xi2_bar = self.requirement(eta, batch)
         schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
         readings = self.network.observe(true_state, schedule.mask, rng)
-        if self.belief_kind == "ekf":
-            # The scheduler has the posterior covariance of its selection (Algorithm 1 computes
-            # it while choosing); reuse it and take the mean from the information-form gain.
-            net = self.network
-            cov = schedule.posterior
-            mean = ekf.update_mean(
-                prior_mean, cov, net.H, net.noise_cov, readings, schedule.mask, net.weight
-            )
-        elif self.belief_kind == "oracle":
-            mean, cov = np.array(true_state, dtype=np.float64), np.zeros_like(prior_cov)
-        else:
-            mean, cov = self._least_squares(readings, schedule.mask)
+        mean, cov = self.belief.update(
+            Evidence(prior_mean, prior_cov, schedule, readings, exact_state=true_state)
+        )
         power = schedule.mask @ self.sensor_power
         finite = {
             "observations": np.isfinite(readings) | ~schedule.mask[..., None],  # NaN: unscheduled
@@ -293,7 +256,7 @@ class DigitalTwin:
         }
         check_finite(finite, episodes, qi)
         self.mean[rows], self.cov[rows] = mean, cov
-        self._tally(rows, true_state, mean, cov, schedule.mask, power, xi2_bar)
+        self.qi[rows] = qi
         return TwinStep(
             mean=mean,
             cov=cov,
@@ -303,26 +266,3 @@ class DigitalTwin:
             xi2_bar=xi2_bar,
             readings=readings,
         )
-
-    def _least_squares(
-        self, readings: np.ndarray, mask: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Traditional's filter-free belief: the weighted least-squares estimate from this QI's
-        readings alone, (sum H^T R^-1 H)^-1 sum H^T R^-1 o, with that inverse as its covariance.
-        """
-        net = self.network
-        weight = np.linalg.solve(net.noise_cov, net.H).swapaxes(1, 2)  # (M, K, D): H^T R^-1
-        info = np.einsum("bm,mkl->bkl", mask.astype(float), net.information)
-        vector = np.einsum("bm,mkd,bmd->bk", mask.astype(float), weight, np.nan_to_num(readings))
-        cov = np.linalg.inv(info)
-        return (cov @ vector[..., None])[..., 0], cov
-
-    def _tally(self, rows, true_state, mean, cov, mask, power, xi2_bar) -> None:
-        t = self.tallies
-        t.steps[rows] += 1
-        t.power_sum[rows] += power
-        t.energy[rows] += power * self.slot_seconds
-        t.sensors_sum[rows] += mask.sum(axis=1)
-        t.squared_error[rows] += (mean - true_state) ** 2
-        variance = np.diagonal(cov, axis1=1, axis2=2)
-        t.requirement_met[rows] += np.all(variance <= xi2_bar, axis=1)
