@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from reverb_twin.config import SCHEMES, Config
-from reverb_twin.experiments.metrics import EPISODE_COLUMNS, episodes_path
+from reverb_twin.experiments.accumulator import episode_columns
+from reverb_twin.experiments.metrics import episodes_path
 from reverb_twin.experiments.storage import (
     STATE_SPACE,
     TRAJECTORIES,
@@ -29,6 +30,7 @@ from reverb_twin.experiments.storage import (
 
 XI2 = np.array([0.01, 0.001])
 FEATURES = np.array(["position", "velocity"])
+EPISODE_COLUMNS = episode_columns(FEATURES.tolist())
 M_PER_FEATURE = 10
 C = 10
 
@@ -66,6 +68,7 @@ def _episode_rows(
                     "run": run,
                     "seed": 1000 + run,
                     "success": int(success),
+                    "goal_share": float(success),
                     "steps": steps,
                     "power_sum_w": power_sum,
                     "energy_j": power_sum * 5e-3,

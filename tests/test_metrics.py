@@ -8,11 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from fake_results import make_fake_results
+from fake_results import EPISODE_COLUMNS, make_fake_results
 from reverb_twin.experiments.metrics import (
-    EPISODE_COLUMNS,
-    SUMMARY_COLUMNS,
-    SUMMARY_METRICS,
     check_scheme_results,
     mean_ci,
     proportion_ci,
@@ -20,6 +17,8 @@ from reverb_twin.experiments.metrics import (
     read_summary,
     summarize,
     summarize_columns,
+    summary_columns,
+    summary_metrics,
     summary_rows,
     write_summary,
 )
@@ -77,6 +76,7 @@ def _rows(rng, schemes=("reverb", "perfect"), runs=7):
         for run in range(runs):
             row = {c: float(rng.uniform(0.1, 2.0)) for c in EPISODE_COLUMNS[3:]}
             row.update(scheme=scheme, run=run, seed=run, success=int(rng.random() < 0.7))
+            row.update(goal_share=rng.random(), requirement_share=rng.random())  # shares in [0, 1]
             rows.append(row)
     return rows
 
@@ -98,7 +98,7 @@ def test_summarize_agrees_with_numpy():
         assert summary[scheme]["mrmse_velocity"]["mean"] == pytest.approx(rmse.mean())
         wins = sum(r["success"] for r in mine)
         assert summary[scheme]["success_rate"]["mean"] == pytest.approx(wins / len(mine))
-        for metric in SUMMARY_METRICS:
+        for metric in summary_metrics(["position", "velocity"]):
             entry = summary[scheme][metric]
             assert entry["low"] <= entry["mean"] <= entry["high"]
 
@@ -126,7 +126,8 @@ def test_summary_rows_flatten():
     summary = summarize(_rows(np.random.default_rng(7)))
     rows = summary_rows(summary)
     assert [r["scheme"] for r in rows] == ["reverb", "perfect"]
-    assert all(list(r) == SUMMARY_COLUMNS for r in rows)
+    metrics = summary_metrics(["position", "velocity"])
+    assert all(list(r) == summary_columns(metrics) for r in rows)
     assert rows[0]["power_sum_w_mean"] == summary["reverb"]["power_sum_w"]["mean"]
 
 
@@ -221,7 +222,7 @@ def test_non_finite_episode_values_are_refused(tmp_path):
     path = folder / "episodes" / "reverb.csv"
     lines = path.read_text().splitlines(keepends=True)
     cells = lines[1].split(",")
-    cells[5] = "nan"  # power_sum_w
+    cells[EPISODE_COLUMNS.index("power_sum_w")] = "nan"
     lines[1] = ",".join(cells)
     path.write_text("".join(lines))
     manifest = read_manifest(folder)

@@ -1,6 +1,7 @@
 """Per-episode metrics, their means and 95% confidence intervals (DESIGN.md, 'Metrics').
 
-The runner writes one row per run to ``episodes/<scheme>.csv`` with :data:`EPISODE_COLUMNS`.
+The runner writes one row per run to ``episodes/<scheme>.csv``, with the columns of
+:func:`reverb_twin.experiments.accumulator.episode_columns`.
 :func:`summarize` turns those rows into, per scheme, the mean and a confidence interval of every
 metric: a Student t interval for the means, clipped to the metric's range (no negative
 watts), and a Wilson score interval for the success rate (the t interval of a 0/1 sample
@@ -12,7 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ import numpy as np
 from scipy import stats
 
 from reverb_twin.config import SCHEMES
+from reverb_twin.experiments.accumulator import episode_columns
 from reverb_twin.experiments.storage import (
     EPISODES,
     ResultsDamagedError,
@@ -32,55 +34,54 @@ from reverb_twin.experiments.storage import (
     write_csv,
 )
 
-EPISODE_COLUMNS: list[str] = [
-    "scheme",
-    "run",
-    "seed",
-    "success",
-    "steps",
-    "power_sum_w",
-    "energy_j",
-    "sensors_per_qi",
-    "rmse_position",
-    "rmse_velocity",
-    "requirement_share",
-    "env_return",
-    "shaped_return",
-]
-"""The columns of ``episodes/<scheme>.csv``, in order (the contract with the runner)."""
 
-SUMMARY_METRICS: dict[str, str] = {
-    "steps": "steps",
-    "success_rate": "success",
-    "power_sum_w": "power_sum_w",
-    "energy_j": "energy_j",
-    "sensors_per_qi": "sensors_per_qi",
-    "mrmse_position": "rmse_position",
-    "mrmse_velocity": "rmse_velocity",
-    "requirement_share": "requirement_share",
-    "env_return": "env_return",
-    "shaped_return": "shaped_return",
-}
-"""Summary metric -> the episode column it averages (MRMSE = mean over runs of the RMSE)."""
+def summary_metrics(features: Sequence[str]) -> dict[str, str]:
+    """Summary metric -> the episode column it averages (MRMSE = mean over runs of the RMSE),
+    for a plant with these feature names."""
+    return {
+        "steps": "steps",
+        "success_rate": "success",
+        "goal_share": "goal_share",
+        "power_sum_w": "power_sum_w",
+        "energy_j": "energy_j",
+        "sensors_per_qi": "sensors_per_qi",
+        **{f"mrmse_{name}": f"rmse_{name}" for name in features},
+        "requirement_share": "requirement_share",
+        "env_return": "env_return",
+        "shaped_return": "shaped_return",
+    }
 
-METRIC_RANGES: dict[str, tuple[float, float]] = {
-    "steps": (0.0, math.inf),
-    "success_rate": (0.0, 1.0),
-    "power_sum_w": (0.0, math.inf),
-    "energy_j": (0.0, math.inf),
-    "sensors_per_qi": (0.0, math.inf),
-    "mrmse_position": (0.0, math.inf),
-    "mrmse_velocity": (0.0, math.inf),
-    "requirement_share": (0.0, 1.0),
-}
-"""Where a metric can lie. The symmetric t interval of a skewed sample near 0 (e.g. the power
-of a scheme that rarely transmits) can reach below 0; it is clipped to this range."""
+
+def features_of(columns: Iterable[str]) -> list[str]:
+    """The feature names of an episode table (or summary), from its RMSE columns."""
+    prefixes = ("rmse_", "mrmse_")
+    return [c.split("_", 1)[1] for c in columns if c.startswith(prefixes)]
+
+
+_SHARES = ("success_rate", "goal_share", "requirement_share")
+_NON_NEGATIVE = ("steps", "power_sum_w", "energy_j", "sensors_per_qi")
+
+
+def metric_range(metric: str) -> tuple[float, float]:
+    """Where a metric can lie. The symmetric t interval of a skewed sample near 0 (e.g. the power
+    of a scheme that rarely transmits) can reach below 0; it is clipped to this range."""
+    if metric in _SHARES:
+        return 0.0, 1.0
+    if metric in _NON_NEGATIVE or metric.startswith("mrmse_"):
+        return 0.0, math.inf
+    return -math.inf, math.inf
+
 
 SUMMARY_JSON = "summary.json"
 SUMMARY_CSV = "summary.csv"
-SUMMARY_COLUMNS: list[str] = ["scheme", "n_runs"] + [
-    f"{metric}_{part}" for metric in SUMMARY_METRICS for part in ("mean", "low", "high")
-]
+
+
+def summary_columns(metrics: Iterable[str]) -> list[str]:
+    """The columns of ``summary.csv`` for these summary metrics."""
+    return ["scheme", "n_runs"] + [
+        f"{m}_{part}" for m in metrics for part in ("mean", "low", "high")
+    ]
+
 
 CONFIDENCE = 0.95
 
@@ -143,7 +144,7 @@ def _scheme_order(schemes: Iterable[str]) -> list[str]:
 def summarize(
     rows: Iterable[Mapping[str, Any]], confidence: float = CONFIDENCE
 ) -> dict[str, dict[str, Any]]:
-    """Per scheme: ``n_runs`` and, per metric of :data:`SUMMARY_METRICS`, mean/low/high.
+    """Per scheme: ``n_runs`` and, per metric of :func:`summary_metrics`, mean/low/high.
 
     ``rows`` are episode rows (dicts; numbers may still be strings). See
     :func:`summarize_columns` for the same on columns.
@@ -151,10 +152,10 @@ def summarize(
     rows = list(rows)
     if not rows:
         raise ValueError("summarize needs at least one episode row, got none")
-    needed = ["scheme", "run", *SUMMARY_METRICS.values()]
+    needed = ["scheme", "run", *summary_metrics(features_of(rows[0])).values()]
     missing = [c for c in needed if c not in rows[0]]
     if missing:
-        raise ValueError(f"episode rows lack the columns {missing}; expected {EPISODE_COLUMNS}")
+        raise ValueError(f"episode rows lack the columns {missing}")
     columns = {c: np.array([r.get(c) for r in rows], dtype=object) for c in needed}
     columns["scheme"] = columns["scheme"].astype(str)
     return summarize_columns(columns, confidence)
@@ -167,10 +168,11 @@ def summarize_columns(
 
     A (scheme, run) pair that appears twice is an error: it would weigh that run double.
     """
-    needed = ["scheme", "run", *SUMMARY_METRICS.values()]
+    metrics = summary_metrics(features_of(columns))
+    needed = ["scheme", "run", *metrics.values()]
     missing = [c for c in needed if c not in columns]
     if missing:
-        raise ValueError(f"episode rows lack the columns {missing}; expected {EPISODE_COLUMNS}")
+        raise ValueError(f"episode rows lack the columns {missing}")
     scheme_of = np.asarray(columns["scheme"]).astype(str)
     if scheme_of.size == 0:
         raise ValueError("summarize needs at least one episode row, got none")
@@ -184,7 +186,7 @@ def summarize_columns(
                 f"episode rows hold scheme {scheme!r} run {int(unique[counts > 1][0])} twice"
             )
         entry: dict[str, Any] = {"n_runs": int(mine.sum())}
-        for metric, column in SUMMARY_METRICS.items():
+        for metric, column in metrics.items():
             try:
                 values = np.asarray(columns[column])[mine].astype(np.float64)
             except (TypeError, ValueError) as err:
@@ -198,7 +200,7 @@ def summarize_columns(
                     p, low, high = mean_ci(values, confidence)
                 except ValueError as err:
                     raise ValueError(f"scheme {scheme!r}, column {column!r}: {err}") from None
-                lo, hi = METRIC_RANGES.get(metric, (-math.inf, math.inf))
+                lo, hi = metric_range(metric)
                 low, high = max(low, lo), min(high, hi)
             entry[metric] = {"mean": p, "low": low, "high": high}
         summary[scheme] = entry
@@ -206,11 +208,11 @@ def summarize_columns(
 
 
 def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Flatten :func:`summarize`'s output into one CSV row per scheme (:data:`SUMMARY_COLUMNS`)."""
+    """Flatten :func:`summarize`'s output into one CSV row per scheme (:func:`summary_columns`)."""
     out = []
     for scheme, entry in summary.items():
         row: dict[str, Any] = {"scheme": scheme, "n_runs": entry["n_runs"]}
-        for metric in SUMMARY_METRICS:
+        for metric in (m for m in entry if m != "n_runs"):
             for part in ("mean", "low", "high"):
                 row[f"{metric}_{part}"] = entry[metric][part]
         out.append(row)
@@ -238,8 +240,9 @@ def load_scheme_episodes(
     if problems:
         raise ResultsDamagedError(problems[0])
     columns = read_columns_csv(path)
-    if list(columns) != EPISODE_COLUMNS:
-        raise ResultsDamagedError(f"{path} has columns {list(columns)}, expected {EPISODE_COLUMNS}")
+    expected = episode_columns(features_of(columns))
+    if list(columns) != expected:
+        raise ResultsDamagedError(f"{path} has columns {list(columns)}, expected {expected}")
     first, stop = record.run_range
     runs = columns["run"]
     if runs.dtype.kind != "i" or not np.array_equal(runs, np.arange(first, stop)):
@@ -248,7 +251,7 @@ def load_scheme_episodes(
         )
     if not (columns["scheme"].astype(str) == scheme).all():
         raise ResultsDamagedError(f"{path} holds rows of another scheme than {scheme!r}")
-    for column in EPISODE_COLUMNS[3:]:
+    for column in expected[3:]:
         values = columns[column]
         if values.dtype.kind not in "if" or not np.isfinite(values).all():
             raise ResultsDamagedError(
@@ -285,7 +288,7 @@ def read_episodes(folder: str | os.PathLike[str]) -> dict[str, np.ndarray]:
             raise ResultsDamagedError(
                 f"{err}; `reverb-twin reproduce --resume` reruns {scheme!r}"
             ) from None
-    return {c: np.concatenate([p[c] for p in parts]) for c in EPISODE_COLUMNS}
+    return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
 
 
 def write_summary(
@@ -299,7 +302,8 @@ def write_summary(
     if columns is None:
         columns = read_episodes(folder)
     summary = summarize_columns(columns, confidence)
-    write_csv(folder / SUMMARY_CSV, summary_rows(summary), SUMMARY_COLUMNS)
+    metrics = [m for m in next(iter(summary.values())) if m != "n_runs"]
+    write_csv(folder / SUMMARY_CSV, summary_rows(summary), summary_columns(metrics))
     document = {
         "confidence": confidence,
         "intervals": "Student t for means, clipped to the metric's range; Wilson score for "

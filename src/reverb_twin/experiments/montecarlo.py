@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.experiments.accumulator import EpisodeAccumulator
 from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
 from reverb_twin.sensors import network_from_config
 from reverb_twin.twin import NonFiniteError
@@ -79,7 +80,8 @@ class StateSpaceGrid:
 
 @dataclass
 class MonteCarloResult:
-    """Per-episode columns (``metrics.EPISODE_COLUMNS``), recorded trajectories, state-space grid.
+    """Per-episode columns (``accumulator.episode_columns``), recorded trajectories, the
+    state-space grid.
 
     ``columns`` holds one array per metric with one entry per run; ``rows`` gives the same as
     dicts, for small results.
@@ -208,8 +210,7 @@ def _run_chunk(
     run_ids = np.arange(run_offset, run_offset + runs)
     rngs = [run_generator(seed, int(r)) for r in run_ids]
     obs = engine.reset(np.arange(runs), rngs)
-    env_return, shaped_return = np.zeros(runs), np.zeros(runs)
-    success = np.zeros(runs, dtype=bool)
+    tally = EpisodeAccumulator(runs, engine.plant, engine.config.channel.max_latency_s)
     recorded = {int(r) - run_offset for r in record if run_offset <= r < run_offset + runs}
     traces: dict[int, dict[str, list]] = {i: {k: [] for k in _TRAJECTORY_KEYS} for i in recorded}
     active = np.arange(runs)
@@ -224,18 +225,16 @@ def _run_chunk(
                 "config's channel and noise values)"
             ) from None
         obs[active] = out.observation
-        env_return[active] += out.env_reward
-        shaped_return[active] += out.reward
         info = out.info
+        tally.add(active, info, out.reward, out.env_reward)
         if grid is not None:
             grid.add(info["true_state"], info["xi2_bar"], info["selected"].sum(axis=1))
         for pos in np.flatnonzero(np.isin(active, list(recorded))):
             _record(traces[int(active[pos])], info, pos, engine.k)
-        success[active[out.terminated]] = True
         done = out.terminated | out.truncated
         active = active[~done]
         bar.update(int(done.sum()))
-    columns = _episode_columns(engine, run_ids, seed, success, env_return, shaped_return)
+    columns = tally.columns(engine.scheme, run_ids, seed)
     _check_finite(engine.scheme, columns)
     trajectories = {
         int(run_ids[i]): {k: np.asarray(v) for k, v in t.items()} for i, t in traces.items()
@@ -263,32 +262,3 @@ def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: in
     trace["eta"].append(info["eta"][pos] if "eta" in info else np.full(k, np.nan))
     trace["mask"].append(info["selected"][pos])
     trace["power"].append(info["power"][pos])
-
-
-def _episode_columns(
-    engine: TwinEngine,
-    run_ids: np.ndarray,
-    seed: int,
-    success: np.ndarray,
-    env_return: np.ndarray,
-    shaped_return: np.ndarray,
-) -> dict[str, np.ndarray]:
-    t = engine.twin.tallies
-    steps = np.maximum(t.steps, 1)
-    rmse = np.sqrt(t.squared_error / steps[:, None])
-    n = len(run_ids)
-    return {
-        "scheme": np.full(n, engine.scheme),
-        "run": run_ids.astype(np.int64),
-        "seed": np.full(n, seed, dtype=np.int64),
-        "success": success.astype(np.int64),
-        "steps": t.steps.astype(np.int64),
-        "power_sum_w": t.power_sum.astype(np.float64),
-        "energy_j": t.energy.astype(np.float64),
-        "sensors_per_qi": t.sensors_sum / steps,
-        "rmse_position": rmse[:, 0],
-        "rmse_velocity": rmse[:, 1],
-        "requirement_share": t.requirement_met / steps,
-        "env_return": env_return,
-        "shaped_return": shaped_return,
-    }
