@@ -53,11 +53,11 @@ def test_parse_override():
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"twin.dt_requirement": [-0.01, 0.001]}, r"twin\.dt_requirement\[0\].*allowed \(0, inf\)"),
-        ({"twin.dt_requirement": [0.01, 0.0]}, r"twin\.dt_requirement\[1\].*allowed \(0, inf\)"),
+        ({"twin.dt_requirement": [-0.01, 0.001]}, r"dt_requirement\[0\].*allowed \[1e-100, 1e\+100\]"),
+        ({"twin.dt_requirement": [0.01, 0.0]}, r"twin\.dt_requirement\[1\].*allowed \[1e-100, "),
         (
             {"twin.initial_variance": [0.1, -1e-8]},
-            r"twin\.initial_variance\[1\].*allowed \[0, inf\)",
+            r"twin\.initial_variance\[1\].*allowed \[0, 1e\+100\]",
         ),
         (
             {"plant.process_noise_cov": [[1e-6, 1e-7], [5e-8, 1e-8]]},
@@ -70,7 +70,7 @@ def test_parse_override():
         ({"plant.process_noise_cov": [[1e-6, 0.0, 0.0]]}, r"process_noise_cov.*shape"),
         ({"twin.max_sensors": 0}, r"twin\.max_sensors.*allowed \[1, inf\)"),
         ({"twin.max_sensors": 2.5}, r"twin\.max_sensors.*integer"),
-        ({"network.sensors_per_feature": [0, 0]}, r"network\.sensors_per_feature.*M >= 1"),
+        ({"network.sensors_per_feature": [0, 0]}, r"network\.sensors_per_feature gives M = 0.*allowed M in \[1, 10000\]"),
         ({"network.sensors_per_feature": [-1, 3]}, r"sensors_per_feature\[0\].*allowed \[0, inf\)"),
         (
             {"network.sensors_per_feature": [3]},
@@ -80,18 +80,18 @@ def test_parse_override():
             {"network.sensors_per_feature": [3], "network.noise_std_range": [[0.1, 0.2]]},
             r"network\.sensors_per_feature must have 2 entries",
         ),
-        ({"channel.outage_probability": 0.0}, r"channel\.outage_probability.*allowed \(0, 1\)"),
-        ({"channel.outage_probability": 1.0}, r"channel\.outage_probability.*allowed \(0, 1\)"),
-        ({"channel.outage_probability": 1.5}, r"channel\.outage_probability.*allowed \(0, 1\)"),
+        ({"channel.outage_probability": 0.0}, r"outage_probability.*allowed \[1e-30, 1\)"),
+        ({"channel.outage_probability": 1.0}, r"outage_probability.*allowed \[1e-30, 1\)"),
+        ({"channel.outage_probability": 1.5}, r"outage_probability.*allowed \[1e-30, 1\)"),
         ({"channel.max_latency_s": 0.0}, r"channel\.max_latency_s.*allowed \(0, inf\)"),
         ({"channel.max_latency_s": -5e-3}, r"channel\.max_latency_s.*allowed \(0, inf\)"),
         ({"channel.rician_factor_db": math.nan}, r"channel\.rician_factor_db must be finite"),
         ({"channel.rician_factor_db": math.inf}, r"channel\.rician_factor_db must be finite"),
         ({"channel.rician_factor_db": "15 dB"}, r"channel\.rician_factor_db must be a number"),
-        ({"channel.rician_factor_db": 1e4}, r"channel\.rician_factor_db.*overflows.*allowed"),
-        ({"channel.rician_factor_db": -1e4}, r"channel\.rician_factor.*allowed \(0, inf\)"),
-        ({"channel.bandwidth_hz": 0.0}, r"channel\.bandwidth_hz.*allowed \(0, inf\)"),
-        ({"channel.bandwidth_hz": -5e6}, r"channel\.bandwidth_hz.*allowed \(0, inf\)"),
+        ({"channel.rician_factor_db": 1e4}, r"channel\.rician_factor_db.*allowed \[-100, 80\]"),
+        ({"channel.rician_factor_db": -1e4}, r"channel\.rician_factor_db.*allowed \[-100, 80\]"),
+        ({"channel.bandwidth_hz": 0.0}, r"channel\.bandwidth_hz.*allowed \[1, 1e\+12\]"),
+        ({"channel.bandwidth_hz": -5e6}, r"channel\.bandwidth_hz.*allowed \[1, 1e\+12\]"),
         ({"channel.power_method": "newton"}, r"channel\.power_method.*allowed 'exact', 'azari'"),
         (
             {"network.sensors": [{"H": [[1, 0, 0]], "noise_cov": [[0.01]], "distance": 5}]},
@@ -103,14 +103,17 @@ def test_parse_override():
         ),
         (
             {"network.sensors": [{"H": [[1, 0]], "noise_cov": [[0.01]], "distance": 0}]},
-            r"network\.sensors\[0\]\.distance.*allowed \(0, inf\)",
+            r"network\.sensors\[0\]\.distance.*allowed \[0.001, 1e\+06\]",
         ),
         (
             {"network.sensors": [{"H": [[1, 0]], "noise_cov": [[0.01]]}]},
             r"network\.sensors\[0\] is missing \['distance'\]",
         ),
-        ({"network.min_distance": 30.0}, r"network\.min_distance.*allowed \(0, max_distance"),
-        ({"agent.eta_max": 0.5}, r"agent\.eta_max.*allowed \(eta_min"),
+        (
+            {"network.min_distance": 30.0},
+            r"network\.min_distance.*allowed \[0.001, network\.max_distance = 20",
+        ),
+        ({"agent.eta_max": 0.5}, r"agent\.eta_max.*allowed \(agent\.eta_min"),
     ],
 )
 def test_bad_values_name_the_field_and_the_allowed_range(overrides, message):
@@ -119,7 +122,7 @@ def test_bad_values_name_the_field_and_the_allowed_range(overrides, message):
 
 
 def test_dataclass_replace_is_validated_too():
-    with pytest.raises(ConfigError, match=r"channel\.outage_probability.*allowed \(0, 1\)"):
+    with pytest.raises(ConfigError, match=r"channel\.outage_probability.*allowed \[1e-30, 1\)"):
         dataclasses.replace(ChannelConfig(), outage_probability=2.0)
 
 

@@ -62,22 +62,32 @@ def required_power(
 ) -> np.ndarray:
     """Lemma 1 (eq. power_require): the least transmit power [W] at which P[latency > tau_max]
     <= eps, for SAs at ``distance`` [m]. ``method`` is 'exact' (default from the config) or 'azari'.
+
+    Raises ValueError for a distance that is not finite and positive, and where the power is not a
+    finite positive number (:func:`reverb_twin.config.check_power` refuses such a config).
     """
     method = method or channel.power_method
     if method not in ("exact", "azari"):
         raise ValueError(f"method = {method!r} is unknown: allowed 'exact', 'azari'")
     distance = np.asarray(distance, dtype=np.float64)
-    if np.any(distance <= 0):
-        raise ValueError("distance must be in (0, inf) metres")
+    if not np.all(np.isfinite(distance) & (distance > 0)):
+        raise ValueError(f"distance must be in (0, inf) metres and finite, got {distance}")
     g, eps = channel.rician_factor, channel.outage_probability
     y_q = y_q_exact(g, eps) if method == "exact" else y_q_azari(g, eps)
-    return (
-        2.0
-        * channel.noise_power_w
-        * (1.0 + g)
-        * snr_threshold(channel)
-        / (y_q**2 * distance ** (-channel.path_loss_exponent) * channel.system_gain)
-    )
+    with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
+        power = (
+            2.0
+            * channel.noise_power_w
+            * (1.0 + g)
+            * snr_threshold(channel)
+            / (y_q**2 * distance ** (-channel.path_loss_exponent) * channel.system_gain)
+        )
+    if not np.all(np.isfinite(power) & (power > 0)):
+        raise ValueError(
+            f"the Lemma 1 power ({method}) at distance {distance} m is {power} W, not a finite "
+            f"positive float64 (y_Q = {y_q:.6g})"
+        )
+    return power
 
 
 def sample_rician_gain(

@@ -16,6 +16,7 @@ import difflib
 import hashlib
 import json
 import math
+import reprlib
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -36,43 +37,169 @@ class ConfigError(ValueError):
 
 
 # --------------------------------------------------------------------------------------------
-# Small validators: each names the field and the allowed range in its message.
+# Allowed ranges. Each says why its ends are where they are; the limits of the model were found by
+# test (tests/test_config.py shows each one holds at its end and fails just beyond it).
 # --------------------------------------------------------------------------------------------
-def _number(name: str, value: Any) -> float:
+@dataclass(frozen=True)
+class Range:
+    """The allowed values of a numeric field, and the reason for its ends."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+    reason: str = ""
+
+    def __contains__(self, value: float) -> bool:
+        above = self.low < value if self.low_open else self.low <= value
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+    def __str__(self) -> str:
+        ends = ", ".join(str(x) if isinstance(x, int) else f"{x:g}" for x in (self.low, self.high))
+        text = "([("[not self.low_open] + ends + ")]"[not self.high_open]
+        return f"{text} ({self.reason})" if self.reason else text
+
+
+REAL = Range(-math.inf, math.inf, True, True)
+POSITIVE = Range(0, math.inf, True, True)
+NON_NEGATIVE = Range(0, math.inf, high_open=True)
+COUNT = Range(1, math.inf, high_open=True)
+
+VARIANCE = Range(
+    1e-100,
+    1e100,
+    reason="a variance: the EKF's predict overflows above about 4e307, and a reading whose noise "
+    "variance is below about 1e-308 has infinite information; these ends leave a wide margin",
+)
+VARIANCE_OR_ZERO = dataclasses.replace(VARIANCE, low=0)
+COVARIANCE_ENTRY = dataclasses.replace(VARIANCE, low=-VARIANCE.high)
+NOISE_STD = Range(
+    1e-50, 1e50, reason="a standard deviation: its square must be a variance in [1e-100, 1e100]"
+)
+OBSERVATION_GAIN = Range(-1e50, 1e50, reason="so that H^T C_w^-1 H stays finite")
+ETA = Range(1e-100, 1e100, reason="eta is a precision 1/xi^2, the inverse of a variance")
+KAPPA = Range(0, 1e100, reason="so that kappa * eta stays finite")
+SENSOR_COUNT = Range(1, 10_000, reason="every QI draws B x M readings")
+
+DISTANCE = Range(1e-3, 1e6, reason="metres: 1 mm to 1000 km from the access point")
+BANDWIDTH = Range(1.0, 1e12, reason="Hz: 1 Hz to 1 THz")
+NOISE_POWER_DBM = Range(
+    -200.0, 100.0, reason="-198.6 dBm is the thermal noise in 1 Hz at 1 K; 100 dBm is 10 MW"
+)
+RICIAN_FACTOR_DB = Range(
+    -100.0,
+    80.0,
+    reason="the exact inverse Marcum Q of Lemma 1 is accurate up to 94 dB for every allowed "
+    "outage probability and gives NaN from about 100 dB; Azari's formula stays finite up to "
+    "about 3079 dB; -100 dB is Rayleigh fading",
+)
+OUTAGE_PROBABILITY = Range(
+    1e-30,
+    1,
+    high_open=True,
+    reason="the exact inverse Marcum Q of Lemma 1 fails from about 1e-44 down",
+)
+SYSTEM_GAIN = Range(1e-10, 1e10, reason="antenna and processing gains of -100 to 100 dB")
+PATH_LOSS_EXPONENT = Range(1.0, 8.0, reason="free space is 2, dense urban and indoor about 6")
+SPECTRAL_EFFICIENCY = Range(
+    0,
+    40,
+    low_open=True,
+    reason="bit/s/Hz; 40 needs an SNR of 120 dB, and the SNR threshold 2^x - 1 overflows "
+    "beyond 1023",
+)
+
+N_ENVS = Range(1, 1024, reason="each env is a twin episode of M SAs")
+ROLLOUT = Range(
+    2,
+    2**20,
+    reason="Stable-Baselines3 asserts n_steps * n_envs > 1 (advantage normalization); the "
+    "rollout buffer holds n_steps * n_envs transitions",
+)
+SDE_SAMPLE_FREQ = Range(
+    -1, math.inf, high_open=True, reason="-1 or 0: a new gSDE noise only per rollout"
+)
+NET_WIDTH = Range(1, 1024, reason="units per hidden layer")
+NET_DEPTH = 8
+UNIT = Range(0, 1, low_open=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Small validators: each names the field and the expected type or the allowed range.
+# --------------------------------------------------------------------------------------------
+_SHORT = reprlib.Repr()
+_SHORT.maxstring = _SHORT.maxother = 60
+_SHORT.maxlong = 40
+
+
+def _show(value: Any) -> str:
+    """A value as an error message shows it: its repr, shortened."""
+    return _SHORT.repr(value)
+
+
+def _out_of_range(name: str, value: Any, allowed: Range | str) -> ConfigError:
+    return ConfigError(f"{name} = {_show(value)} is out of range: allowed {allowed}")
+
+
+def _number(name: str, value: Any, allowed: Range = REAL) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"{name} must be finite, got {value!r}")
-    return value
+        raise ConfigError(f"{name} must be a number, got {_show(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond float64
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(f"{name} must be finite, got {_show(value)}")
+    if number not in allowed:
+        raise _out_of_range(name, value, allowed)
+    return number
 
 
-def _positive(name: str, value: Any) -> float:
-    value = _number(name, value)
-    if value <= 0:
-        raise ConfigError(f"{name} = {value!r} is out of range: allowed (0, inf)")
-    return value
-
-
-def _integer(name: str, value: Any, minimum: int) -> int:
+def _integer(name: str, value: Any, allowed: Range) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name} must be an integer, got {value!r}")
-    if value < minimum:
-        raise ConfigError(f"{name} = {value!r} is out of range: allowed [{minimum}, inf)")
+        raise ConfigError(f"{name} must be an integer, got {_show(value)}")
+    if value not in allowed:
+        raise _out_of_range(name, value, allowed)
     return value
 
 
-def _open_unit(name: str, value: Any) -> float:
-    value = _number(name, value)
-    if not 0.0 < value < 1.0:
-        raise ConfigError(f"{name} = {value!r} is out of range: allowed (0, 1)")
+def _boolean(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{name} must be a boolean (true or false), got {_show(value)}")
     return value
 
 
-def _vector(name: str, value: Any, length: int | None = None) -> tuple[float, ...]:
+def _choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{name} must be a string, got {_show(value)}")
+    if value not in choices:
+        raise ConfigError(f"{name} = {value!r} is unknown: allowed {', '.join(map(repr, choices))}")
+    return value
+
+
+def _table(name: str, value: Any, example: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{name} must be a table such as {example}, got {_show(value)}")
+    return value
+
+
+def _list(name: str, value: Any, of: str) -> Sequence:
     if isinstance(value, str) or not isinstance(value, Sequence):
-        raise ConfigError(f"{name} must be a list of numbers, got {value!r}")
-    out = tuple(_number(f"{name}[{i}]", v) for i, v in enumerate(value))
+        raise ConfigError(f"{name} must be a list of {of}, got {_show(value)}")
+    return value
+
+
+def _integers(name: str, value: Any, allowed: Range) -> tuple[int, ...]:
+    items = _list(name, value, "integers")
+    return tuple(_integer(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
+
+
+def _vector(
+    name: str, value: Any, length: int | None = None, allowed: Range = REAL
+) -> tuple[float, ...]:
+    items = _list(name, value, "numbers")
+    out = tuple(_number(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
     if length is not None and len(out) != length:
         raise ConfigError(
             f"{name} must have {length} entries (one per state feature), got {len(out)}"
@@ -80,21 +207,19 @@ def _vector(name: str, value: Any, length: int | None = None) -> tuple[float, ..
     return out
 
 
-def _matrix(name: str, value: Any, shape: tuple[int, int] | None = None) -> Matrix:
-    if isinstance(value, str) or not isinstance(value, Sequence) or not value:
-        raise ConfigError(f"{name} must be a non-empty list of rows, got {value!r}")
-    rows = tuple(_vector(f"{name}[{i}]", row) for i, row in enumerate(value))
+def _matrix(name: str, value: Any, allowed: Range = REAL) -> Matrix:
+    if not _list(name, value, "rows"):
+        raise ConfigError(f"{name} must be a non-empty list of rows, got {_show(value)}")
+    rows = tuple(_vector(f"{name}[{i}]", row, allowed=allowed) for i, row in enumerate(value))
     if len({len(r) for r in rows}) != 1:
         raise ConfigError(f"{name} must be rectangular, got row lengths {[len(r) for r in rows]}")
-    got = (len(rows), len(rows[0]))
-    if shape is not None and got != shape:
-        raise ConfigError(f"{name} has shape {got}, expected {shape}")
     return rows
 
 
 def check_covariance(name: str, matrix: Any, size: int | None = None) -> np.ndarray:
-    """Validate a covariance: square, symmetric and positive semi-definite."""
-    rows = _matrix(name, matrix)
+    """Validate a covariance: square, symmetric and positive semi-definite, with entries in
+    :data:`COVARIANCE_ENTRY`."""
+    rows = _matrix(name, matrix, allowed=COVARIANCE_ENTRY)
     cov = np.array(rows, dtype=np.float64)
     n = cov.shape[0]
     if cov.shape != (n, n) or (size is not None and n != size):
@@ -102,7 +227,7 @@ def check_covariance(name: str, matrix: Any, size: int | None = None) -> np.ndar
         raise ConfigError(f"{name} has shape {cov.shape}, expected {want}")
     scale = max(float(np.max(np.abs(cov))), np.finfo(float).tiny)
     if not np.allclose(cov, cov.T, rtol=0.0, atol=1e-12 * scale):
-        raise ConfigError(f"{name} must be symmetric, got {rows}")
+        raise ConfigError(f"{name} must be symmetric, got {_show(rows)}")
     smallest = float(np.linalg.eigvalsh(cov).min())
     if smallest < -1e-12 * scale:
         raise ConfigError(
@@ -126,20 +251,16 @@ class PlantConfig:
     def __post_init__(self) -> None:
         from reverb_twin.plants import PLANTS  # local: plants import nothing from config
 
-        if self.name not in PLANTS:
-            raise ConfigError(f"plant.name = {self.name!r} is unknown: allowed {sorted(PLANTS)}")
-        k = PLANTS[self.name].state_dim
-        object.__setattr__(
-            self, "process_noise_cov", _matrix("plant.process_noise_cov", self.process_noise_cov)
-        )
-        check_covariance("plant.process_noise_cov", self.process_noise_cov, k)
-        _integer("plant.max_episode_steps", self.max_episode_steps, 1)
+        _choice("plant.name", self.name, sorted(PLANTS))
+        cov = check_covariance("plant.process_noise_cov", self.process_noise_cov, self.state_dim)
+        object.__setattr__(self, "process_noise_cov", _tuples(cov.tolist()))
+        _integer("plant.max_episode_steps", self.max_episode_steps, COUNT)
 
     @property
     def state_dim(self) -> int:
-        from reverb_twin.plants import PLANTS
+        from reverb_twin.plants import PLANTS, base
 
-        return PLANTS[self.name].state_dim
+        return base.state_dim(PLANTS[self.name])
 
 
 @dataclass(frozen=True)
@@ -163,40 +284,38 @@ class NetworkConfig:
     sensors: tuple[SensorSpec, ...] = ()
 
     def __post_init__(self) -> None:
-        counts = tuple(
-            _integer(f"network.sensors_per_feature[{i}]", c, 0)
-            for i, c in enumerate(self.sensors_per_feature)
-        )
+        counts = _integers("network.sensors_per_feature", self.sensors_per_feature, NON_NEGATIVE)
         object.__setattr__(self, "sensors_per_feature", counts)
-        ranges = _matrix("network.noise_std_range", self.noise_std_range)
+        ranges = _matrix("network.noise_std_range", self.noise_std_range, allowed=NOISE_STD)
         if (len(ranges), len(ranges[0])) != (len(counts), 2):
             raise ConfigError(
                 f"network.noise_std_range has shape {(len(ranges), len(ranges[0]))}, expected "
                 f"{(len(counts), 2)}: one [low, high] row per entry of network.sensors_per_feature "
-                f"= {list(counts)} (one entry per state feature)"
+                f"= {_show(list(counts))} (one entry per state feature)"
             )
         for i, (lo, hi) in enumerate(ranges):
-            if not 0 < lo <= hi:
+            if lo > hi:
                 raise ConfigError(
-                    f"network.noise_std_range[{i}] = {[lo, hi]} is out of range: "
-                    "allowed 0 < low <= high"
+                    f"network.noise_std_range[{i}] = {[lo, hi]} is out of range: allowed "
+                    "low <= high"
                 )
         object.__setattr__(self, "noise_std_range", ranges)
-        _positive("network.max_distance", self.max_distance)
-        d_min = _positive("network.min_distance", self.min_distance)
-        if d_min > self.max_distance:
-            raise ConfigError(
-                f"network.min_distance = {d_min} is out of range: allowed (0, max_distance = "
-                f"{self.max_distance}]"
+        d_max = _number("network.max_distance", self.max_distance, DISTANCE)
+        if _number("network.min_distance", self.min_distance, DISTANCE) > d_max:
+            raise _out_of_range(
+                "network.min_distance",
+                self.min_distance,
+                f"[{DISTANCE.low}, network.max_distance = {d_max}]",
             )
-        _integer("network.layout_seed", self.layout_seed, 0)
-        object.__setattr__(
-            self, "sensors", tuple(self._spec(i, s) for i, s in enumerate(self.sensors))
+        _integer("network.layout_seed", self.layout_seed, NON_NEGATIVE)
+        specs = tuple(
+            self._spec(i, s) for i, s in enumerate(_list("network.sensors", self.sensors, "tables"))
         )
-        if self.n_sensors < 1:
+        object.__setattr__(self, "sensors", specs)
+        if self.n_sensors not in SENSOR_COUNT:
+            source = "network.sensors" if specs else "network.sensors_per_feature"
             raise ConfigError(
-                f"network.sensors_per_feature = {list(counts)} gives M = 0 sensing agents (and "
-                "network.sensors is empty): allowed M >= 1"
+                f"{source} gives M = {self.n_sensors} sensing agents: allowed M in {SENSOR_COUNT}"
             )
 
     @staticmethod
@@ -204,22 +323,21 @@ class NetworkConfig:
         name = f"network.sensors[{index}]"
         if isinstance(spec, SensorSpec):
             spec = dataclasses.asdict(spec)
-        if not isinstance(spec, Mapping):
-            raise ConfigError(f"{name} must be a table with H, noise_cov and distance")
+        _table(name, spec, "{H = [[1, 0]], noise_cov = [[0.01]], distance = 5}")
         _reject_unknown(name, spec, {"H", "noise_cov", "distance"})
         missing = {"H", "noise_cov", "distance"} - set(spec)
         if missing:
             raise ConfigError(f"{name} is missing {sorted(missing)}")
-        H = _matrix(f"{name}.H", spec["H"])
+        H = _matrix(f"{name}.H", spec["H"], allowed=OBSERVATION_GAIN)
         cov = check_covariance(f"{name}.noise_cov", spec["noise_cov"], len(H))
-        if np.linalg.eigvalsh(cov).min() <= 0:
+        if np.linalg.eigvalsh(cov).min() < VARIANCE.low:
             raise ConfigError(
-                f"{name}.noise_cov must be positive definite (allowed eigenvalues > 0)"
+                f"{name}.noise_cov must be positive definite with eigenvalues in {VARIANCE}"
             )
         return SensorSpec(
             H=H,
-            noise_cov=_matrix(f"{name}.noise_cov", spec["noise_cov"]),
-            distance=_positive(f"{name}.distance", spec["distance"]),
+            noise_cov=_tuples(cov.tolist()),
+            distance=_number(f"{name}.distance", spec["distance"], DISTANCE),
         )
 
     @property
@@ -243,25 +361,21 @@ class ChannelConfig:
     power_method: str = "exact"
 
     def __post_init__(self) -> None:
-        _positive("channel.bandwidth_hz", self.bandwidth_hz)
-        _number("channel.noise_power_dbm", self.noise_power_dbm)
-        g_db = _number("channel.rician_factor_db", self.rician_factor_db)
-        try:
-            g = 10 ** (g_db / 10)
-        except OverflowError:  # Python floats raise rather than give inf
-            raise ConfigError(
-                f"channel.rician_factor_db = {g_db!r} is out of range: 10^(G/10) overflows "
-                "(allowed below about 3000 dB)"
-            ) from None
-        _positive("channel.rician_factor (10^(rician_factor_db/10))", g)
-        _open_unit("channel.outage_probability", self.outage_probability)
-        _positive("channel.max_latency_s", self.max_latency_s)
-        _positive("channel.packet_bits", self.packet_bits)
-        _positive("channel.system_gain", self.system_gain)
-        _positive("channel.path_loss_exponent", self.path_loss_exponent)
-        if self.power_method not in ("exact", "azari"):
-            raise ConfigError(
-                f"channel.power_method = {self.power_method!r} is unknown: allowed 'exact', 'azari'"
+        w = _number("channel.bandwidth_hz", self.bandwidth_hz, BANDWIDTH)
+        _number("channel.noise_power_dbm", self.noise_power_dbm, NOISE_POWER_DBM)
+        _number("channel.rician_factor_db", self.rician_factor_db, RICIAN_FACTOR_DB)
+        _number("channel.outage_probability", self.outage_probability, OUTAGE_PROBABILITY)
+        tau = _number("channel.max_latency_s", self.max_latency_s, POSITIVE)
+        bits = _number("channel.packet_bits", self.packet_bits, POSITIVE)
+        _number("channel.system_gain", self.system_gain, SYSTEM_GAIN)
+        _number("channel.path_loss_exponent", self.path_loss_exponent, PATH_LOSS_EXPONENT)
+        _choice("channel.power_method", self.power_method, ("exact", "azari"))
+        if bits / (tau * w) not in SPECTRAL_EFFICIENCY:
+            raise _out_of_range(
+                "the spectral efficiency channel.packet_bits / (channel.max_latency_s * "
+                "channel.bandwidth_hz)",
+                bits / (tau * w),
+                SPECTRAL_EFFICIENCY,
             )
 
     @property
@@ -285,15 +399,10 @@ class TwinConfig:
     initial_variance: tuple[float, ...] = (0.0033333333333333335, 1e-8)  # var of U[-0.6, -0.4]
 
     def __post_init__(self) -> None:
-        for i, v in enumerate(_vector("twin.dt_requirement", self.dt_requirement)):
-            _positive(f"twin.dt_requirement[{i}] (a variance xi^2)", v)
-        _integer("twin.max_sensors (C)", self.max_sensors, 1)
+        _vector("twin.dt_requirement", self.dt_requirement, allowed=VARIANCE)
+        _integer("twin.max_sensors (C)", self.max_sensors, COUNT)
         _vector("twin.initial_mean", self.initial_mean)
-        for i, v in enumerate(_vector("twin.initial_variance", self.initial_variance)):
-            if _number(f"twin.initial_variance[{i}]", v) < 0:
-                raise ConfigError(
-                    f"twin.initial_variance[{i}] = {v} is out of range: allowed [0, inf)"
-                )
+        _vector("twin.initial_variance", self.initial_variance, allowed=VARIANCE_OR_ZERO)
 
 
 @dataclass(frozen=True)
@@ -305,18 +414,22 @@ class AgentConfig:
     kappa: float = 5e-6
 
     def __post_init__(self) -> None:
-        lo = _positive("agent.eta_min", self.eta_min)
-        if _positive("agent.eta_max", self.eta_max) <= lo:
-            raise ConfigError(
-                f"agent.eta_max = {self.eta_max} is out of range: allowed (eta_min = {lo}, inf)"
+        lo = _number("agent.eta_min", self.eta_min, ETA)
+        if _number("agent.eta_max", self.eta_max, ETA) <= lo:
+            raise _out_of_range(
+                "agent.eta_max", self.eta_max, f"(agent.eta_min = {lo}, {ETA.high:g}]"
             )
-        if _number("agent.kappa", self.kappa) < 0:
-            raise ConfigError(f"agent.kappa = {self.kappa} is out of range: allowed [0, inf)")
+        _number("agent.kappa", self.kappa, KAPPA)
 
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Stable-Baselines3 PPO hyperparameters (rl-baselines3-zoo's block, tuned; DESIGN-NOTES.md)."""
+    """Stable-Baselines3 PPO hyperparameters (rl-baselines3-zoo's block, tuned; DESIGN-NOTES.md).
+
+    What ``PPO.__init__`` would assert (batch_size > 1, n_steps * n_envs > 1) is refused here, and
+    so is a batch_size that does not divide n_steps * n_envs, where Stable-Baselines3 only warns
+    and then trains on a truncated last mini-batch every epoch.
+    """
 
     total_timesteps: int = 60_000
     # Per-scheme budgets that replace total_timesteps; Traditional's raw, noisy readings need
@@ -341,37 +454,85 @@ class PPOConfig:
     normalize_rewards: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs"):
-            _integer(f"ppo.{name}", getattr(self, name), 1)
-        _positive("ppo.learning_rate", self.learning_rate)
+        from reverb_twin.schemes import SCHEME_REGISTRY  # local: schemes import config
+
+        for name in ("total_timesteps", "n_steps", "batch_size", "n_epochs"):
+            _integer(f"ppo.{name}", getattr(self, name), COUNT)
+        _integer("ppo.n_envs", self.n_envs, N_ENVS)
+        rollout = self.n_steps * self.n_envs
+        if rollout not in ROLLOUT:
+            raise _out_of_range(
+                f"ppo.n_steps * ppo.n_envs = {self.n_steps} * {self.n_envs}", rollout, ROLLOUT
+            )
+        if self.batch_size < 2 or rollout % self.batch_size:
+            raise _out_of_range(
+                "ppo.batch_size",
+                self.batch_size,
+                f"a divisor > 1 of ppo.n_steps * ppo.n_envs = {rollout} (Stable-Baselines3 "
+                "asserts batch_size > 1, and truncates the last mini-batch of every epoch when "
+                "batch_size does not divide n_steps * n_envs)",
+            )
+        _number("ppo.learning_rate", self.learning_rate, POSITIVE)
         for name in ("gamma", "gae_lambda", "clip_range"):
-            value = _number(f"ppo.{name}", getattr(self, name))
-            if not 0 < value <= 1:
-                raise ConfigError(f"ppo.{name} = {value} is out of range: allowed (0, 1]")
+            _number(f"ppo.{name}", getattr(self, name), UNIT)
         for name in ("ent_coef", "vf_coef", "max_grad_norm"):
-            if _number(f"ppo.{name}", getattr(self, name)) < 0:
-                raise ConfigError(f"ppo.{name} is out of range: allowed [0, inf)")
-        if not isinstance(self.scheme_timesteps, Mapping):
-            raise ConfigError("ppo.scheme_timesteps must be a table such as {traditional = 200000}")
+            _number(f"ppo.{name}", getattr(self, name), NON_NEGATIVE)
+        _table("ppo.scheme_timesteps", self.scheme_timesteps, "{traditional = 200000}")
         for scheme, steps in self.scheme_timesteps.items():
-            if scheme not in SCHEMES:
+            if scheme not in SCHEME_REGISTRY:
                 raise ConfigError(
-                    f"ppo.scheme_timesteps.{scheme} names an unknown scheme: allowed {SCHEMES}"
+                    f"ppo.scheme_timesteps.{scheme} names an unknown scheme: allowed "
+                    f"{', '.join(SCHEME_REGISTRY)}"
                 )
-            _integer(f"ppo.scheme_timesteps.{scheme}", steps, 1)
-        _integer("ppo.sde_sample_freq", self.sde_sample_freq, -1)
+            _integer(f"ppo.scheme_timesteps.{scheme}", steps, COUNT)
+        _boolean("ppo.use_sde", self.use_sde)
+        _integer("ppo.sde_sample_freq", self.sde_sample_freq, SDE_SAMPLE_FREQ)
         _number("ppo.log_std_init", self.log_std_init)
-        for i, width in enumerate(self.net_arch):
-            _integer(f"ppo.net_arch[{i}]", width, 1)
+        arch = _integers("ppo.net_arch", self.net_arch, NET_WIDTH)
+        if len(arch) > NET_DEPTH:
+            raise ConfigError(
+                f"ppo.net_arch has {len(arch)} hidden layers: allowed at most {NET_DEPTH}"
+            )
+        object.__setattr__(self, "net_arch", arch)
+        _boolean("ppo.normalize_observations", self.normalize_observations)
+        _boolean("ppo.normalize_rewards", self.normalize_rewards)
 
     def timesteps_for(self, scheme: str) -> int:
         """The training budget of ``scheme``: its entry in scheme_timesteps, else the default."""
         return self.scheme_timesteps.get(scheme, self.total_timesteps)
 
 
+def check_power(channel: ChannelConfig, network: NetworkConfig) -> None:
+    """Refuse a channel and network for which Lemma 1 gives no finite, positive power.
+
+    The power grows with distance, so it is computed at the network's nearest and farthest SA.
+    Each field has its own range; this catches their combinations (a high noise floor, a low
+    system gain and a far SA may overflow together) and Azari's formula outside its validity.
+    """
+    from reverb_twin.channel import required_power  # local: channel imports config
+
+    if network.sensors:
+        distances = np.array([s.distance for s in network.sensors])
+        near, far = int(np.argmin(distances)), int(np.argmax(distances))
+        where = f"network.sensors[{near}].distance, network.sensors[{far}].distance"
+        extremes = distances[[near, far]]
+    else:
+        where = "network.min_distance, network.max_distance"
+        extremes = np.array([network.min_distance, network.max_distance])
+    try:
+        required_power(extremes, channel)
+    except ValueError as err:
+        fields = ", ".join(f"channel.{k} = {v!r}" for k, v in dataclasses.asdict(channel).items())
+        raise ConfigError(
+            f"Lemma 1 gives no finite positive power for this channel at the distances of "
+            f"{where}: {str(err).rstrip('.')}. The power depends on {fields} and those distances"
+        ) from None
+
+
 @dataclass(frozen=True)
 class Config:
-    """A whole experiment. Cross-section checks (sizes that must agree) run here."""
+    """A whole experiment. Cross-section checks (sizes that must agree, the plant's state bounds,
+    a finite Lemma 1 power) run here."""
 
     plant: PlantConfig = field(default_factory=PlantConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
@@ -381,9 +542,17 @@ class Config:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
+        from reverb_twin.plants import make_plant  # local: plants import nothing from config
+
         k = self.plant.state_dim
         for name in ("dt_requirement", "initial_mean", "initial_variance"):
             _vector(f"twin.{name}", getattr(self.twin, name), k)
+        plant = make_plant(self.plant.name)
+        for i, (mean, lo, hi) in enumerate(
+            zip(self.twin.initial_mean, plant.low, plant.high, strict=True)
+        ):
+            bounds = Range(float(lo), float(hi), reason=f"the state bounds of {self.plant.name}")
+            _number(f"twin.initial_mean[{i}]", mean, bounds)
         if not self.network.sensors:
             if len(self.network.sensors_per_feature) != k:
                 raise ConfigError(
@@ -401,6 +570,7 @@ class Config:
                     f"network.sensors[{i}].H has D = {len(spec.H)} rows; every SA must report "
                     f"the same D = {len(self.network.sensors[0].H)}"
                 )
+        check_power(self.channel, self.network)
 
     # ---------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -411,6 +581,8 @@ class Config:
         """A copy with dotted fields replaced, e.g. ``{"channel.outage_probability": 1e-3}``."""
         data = self.to_dict()
         for dotted, value in overrides.items():
+            if not isinstance(dotted, str):
+                raise ConfigError(f"override {_show(dotted)} must be a 'section.field' string")
             section, _, name = dotted.partition(".")
             _reject_unknown("config", {section: None}, set(data))
             if not name:
@@ -440,7 +612,7 @@ _SECTIONS: dict[str, type] = {
 def _reject_unknown(where: str, data: Mapping[str, Any], allowed: set[str]) -> None:
     for key in data:
         if key not in allowed:
-            close = difflib.get_close_matches(key, sorted(allowed), n=1)
+            close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ConfigError(
                 f"unknown field {where}.{key}{hint} Allowed fields: {', '.join(sorted(allowed))}"
@@ -461,12 +633,9 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
     for name, cls in _SECTIONS.items():
         values = data.get(name, {})
         if not isinstance(values, Mapping):
-            raise ConfigError(f"[{name}] must be a table of fields, got {values!r}")
+            raise ConfigError(f"[{name}] must be a table of fields, got {_show(values)}")
         _reject_unknown(name, values, {f.name for f in dataclasses.fields(cls)})
-        kwargs = {}
-        for key, value in values.items():
-            kwargs[key] = tuple(value) if key == "sensors" else _tuples(value)
-        sections[name] = cls(**kwargs)
+        sections[name] = cls(**{key: _tuples(value) for key, value in values.items()})
     return Config(**sections)
 
 
@@ -483,8 +652,12 @@ def load_config(
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {err.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except ValueError as err:  # TOMLDecodeError, or an integer of over 4300 digits
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {err}") from None
     config = config_from_dict(data)
     return config.with_overrides(overrides) if overrides else config
@@ -495,8 +668,12 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, sep, raw = text.partition("=")
     if not sep or "." not in key:
         raise ConfigError(f"override {text!r} must look like section.field=value")
+    key = key.strip()
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        parsed = tomllib.loads(f"v = {raw}")
     except tomllib.TOMLDecodeError:
-        value = raw  # a bare word, such as power_method=azari
-    return key.strip(), value
+        return key, raw  # a bare word, such as power_method=azari
+    except ValueError as err:  # an integer of over 4300 digits
+        raise ConfigError(f"{key} = {_show(raw)} is not a value: {err}") from None
+    # A value with a newline could define more keys ("1\nw = 2"): then it was no TOML value.
+    return key, parsed["v"] if len(parsed) == 1 else raw
