@@ -10,7 +10,7 @@ from reverb_twin import schemes
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.beliefs import KalmanBelief, LeastSquaresBelief, OracleBelief
 from reverb_twin.config import SCHEMES, Config
-from reverb_twin.envs import MountainCarTwinEnv
+from reverb_twin.envs import TwinEnv
 from reverb_twin.experiments.montecarlo import run_monte_carlo
 from reverb_twin.scheduling import cost_schedule
 
@@ -21,10 +21,10 @@ def two_nearest(prior_cov, network, xi2_bar, max_sensors, rng=None):
 
 
 @pytest.fixture
-def registered(monkeypatch):
-    monkeypatch.setattr(schemes, "SCHEME_REGISTRY", dict(schemes.SCHEME_REGISTRY))
+def registered():
     schemes.register_scheme("two_nearest", two_nearest, requests_accuracy=True)
-    return "two_nearest"
+    yield "two_nearest"
+    del schemes.SCHEME_REGISTRY["two_nearest"]
 
 
 def test_the_paper_schemes_are_registered_with_their_belief():
@@ -44,7 +44,7 @@ def test_the_paper_schemes_are_registered_with_their_belief():
 
 
 def test_a_registered_scheme_runs_in_the_env_and_the_runner(registered):
-    env = MountainCarTwinEnv(registered, Config())
+    env = TwinEnv(registered, Config())
     check_env(env, skip_render_check=True)  # it has no render modes
     assert env.action_space.shape == (3,)  # force and one eta per feature
     _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))

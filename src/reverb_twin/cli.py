@@ -11,8 +11,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from reverb_twin.config import SCHEMES, Config, load_config, parse_override
+from reverb_twin.config import Config, load_config, parse_override
 from reverb_twin.lock import folder_lock
+from reverb_twin.plugins import import_modules, load_entry_points
+from reverb_twin.schemes import PAPER_SCHEMES, scheme_names
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,8 +39,11 @@ def _load(args: argparse.Namespace) -> Config:
 
 
 def _scheme(text: str) -> str:
-    if text not in SCHEMES:
-        raise argparse.ArgumentTypeError(f"unknown scheme {text!r}: allowed {', '.join(SCHEMES)}")
+    if text not in scheme_names():
+        raise argparse.ArgumentTypeError(
+            f"unknown scheme {text!r}: allowed {', '.join(scheme_names())} (a scheme of your "
+            "own: --import MODULE)"
+        )
     return text
 
 
@@ -212,11 +217,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="REVERB: a digital twin that controls a plant with PPO and schedules "
         "wireless sensors by value of information.",
     )
+    parser.add_argument(
+        "--import",
+        dest="modules",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import a module that registers schemes or plants of its own (repeatable; "
+        "accepted anywhere on the line)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's Section V (figures, table, report)")
     p.add_argument("--runs", type=_positive_int, default=1000, help="Monte Carlo runs per scheme")
-    p.add_argument("--schemes", nargs="+", type=_scheme, default=list(SCHEMES))
+    p.add_argument("--schemes", nargs="+", type=_scheme, default=list(PAPER_SCHEMES))
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="base seed; run r uses (seed, r)")
     how = p.add_mutually_exclusive_group()
@@ -302,9 +316,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _import_plugins(argv: Sequence[str]) -> list[str]:
+    """Import the plugins before the real parse, which checks scheme names against the registry
+    they add to; returns argv without the ``--import`` options."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--import", dest="modules", action="append", default=[])
+    known, rest = pre.parse_known_args(argv)
+    load_entry_points()
+    import_modules(known.modules)
+    return rest
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    try:
+        rest = _import_plugins(argv)
+    except ValueError as err:
+        print(f"reverb-twin: error: {err}", file=sys.stderr)
+        return 2
+    args = build_parser().parse_args(rest)
     args.command_line = shlex.join(["reverb-twin", *argv])
 
     try:

@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from reverb_twin.atomic import atomic_write_bytes
-from reverb_twin.config import SCHEMES, Config, ConfigError, config_from_dict
+from reverb_twin.config import Config, ConfigError, config_from_dict
+from reverb_twin.schemes import scheme_names
 
 if TYPE_CHECKING:
     from stable_baselines3.common.policies import ActorCriticPolicy
@@ -331,7 +332,7 @@ def load_policy(
     if not isinstance(version, int) or isinstance(version, bool):
         raise PolicyError(f"{name} is corrupted: its meta.json has no format_version")
     if version != FORMAT_VERSION:
-        scheme_hint = meta.get("scheme") if meta.get("scheme") in SCHEMES else "SCHEME"
+        scheme_hint = meta.get("scheme") if meta.get("scheme") in scheme_names() else "SCHEME"
         raise PolicyError(
             f"{name} has format version {version}; this reverb-twin reads only version "
             f"{FORMAT_VERSION} (plain arrays, no pickled objects). Retrain it with "
@@ -343,10 +344,11 @@ def load_policy(
             f"{name} is corrupted: it {'lacks' if odd in MEMBERS else 'holds an unexpected'} "
             f"member {odd!r} (a policy file holds exactly {', '.join(MEMBERS)})"
         )
-    if meta.get("scheme") not in SCHEMES:
+    if meta.get("scheme") not in scheme_names():
         raise PolicyError(
-            f"{name} is corrupted: it names scheme {meta.get('scheme')!r} "
-            f"(allowed {', '.join(SCHEMES)})"
+            f"{name} is for scheme {meta.get('scheme')!r}, which is not registered (registered: "
+            f"{', '.join(scheme_names())}); register a scheme of your own first, e.g. with "
+            "`reverb-twin --import MODULE`"
         )
     try:
         trained_config = config_from_dict(meta["config"])

@@ -33,28 +33,13 @@ from reverb_twin.experiments.storage import (
     atomic_write_bytes,
     read_manifest,
 )
+from reverb_twin.plants import PLANTS
+from reverb_twin.schemes import SCHEME_REGISTRY, display_name
 
 log = logging.getLogger(__name__)
 
 DPI = 150
 GOAL_POSITION = 0.45  # MountainCarContinuous-v0's goal
-
-DISPLAY_NAMES: dict[str, str] = {
-    "reverb": "REVERB",
-    "perfect": "Perfect",
-    "cost": "Cost-based",
-    "error": "Error-based",
-    "traditional": "Traditional",
-}
-COLORS: dict[str, str] = {
-    "reverb": "tab:blue",
-    "perfect": "tab:green",
-    "cost": "tab:orange",
-    "error": "tab:red",
-    "traditional": "tab:purple",
-}
-# Units of the mountain car's features: the velocity is the change of position per QI.
-UNITS: dict[str, str] = {"position": "m", "velocity": "m/QI"}
 
 FIG3_TRAJECTORIES = "fig3_trajectories.png"
 FIG3_STATE_SPACE = "fig3_state_space.png"
@@ -66,17 +51,19 @@ class MissingDataError(FileNotFoundError):
     """A figure's input data are not in the results folder."""
 
 
-def display_name(scheme: str) -> str:
-    """The paper's name of a scheme (REVERB, Perfect, Cost-based, ...)."""
-    return DISPLAY_NAMES.get(scheme, scheme)
-
-
 def _color(scheme: str, index: int) -> str:
-    return COLORS.get(scheme, f"C{index % 10}")
+    color = SCHEME_REGISTRY[scheme].color if scheme in SCHEME_REGISTRY else None
+    return color or f"C{index % 10}"
 
 
-def _unit(feature: str) -> str:
-    return UNITS.get(feature, "-")
+def feature_units(folder: str | os.PathLike[str]) -> dict[str, str]:
+    """Each feature's unit, from the plant the folder's results were run with ({} if unknown)."""
+    folder = Path(folder)
+    if not (folder / MANIFEST).is_file():
+        return {}
+    name = read_manifest(folder)["config"].get("plant", {}).get("name")
+    plant = PLANTS.get(name)
+    return {f.name: f.unit for f in plant.features} if plant is not None else {}
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -375,6 +362,7 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
         raise MissingDataError(str(err)) from None
     schemes = list(summary)
     features = [m[len("mrmse_") :] for m in next(iter(summary.values())) if m.startswith("mrmse_")]
+    units = feature_units(folder)
     xi2: dict[str, float] = {}
     if (folder / MANIFEST).is_file():
         requirement = read_manifest(folder)["config"]["twin"]["dt_requirement"]
@@ -396,7 +384,7 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
             ax,
             schemes,
             [summary[s][f"mrmse_{feature}"] for s in schemes],
-            f"MRMSE of {feature} [{_unit(feature)}]",
+            f"MRMSE of {feature} [{units.get(feature, '-')}]",
             f"({'abcdefg'[i]}) MRMSE, {feature}",
             lambda v: f"{v:.2g}",
         )
@@ -436,6 +424,7 @@ def fig5_uncertainty_evolution(
     folder = Path(folder)
     ep = load_trajectory(folder, scheme, run)
     names = ep["feature_names"]
+    units = feature_units(folder)
     t = len(ep["force"])
     qi = np.arange(1, t + 1)
     xi2 = ep.get("xi2")
@@ -454,7 +443,7 @@ def fig5_uncertainty_evolution(
             handles[r"DT requirement $\xi_k^2$"] = ax.axhline(xi2[k], color="k", ls="--", lw=1.2)
             title += rf" ($\xi^2$ = {xi2[k]:g})"
         ax.set_yscale("log")
-        unit = _unit(name)
+        unit = units.get(name, "-")
         squared = f"({unit})²" if "/" in unit else f"{unit}²"
         ax.set_ylabel(f"variance [{squared}]" if unit != "-" else "variance")
         ax.set_title(title, fontsize=10, loc="left")

@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from reverb_twin.config import SCHEMES
 from reverb_twin.experiments.accumulator import episode_columns
 from reverb_twin.experiments.storage import (
     EPISODES,
@@ -33,6 +32,7 @@ from reverb_twin.experiments.storage import (
     verify_files,
     write_csv,
 )
+from reverb_twin.schemes import scheme_names
 
 
 def summary_metrics(features: Sequence[str]) -> dict[str, str]:
@@ -136,9 +136,10 @@ def proportion_ci(
 
 
 def _scheme_order(schemes: Iterable[str]) -> list[str]:
-    """The paper's order first (REVERB, Perfect, Cost, Error, Traditional), then the rest."""
+    """The registry's order (the paper's five first), then any scheme not registered here."""
     seen = list(dict.fromkeys(schemes))
-    return [s for s in SCHEMES if s in seen] + [s for s in seen if s not in SCHEMES]
+    known = scheme_names()
+    return [s for s in known if s in seen] + [s for s in seen if s not in known]
 
 
 def summarize(

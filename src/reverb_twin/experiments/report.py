@@ -30,6 +30,7 @@ from reverb_twin.experiments.storage import (
     read_manifest,
     scheme_records,
 )
+from reverb_twin.schemes import display_name
 
 REPORT = "report.md"
 
@@ -76,7 +77,7 @@ def _mean(summary: Mapping[str, Any], scheme: str, metric: str) -> float:
 
 
 def _skip(criterion: str, summary: Mapping[str, Any], needed: Sequence[str]) -> Check | None:
-    missing = [figures.display_name(s) for s in needed if s not in summary]
+    missing = [display_name(s) for s in needed if s not in summary]
     if missing:
         return Check(criterion, "SKIPPED", f"not evaluated, {', '.join(missing)} not in results")
     return None
@@ -179,8 +180,12 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     return lines
 
 
-def summary_table(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    """Markdown table lines: one row per scheme, mean [95% CI] per metric."""
+def summary_table(
+    summary: Mapping[str, Mapping[str, Any]], units: Mapping[str, str] | None = None
+) -> list[str]:
+    """Markdown table lines: one row per scheme, mean [95% CI] per metric; ``units`` maps a
+    feature to its unit."""
+    units = units or {}
     features = [m[len("mrmse_") :] for m in next(iter(summary.values())) if m.startswith("mrmse_")]
     header = [
         "scheme",
@@ -190,7 +195,7 @@ def summary_table(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
         "power sum [W]",
         "energy [J]",
         "SAs per QI",
-        *[f"MRMSE {f} [{figures.UNITS.get(f, '-')}]" for f in features],
+        *[f"MRMSE {f} [{units.get(f, '-')}]" for f in features],
         "requirement met [share of QIs]",
         "env. return",
         "shaped return",
@@ -199,7 +204,7 @@ def summary_table(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
     for scheme, entry in summary.items():
         rows.append(
             [
-                figures.display_name(scheme),
+                display_name(scheme),
                 str(entry["n_runs"]),
                 _ci(entry["success_rate"], percent=True),
                 _ci(entry["steps"]),
@@ -227,9 +232,9 @@ def paper_comparison(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
         rows.append([label, _g(paper), _ci(entry), _g(_ratio(entry["mean"], paper))])
 
     for scheme, steps in PAPER_STEPS.items():
-        row(f"{figures.display_name(scheme)}: QIs to the goal", steps, scheme, "steps")
+        row(f"{display_name(scheme)}: QIs to the goal", steps, scheme, "steps")
     for scheme, power in PAPER_POWER_W.items():
-        label = f"{figures.display_name(scheme)}: power sum per episode [W]"
+        label = f"{display_name(scheme)}: power sum per episode [W]"
         row(label, power, scheme, "power_sum_w")
     label = "Overhead reduction: Error-based power / REVERB power"
     if "reverb" in summary and "error" in summary:
@@ -471,7 +476,7 @@ def _episode_lengths(folder: Path) -> str:
             episode = figures.load_trajectory(folder, scheme)
         except figures.MissingDataError:
             continue
-        parts.append(f"{figures.display_name(scheme)} {len(episode['force'])} QIs")
+        parts.append(f"{display_name(scheme)} {len(episode['force'])} QIs")
     return ", ".join(parts)
 
 
@@ -501,17 +506,17 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
     records = scheme_records(manifest)
     unfinished = [s for s in manifest["schemes"] if s not in records]
     if unfinished:
-        names = ", ".join(figures.display_name(s) for s in unfinished)
+        names = ", ".join(display_name(s) for s in unfinished)
         lines.append(f"- **Incomplete**: {names} did not finish; the results below lack them.")
     if records:
         lines += ["", "Each scheme's controller, and the command that ran it:", ""]
         lines += [
-            f"- {figures.display_name(s)}: {r.controller}; `{r.command or command}`"
+            f"- {display_name(s)}: {r.controller}; `{r.command or command}`"
             for s, r in records.items()
         ]
 
     lines += ["", "## Summary (mean [95% CI] over runs)", ""]
-    lines += summary_table(summary)
+    lines += summary_table(summary, figures.feature_units(folder))
     lines += [
         "",
         "Intervals: Student t for means (clipped to the metric's range, e.g. no negative watts), "

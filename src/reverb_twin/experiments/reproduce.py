@@ -19,7 +19,7 @@ import numpy as np
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
 from reverb_twin.agents.base import Controller
-from reverb_twin.config import SCHEMES, Config, load_config
+from reverb_twin.config import Config, load_config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.experiments import figures, metrics, report, storage
 from reverb_twin.experiments.montecarlo import (
@@ -30,6 +30,7 @@ from reverb_twin.experiments.montecarlo import (
 )
 from reverb_twin.lock import folder_lock
 from reverb_twin.plants import make_plant
+from reverb_twin.schemes import PAPER_SCHEMES
 
 CONTROLLERS = ("shipped", "train", "heuristic")
 POLICIES = "policies"
@@ -133,7 +134,7 @@ def _clear_outputs(out: Path) -> None:
 def reproduce(
     out: str | Path = "results",
     runs: int = 1000,
-    schemes: Sequence[str] = SCHEMES,
+    schemes: Sequence[str] = PAPER_SCHEMES,
     seed: int = 0,
     controller: str = "shipped",
     resume: bool = False,
