@@ -101,6 +101,23 @@ def test_bad_power_arguments():
         required_power(np.array([1.0, 0.0]), ChannelConfig())
 
 
+@pytest.mark.parametrize("distance", [np.nan, np.inf, -np.inf, 0.0, -1.0])
+def test_required_power_refuses_non_finite_or_non_positive_distances(distance):
+    with pytest.raises(ValueError, match=r"distance must be in \(0, inf\) metres and finite"):
+        required_power(np.array([10.0, distance]), ChannelConfig())
+
+
+@pytest.mark.parametrize(
+    ("distance", "alpha"),
+    [(1e-300, 2.5), (1e40, 8.0)],  # d^-alpha overflows (power 0) or underflows (power inf)
+)
+def test_required_power_refuses_a_power_float64_cannot_hold(distance, alpha):
+    channel = dataclasses.replace(ChannelConfig(), path_loss_exponent=alpha)
+    for method in ("exact", "azari"):
+        with pytest.raises(ValueError, match=r"Lemma 1 power \(\w+\) .* not a finite positive"):
+            required_power(distance, channel, method=method)
+
+
 def test_snr_threshold_carries_the_packet_within_tau_max():
     channel = ChannelConfig()
     rate = channel.bandwidth_hz * np.log2(1.0 + snr_threshold(channel))

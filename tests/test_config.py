@@ -4,17 +4,36 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+import tomllib
 
+import numpy as np
 import pytest
+from scipy import stats
 
+from reverb_twin import ekf
+from reverb_twin.channel import required_power, y_q_exact
 from reverb_twin.config import (
+    BANDWIDTH,
+    DISTANCE,
+    NOISE_POWER_DBM,
+    OUTAGE_PROBABILITY,
+    PATH_LOSS_EXPONENT,
+    RICIAN_FACTOR_DB,
+    SPECTRAL_EFFICIENCY,
+    SYSTEM_GAIN,
+    VARIANCE,
     ChannelConfig,
     Config,
     ConfigError,
+    check_power,
     load_config,
     paper_config_path,
     parse_override,
 )
+from reverb_twin.plants import make_plant
+from reverb_twin.schemes import SCHEME_REGISTRY
+from reverb_twin.sensors import network_from_config
 
 
 def test_packaged_paper_config_equals_the_defaults():
@@ -53,7 +72,10 @@ def test_parse_override():
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"twin.dt_requirement": [-0.01, 0.001]}, r"dt_requirement\[0\].*allowed \[1e-100, 1e\+100\]"),
+        (
+            {"twin.dt_requirement": [-0.01, 0.001]},
+            r"dt_requirement\[0\].*allowed \[1e-100, 1e\+100\]",
+        ),
         ({"twin.dt_requirement": [0.01, 0.0]}, r"twin\.dt_requirement\[1\].*allowed \[1e-100, "),
         (
             {"twin.initial_variance": [0.1, -1e-8]},
@@ -70,7 +92,10 @@ def test_parse_override():
         ({"plant.process_noise_cov": [[1e-6, 0.0, 0.0]]}, r"process_noise_cov.*shape"),
         ({"twin.max_sensors": 0}, r"twin\.max_sensors.*allowed \[1, inf\)"),
         ({"twin.max_sensors": 2.5}, r"twin\.max_sensors.*integer"),
-        ({"network.sensors_per_feature": [0, 0]}, r"network\.sensors_per_feature gives M = 0.*allowed M in \[1, 10000\]"),
+        (
+            {"network.sensors_per_feature": [0, 0]},
+            r"network\.sensors_per_feature gives M = 0.*allowed M in \[1, 10000\]",
+        ),
         ({"network.sensors_per_feature": [-1, 3]}, r"sensors_per_feature\[0\].*allowed \[0, inf\)"),
         (
             {"network.sensors_per_feature": [3]},
@@ -184,3 +209,246 @@ def test_explicit_sensors_round_trip():
         Config().with_overrides(
             {"network.sensors": [sensors[0], {"H": [[1, 0]], "noise_cov": [[0.1]], "distance": 2}]}
         )
+
+
+# --- issue 7: the probes, as written there ---------------------------------------------------
+# Each probe: the --set strings a user typed, and the error it must give (the field, and the
+# allowed range or the expected type).
+PROBES = [
+    (["channel.rician_factor_db=200"], r"channel\.rician_factor_db = 200 .*allowed \[-100, 80\]"),
+    (["channel.path_loss_exponent=1e308"], r"channel\.path_loss_exponent .*allowed \[1, 8\]"),
+    (
+        ["twin.initial_variance=[1e308,1e308]"],
+        r"twin\.initial_variance\[0\] = 1e\+308 .*allowed \[0, 1e\+100\]",
+    ),
+    (["channel.noise_power_dbm=1e6"], r"channel\.noise_power_dbm .*allowed \[-200, 100\]"),
+    (["channel.packet_bits=1e308"], r"channel\.packet_bits / .*allowed \(0, 40\]"),
+    (["network.sensors_per_feature=5"], r"network\.sensors_per_feature must be a list of integ"),
+    (["ppo.net_arch=64"], r"ppo\.net_arch must be a list of integers, got 64"),
+    (["network.sensors=5"], r"network\.sensors must be a list of tables, got 5"),
+    (["plant.name={a=1}"], r"plant\.name must be a string, got \{'a': 1\}"),
+    (['ppo.use_sde="yes"'], r"ppo\.use_sde must be a boolean \(true or false\), got 'yes'"),
+    (["ppo.use_sde=yes"], r"ppo\.use_sde must be a boolean"),
+    (["ppo.normalize_observations=1"], r"ppo\.normalize_observations must be a boolean"),
+    (['ppo.normalize_rewards="false"'], r"ppo\.normalize_rewards must be a boolean"),
+    (
+        ["ppo.n_envs=1", "ppo.n_steps=1", "ppo.batch_size=1"],
+        r"ppo\.n_steps \* ppo\.n_envs = 1 \* 1 = 1 is out of range: allowed \[2, 1048576\] "
+        r"\(Stable-Baselines3 asserts n_steps \* n_envs > 1",
+    ),
+    (["ppo.batch_size=1"], r"ppo\.batch_size = 1 .*allowed a divisor > 1 of .* = 1024"),
+    (["ppo.batch_size=100"], r"ppo\.batch_size = 100 .*divisor > 1 of ppo\.n_steps \* ppo\.n"),
+    (["ppo.batch_size=2048"], r"ppo\.batch_size = 2048 .*divisor"),
+    (["ppo.n_envs=2000"], r"ppo\.n_envs = 2000 .*allowed \[1, 1024\]"),
+    (["ppo.n_steps=1048576"], r"ppo\.n_steps \* ppo\.n_envs = 1048576 \* 8 .*\[2, 1048576\]"),
+    (["ppo.net_arch=[4096]"], r"ppo\.net_arch\[0\] = 4096 .*allowed \[1, 1024\]"),
+    (["ppo.net_arch=[8,8,8,8,8,8,8,8,8]"], r"ppo\.net_arch has 9 hidden layers: allowed at most 8"),
+    (["network.sensors_per_feature=[6000, 6000]"], r"gives M = 12000 .*allowed M in \[1, 10000\]"),
+    (["twin.initial_mean=[1e308, 0]"], r"twin\.initial_mean\[0\] .*\[-1.2, 0.6\] \(the state bo"),
+]
+
+
+@pytest.mark.parametrize(("texts", "message"), PROBES)
+def test_probes_given_as_set_strings(texts, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(overrides=dict(parse_override(t) for t in texts))
+
+
+@pytest.mark.parametrize(("texts", "message"), PROBES)
+def test_probes_given_from_python(texts, message):
+    overrides = {}
+    for text in texts:
+        key, _, raw = text.partition("=")
+        overrides[key] = tomllib.loads(f"v = {raw}")["v"] if raw != "yes" else raw
+    with pytest.raises(ConfigError, match=message):
+        load_config(overrides=overrides)
+
+
+# --- every field checks its type -------------------------------------------------------------
+def _expected_type(default) -> str:
+    for kind, word in ((bool, "boolean"), (int, "integer"), (float, "number"), (str, "string")):
+        if isinstance(default, kind):
+            return word
+    return "table" if isinstance(default, dict) else "list"
+
+
+FIELDS = [
+    (f"{section.name}.{f.name}", getattr(getattr(Config(), section.name), f.name))
+    for section in dataclasses.fields(Config)
+    for f in dataclasses.fields(getattr(Config(), section.name))
+]
+
+
+@pytest.mark.parametrize(("dotted", "default"), FIELDS, ids=[d for d, _ in FIELDS])
+def test_every_field_refuses_a_value_of_the_wrong_type(dotted, default):
+    expected = _expected_type(default)
+    wrong = 5 if expected == "table" else {"a": 1}
+    with pytest.raises(ConfigError, match=rf"^{re.escape(dotted)}( \(C\))? must be an? {expected}"):
+        Config().with_overrides({dotted: wrong})
+    if expected in ("integer", "number", "boolean", "string"):  # nor a value of another scalar type
+        other = "x" if expected != "string" else 5
+        with pytest.raises(ConfigError, match=rf"^{re.escape(dotted)}.* must be an? {expected}"):
+            Config().with_overrides({dotted: other})
+
+
+def test_integers_are_not_booleans_nor_floats():
+    for value in (True, 5.0):
+        with pytest.raises(ConfigError, match=r"ppo\.n_epochs must be an integer"):
+            Config().with_overrides({"ppo.n_epochs": value})
+    with pytest.raises(ConfigError, match=r"channel\.system_gain must be a number, got True"):
+        Config().with_overrides({"channel.system_gain": True})
+
+
+# --- the limits found by test: the end holds, just beyond is refused --------------------------
+def _power(config: Config) -> np.ndarray:
+    network = network_from_config(config)
+    return required_power(network.distance, config.channel)
+
+
+BOTH = ("low", "high")
+LIMITS = [
+    ("channel.rician_factor_db", RICIAN_FACTOR_DB, {}, BOTH),
+    ("channel.rician_factor_db", RICIAN_FACTOR_DB, {"channel.power_method": "azari"}, ["high"]),
+    ("channel.rician_factor_db", RICIAN_FACTOR_DB, {"channel.outage_probability": 1e-30}, BOTH),
+    ("channel.outage_probability", OUTAGE_PROBABILITY, {"channel.rician_factor_db": 80.0}, BOTH),
+    ("channel.outage_probability", OUTAGE_PROBABILITY, {"channel.rician_factor_db": -100.0}, BOTH),
+    ("channel.path_loss_exponent", PATH_LOSS_EXPONENT, {"network.max_distance": 1e6}, BOTH),
+    ("channel.noise_power_dbm", NOISE_POWER_DBM, {"network.max_distance": 1e6}, BOTH),
+    ("channel.bandwidth_hz", BANDWIDTH, {"channel.packet_bits": 1e-3}, BOTH),
+    ("channel.system_gain", SYSTEM_GAIN, {}, BOTH),
+    ("network.max_distance", DISTANCE, {"channel.path_loss_exponent": 8.0}, BOTH),
+]
+CASES = [(*limit[:3], end) for limit in LIMITS for end in limit[3]]
+
+
+@pytest.mark.parametrize(("dotted", "allowed", "others", "end"), CASES)
+def test_each_end_of_a_range_gives_a_finite_power_and_beyond_it_is_refused(
+    dotted, allowed, others, end
+):
+    limit = getattr(allowed, end)
+    if dotted == "network.max_distance" and end == "low":
+        others = others | {"network.min_distance": limit}
+    if getattr(allowed, f"{end}_open"):  # an open end: the nearest float inside holds
+        limit = math.nextafter(limit, allowed.high if end == "low" else allowed.low)
+    power = _power(Config().with_overrides(others | {dotted: limit}))
+    assert np.all(np.isfinite(power) & (power > 0)), (dotted, limit, power)
+    beyond = math.nextafter(limit, -math.inf if end == "low" else math.inf)
+    with pytest.raises(ConfigError, match=rf"{re.escape(dotted)} = .* is out of range: allowed"):
+        Config().with_overrides(others | {dotted: beyond})
+
+
+@pytest.mark.parametrize("eps", [OUTAGE_PROBABILITY.low, 1e-5, 0.5, 1 - 1e-12])
+@pytest.mark.parametrize("g_db", np.linspace(RICIAN_FACTOR_DB.low, RICIAN_FACTOR_DB.high, 15))
+def test_the_exact_inverse_is_accurate_over_the_allowed_rician_factors_and_outages(g_db, eps):
+    """Why the Rician factor stops at 80 dB and eps at 1e-30: y_Q inverts the outage there."""
+    g = 10 ** (g_db / 10)
+    y = y_q_exact(g, eps)
+    np.testing.assert_allclose(stats.ncx2.cdf(y * y, 2, 2 * g), eps, rtol=1e-6)
+
+
+def test_beyond_the_limits_the_exact_inverse_fails():
+    """The ranges are needed: above ~100 dB the inverse is NaN, below ~1e-44 it is wrong."""
+    assert not np.isfinite(y_q_exact(10 ** (110 / 10), 1e-5))
+    assert not np.isfinite(y_q_exact(10 ** (200 / 10), 1e-5))  # the probe of issue 7
+    g, eps = 10 ** (20 / 10), 1e-50
+    y = y_q_exact(g, eps)
+    assert not math.isclose(stats.ncx2.cdf(y * y, 2, 2 * g), eps, rel_tol=1e-3)
+
+
+def test_the_largest_variance_keeps_the_ekf_predict_finite_and_1e308_does_not():
+    config = Config().with_overrides({"twin.initial_variance": [VARIANCE.high] * 2})
+    plant = make_plant(config.plant.name, config.plant.process_noise_cov)
+    mean = np.array([config.twin.initial_mean])
+    for variance, finite in ((VARIANCE.high, True), (1e308, False)):
+        with np.errstate(over="ignore", invalid="ignore"):
+            _, cov = ekf.predict(mean, np.diag([variance] * 2)[None], plant, np.zeros(1))
+        assert np.all(np.isfinite(cov)) == finite
+    with pytest.raises(ConfigError, match=r"twin\.initial_variance\[1\] .*allowed \[0, 1e\+100\]"):
+        Config().with_overrides({"twin.initial_variance": [0.1, math.nextafter(1e100, 2e100)]})
+
+
+def test_the_spectral_efficiency_limit_holds_at_40_bits_per_hz_and_not_beyond():
+    channel = Config().channel
+    bits_at_limit = SPECTRAL_EFFICIENCY.high * channel.max_latency_s * channel.bandwidth_hz
+    power = _power(Config().with_overrides({"channel.packet_bits": bits_at_limit}))
+    assert np.all(np.isfinite(power) & (power > 0))
+    with pytest.raises(ConfigError, match=r"channel\.packet_bits / .*allowed \(0, 40\]"):
+        Config().with_overrides({"channel.packet_bits": bits_at_limit * (1 + 1e-12)})
+
+
+# --- Lemma 1's power, checked once the channel and the network are built ----------------------
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"channel.max_latency_s": 1e300},  # theta = 2^(D / (tau W)) - 1 rounds to 0
+        {"channel.packet_bits": 1e-20},
+    ],
+)
+def test_a_power_that_rounds_to_zero_is_refused_naming_the_fields(overrides):
+    with pytest.raises(ConfigError) as err:
+        Config().with_overrides(overrides)
+    message = str(err.value)
+    assert "Lemma 1 gives no finite positive power" in message and "[0. 0.] W" in message
+    for name in [f"channel.{f.name}" for f in dataclasses.fields(ChannelConfig)]:
+        assert name in message, name
+    assert "network.min_distance, network.max_distance" in message
+
+
+def test_azari_outside_its_validity_is_refused_up_front():
+    overrides = {"channel.power_method": "azari", "channel.rician_factor_db": 0.0}
+    with pytest.raises(ConfigError, match=r"Lemma 1 .*Azari's approximation needs a strong line"):
+        Config().with_overrides(overrides)
+    assert Config().with_overrides({"channel.rician_factor_db": 0.0})  # the exact method works
+
+
+def test_check_power_names_the_explicit_sensors_at_the_extremes(monkeypatch):
+    sensors = [{"H": [[1.0, 0.0]], "noise_cov": [[0.01]], "distance": d} for d in (5.0, 2.0, 9.0)]
+    config = Config().with_overrides({"network.sensors": sensors})
+    bad = dataclasses.replace(config.channel, max_latency_s=1e300)
+    with pytest.raises(
+        ConfigError, match=r"network\.sensors\[1\]\.distance, network\.sensors\[2\]"
+    ):
+        check_power(bad, config.network)
+    check_power(config.channel, config.network)  # the valid one passes
+
+
+# --- types and registries ----------------------------------------------------------------------
+def test_scheme_timesteps_follow_the_scheme_registry(monkeypatch):
+    with pytest.raises(ConfigError, match=r"ppo\.scheme_timesteps\.energy_voi names an unknown"):
+        Config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
+    monkeypatch.setitem(SCHEME_REGISTRY, "energy_voi", SCHEME_REGISTRY["reverb"])
+    cfg = Config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
+    assert cfg.ppo.timesteps_for("energy_voi") == 5
+
+
+def test_parse_override_of_what_toml_cannot_hold():
+    with pytest.raises(ConfigError, match=r"twin\.max_sensors = .* is not a value: Exceeds"):
+        parse_override("twin.max_sensors=" + "9" * 5000)
+    # A newline could define a second key; the whole text is then one (bad) word.
+    assert parse_override("ppo.n_envs=1\nw = 2") == ("ppo.n_envs", "1\nw = 2")
+
+
+def test_a_config_file_that_is_not_text_or_has_a_huge_integer(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"\xff\xfe\x00[twin]")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_config(path)
+    path.write_text("[twin]\nmax_sensors = " + "9" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_config(path)
+
+
+def test_huge_integers_and_negative_zero():
+    with pytest.raises(ConfigError, match=r"channel\.system_gain must be finite, got 1000"):
+        Config().with_overrides({"channel.system_gain": 10**400})
+    with pytest.raises(ConfigError, match=r"ppo\.n_envs = 1000000000000000.* allowed \[1, 1024\]"):
+        Config().with_overrides({"ppo.n_envs": 10**30})
+    with pytest.raises(ConfigError, match=r"channel\.bandwidth_hz = -0\.0 is out of range"):
+        Config().with_overrides({"channel.bandwidth_hz": -0.0})
+    assert Config().with_overrides({"twin.initial_variance": [-0.0, 1e-8]})  # -0.0 >= 0
+
+
+def test_the_packaged_configs_load():
+    for path in paper_config_path().parent.glob("*.toml"):
+        config = load_config(path)
+        assert np.all(np.isfinite(_power(config)))

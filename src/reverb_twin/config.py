@@ -652,12 +652,10 @@ def load_config(
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     try:
-        text = path.read_text()
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as err:
         raise ConfigError(f"config file {str(path)!r} cannot be read: {err.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except ValueError as err:  # TOMLDecodeError, or an integer of over 4300 digits
+    except ValueError as err:  # TOMLDecodeError, not UTF-8, or an integer of over 4300 digits
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {err}") from None
     config = config_from_dict(data)
     return config.with_overrides(overrides) if overrides else config
