@@ -150,17 +150,18 @@ def _state_space(rng: np.random.Generator, episodes: int = 30) -> dict[str, np.n
     p_edges = np.linspace(-1.2, 0.6, 19)
     v_edges = np.linspace(-0.07, 0.07, 15)
     shape = (len(p_edges) - 1, len(v_edges) - 1)
-    sums = {k: np.zeros(shape) for k in ("sum_std_position", "sum_std_velocity", "sum_sensors")}
+    sums = {k: np.zeros(shape) for k in ("sum_std_x", "sum_std_y", "sum_sensors")}
     count = np.zeros(shape, np.int64)
     for _ in range(episodes):
         ep = _simulate("reverb", float(rng.uniform(-0.6, -0.4)), rng)
         i = np.clip(np.digitize(ep["true_state"][:, 0], p_edges) - 1, 0, shape[0] - 1)
         j = np.clip(np.digitize(ep["true_state"][:, 1], v_edges) - 1, 0, shape[1] - 1)
         np.add.at(count, (i, j), 1)
-        np.add.at(sums["sum_std_position"], (i, j), np.sqrt(ep["xi2_bar"][:, 0]))
-        np.add.at(sums["sum_std_velocity"], (i, j), np.sqrt(ep["xi2_bar"][:, 1]))
+        np.add.at(sums["sum_std_x"], (i, j), np.sqrt(ep["xi2_bar"][:, 0]))
+        np.add.at(sums["sum_std_y"], (i, j), np.sqrt(ep["xi2_bar"][:, 1]))
         np.add.at(sums["sum_sensors"], (i, j), ep["mask"].sum(axis=1))
-    return {"position_edges": p_edges, "velocity_edges": v_edges, "count": count, **sums}
+    edges = {"x_edges": p_edges, "y_edges": v_edges}
+    return {"feature_names": FEATURES, **edges, "count": count, **sums}
 
 
 def make_fake_results(

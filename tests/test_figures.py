@@ -135,8 +135,8 @@ def test_empty_and_flat_state_space_still_draw(full_folder, tmp_path):
     count[3, 4] = 5  # one bin only: a flat colour scale
     arrays.update(
         count=count,
-        sum_std_position=count * 0.1,
-        sum_std_velocity=count * 0.03,
+        sum_std_x=count * 0.1,
+        sum_std_y=count * 0.03,
         sum_sensors=count * 2.0,
     )
     np.savez(copy / "state_space.npz", **arrays)

@@ -39,7 +39,6 @@ from reverb_twin.schemes import SCHEME_REGISTRY, display_name
 log = logging.getLogger(__name__)
 
 DPI = 150
-GOAL_POSITION = 0.45  # MountainCarContinuous-v0's goal
 
 FIG3_TRAJECTORIES = "fig3_trajectories.png"
 FIG3_STATE_SPACE = "fig3_state_space.png"
@@ -56,14 +55,22 @@ def _color(scheme: str, index: int) -> str:
     return color or f"C{index % 10}"
 
 
+def _plant(folder: Path) -> Any:
+    """The plant class the folder's results were run with, or None if unknown here."""
+    if not (folder / MANIFEST).is_file():
+        return None
+    return PLANTS.get(read_manifest(folder)["config"].get("plant", {}).get("name"))
+
+
 def feature_units(folder: str | os.PathLike[str]) -> dict[str, str]:
     """Each feature's unit, from the plant the folder's results were run with ({} if unknown)."""
-    folder = Path(folder)
-    if not (folder / MANIFEST).is_file():
-        return {}
-    name = read_manifest(folder)["config"].get("plant", {}).get("name")
-    plant = PLANTS.get(name)
+    plant = _plant(Path(folder))
     return {f.name: f.unit for f in plant.features} if plant is not None else {}
+
+
+def _goal_lines(folder: Path) -> dict[str, float]:
+    """Feature values that mark the plant's goal (Mountain Car: position 0.45), if it has any."""
+    return dict(getattr(_plant(folder), "goal_lines", {}))
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -163,9 +170,10 @@ def fig3_trajectories(
     folder: str | os.PathLike[str],
     schemes: Sequence[str] = ("reverb", "perfect", "traditional"),
     run: int | None = None,
-    goal: float = GOAL_POSITION,
+    feature: int = 0,
 ) -> Path:
-    """Fig. 3(a)-(c): position and applied force vs QI, one panel per scheme present."""
+    """Fig. 3(a)-(c): one feature (the first by default) and the applied action vs QI, one panel
+    per scheme present, with the plant's goal line where it has one."""
     folder = Path(folder)
     present = [s for s in schemes if (folder / TRAJECTORIES / f"{s}.npz").is_file()]
     if not present:
@@ -174,49 +182,54 @@ def fig3_trajectories(
         )
     episodes = {s: load_trajectory(folder, s, run) for s in present}
     longest = max(len(e["force"]) for e in episodes.values())
+    name = episodes[present[0]]["feature_names"][feature]
+    unit = feature_units(folder).get(name, "-")
+    plant = _plant(folder)
+    goal = _goal_lines(folder).get(name)
+    action_low, action_high = (
+        (-1.0, 1.0) if plant is None else (plant.action_low[0], plant.action_high[0])
+    )
+    margin = 0.075 * (action_high - action_low)
 
-    force_color = "tab:red"
+    action_color = "tab:red"
     fig = Figure(figsize=(4.6 * len(present), 4.0), layout="constrained")
-    # Not sharey: each panel keeps its own position tick labels, so that nobody reads the
-    # position off the force axis of the panel beside it.
+    # Not sharey: each panel keeps its own feature tick labels, so that nobody reads the
+    # feature off the action axis of the panel beside it.
     axes = fig.subplots(1, len(present), squeeze=False)[0]
     handles: dict[str, Any] = {}
     for i, (ax, scheme) in enumerate(zip(axes, present, strict=True)):
         ep = episodes[scheme]
-        k = _feature_index(ep["feature_names"], "position")
         qi = np.arange(1, len(ep["force"]) + 1)
         twin = ax.twinx()
-        (force,) = twin.step(qi, ep["force"], where="mid", color=force_color, lw=0.8, alpha=0.5)
-        handles["applied force a (right axis)"] = force
-        twin.set_ylim(-1.15, 1.15)
-        twin.set_ylabel("force a [-] (normalized)", color=force_color)
-        twin.tick_params(axis="y", colors=force_color)
-        # Draw the position above the force, whose twin axis would otherwise cover it.
+        (action,) = twin.step(qi, ep["force"], where="mid", color=action_color, lw=0.8, alpha=0.5)
+        handles["applied action a (right axis)"] = action
+        twin.set_ylim(action_low - margin, action_high + margin)
+        twin.set_ylabel("action a", color=action_color)
+        twin.tick_params(axis="y", colors=action_color)
+        # Draw the feature above the action, whose twin axis would otherwise cover it.
         ax.set_zorder(twin.get_zorder() + 1)
         ax.patch.set_visible(False)
-        (true_line,) = ax.plot(qi, ep["true_state"][:, k], color="tab:blue", lw=2.2)
-        handles["position x (true)"] = true_line
+        (true_line,) = ax.plot(qi, ep["true_state"][:, feature], color="tab:blue", lw=2.2)
+        handles[f"{name} (true)"] = true_line
         if scheme != "perfect":  # Perfect's belief is the true state
-            (belief,) = ax.plot(qi, ep["mean"][:, k], color="k", lw=0.8, ls="--", alpha=0.8)
-            handles["DT belief of x"] = belief
-        handles[f"goal x = {goal}"] = ax.axhline(goal, color="k", ls=":", lw=1.4)
+            (belief,) = ax.plot(qi, ep["mean"][:, feature], color="k", lw=0.8, ls="--", alpha=0.8)
+            handles[f"DT belief of {name}"] = belief
+        if goal is not None:
+            handles[f"goal {name} = {goal:g}"] = ax.axhline(goal, color="k", ls=":", lw=1.4)
+        if plant is not None:
+            low, high = plant().low[feature], plant().high[feature]
+            ax.set_ylim(low - 0.05 * (high - low), high + 0.05 * (high - low))
         ax.set_xlim(0, longest * 1.02)  # a common QI axis shows which scheme takes longer
-        ax.set_ylim(-1.25, 0.65)
         ax.set_xlabel("query interval t [QI]")
-        ax.set_ylabel("position x [m]", color="tab:blue")
+        ax.set_ylabel(f"{name} [{unit}]", color="tab:blue")
         ax.set_title(f"({'abc'[i] if i < 3 else i}) {display_name(scheme)} ({len(qi)} QIs)")
         ax.grid(alpha=0.3)
-    order = [
-        "position x (true)",
-        "DT belief of x",
-        f"goal x = {goal}",
-        "applied force a (right axis)",
-    ]
-    handles = {name: handles[name] for name in order if name in handles}
     fig.legend(
         list(handles.values()), list(handles), loc="outside lower center", ncols=len(handles)
     )
-    fig.suptitle(f"Trajectory and applied force of one episode (run {episodes[present[0]]['run']})")
+    fig.suptitle(
+        f"Trajectory and applied action of one episode (run {episodes[present[0]]['run']})"
+    )
     return _save(fig, folder / FIG3_TRAJECTORIES)
 
 
@@ -233,37 +246,46 @@ def _log_norm(values: np.ndarray) -> LogNorm:
     return LogNorm(low, high)
 
 
-def fig3_state_space(folder: str | os.PathLike[str], goal: float = GOAL_POSITION) -> Path:
-    """Fig. 3(d)-(f): REVERB's mean requested std per feature and mean number of SAs, over
-    (position, velocity) bins; bins never visited stay blank (grey)."""
+def fig3_state_space(folder: str | os.PathLike[str]) -> Path:
+    """Fig. 3(d)-(f): REVERB's mean requested std of two features and its mean number of SAs,
+    over bins of those features; bins never visited stay blank (grey)."""
     folder = Path(folder)
     path = folder / STATE_SPACE
     if not path.is_file():
-        raise MissingDataError(f"{path} does not exist: no REVERB state-space data")
+        raise MissingDataError(f"{path} does not exist: no state-space data")
     with np.load(path) as data:
         missing = [n for n in STATE_SPACE_ARRAYS if n not in data.files]
         if missing:
             raise MissingDataError(f"{path} lacks the arrays {missing}")
-        d = {n: np.asarray(data[n], dtype=float) for n in STATE_SPACE_ARRAYS}
+        names = [str(n) for n in data["feature_names"]]
+        d = {n: np.asarray(data[n], dtype=float) for n in STATE_SPACE_ARRAYS[1:]}
     count = d["count"]
-    if count.shape != (len(d["position_edges"]) - 1, len(d["velocity_edges"]) - 1):
+    if count.shape != (len(d["x_edges"]) - 1, len(d["y_edges"]) - 1):
         raise ValueError(
-            f"{path}: count has shape {count.shape}, expected (len(position_edges) - 1, "
-            f"len(velocity_edges) - 1) = ({len(d['position_edges']) - 1}, "
-            f"{len(d['velocity_edges']) - 1})"
+            f"{path}: count has shape {count.shape}, expected (len(x_edges) - 1, "
+            f"len(y_edges) - 1) = ({len(d['x_edges']) - 1}, {len(d['y_edges']) - 1})"
         )
     visited = count > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        means = {
-            n: np.where(visited, d[f"sum_{n}"] / count, np.nan)
-            for n in ("std_position", "std_velocity", "sensors")
-        }
+        means = {n: np.where(visited, d[f"sum_{n}"] / count, np.nan) for n in ("std_x", "std_y")}
+        means["sensors"] = np.where(visited, d["sum_sensors"] / count, np.nan)
+    units = feature_units(folder)
+    x, y = names
     c_max = _max_sensors(folder)
     panels = [
-        ("std_position", "(d) Position uncertainty", r"mean requested std $\bar\xi_{pos}$ [m]"),
-        ("std_velocity", "(e) Velocity uncertainty", r"mean requested std $\bar\xi_{vel}$ [m/QI]"),
+        (
+            "std_x",
+            f"(d) {x} uncertainty",
+            rf"mean requested std $\bar\xi$ of {x} [{units.get(x, '-')}]",
+        ),
+        (
+            "std_y",
+            f"(e) {y} uncertainty",
+            rf"mean requested std $\bar\xi$ of {y} [{units.get(y, '-')}]",
+        ),
         ("sensors", "(f) No. selected SAs", "mean no. of selected SAs per QI"),
     ]
+    goals = _goal_lines(folder)
     fig = Figure(figsize=(15, 4.4), layout="constrained")
     axes = fig.subplots(1, 3, sharey=True)
     for ax, (name, title, label) in zip(axes, panels, strict=True):
@@ -275,23 +297,22 @@ def fig3_state_space(folder: str | os.PathLike[str], goal: float = GOAL_POSITION
             norm = _log_norm(values)
             cmap = "viridis"
         mesh = ax.pcolormesh(
-            d["position_edges"],
-            d["velocity_edges"],
+            d["x_edges"],
+            d["y_edges"],
             np.ma.masked_invalid(values).T,
             norm=norm,
             cmap=cmap,
             shading="flat",
         )
         fig.colorbar(mesh, ax=ax, label=label)
-        ax.axvline(goal, color="k", ls=":", lw=1.2)
+        if x in goals:
+            ax.axvline(goals[x], color="k", ls=":", lw=1.2)
         ax.set_title(title)
-        ax.set_xlabel("position x [m]")
+        ax.set_xlabel(f"{x} [{units.get(x, '-')}]")
         ax.set_facecolor("0.88")  # unvisited bins are masked and show this grey
-    axes[0].set_ylabel("velocity [m/QI]")
-    fig.suptitle(
-        f"REVERB over the state space ({int(count.sum())} QIs; grey: never visited; "
-        f"dotted: goal x = {goal})"
-    )
+    axes[0].set_ylabel(f"{y} [{units.get(y, '-')}]")
+    goal = f"; dotted: goal {x} = {goals[x]:g}" if x in goals else ""
+    fig.suptitle(f"REVERB over the state space ({int(count.sum())} QIs; grey: never visited{goal})")
     return _save(fig, folder / FIG3_STATE_SPACE)
 
 

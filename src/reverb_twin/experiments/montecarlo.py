@@ -2,10 +2,11 @@
 
 R episodes run side by side through the batched engine. Run r of base seed S draws from its own
 Generator, ``SeedSequence(S, spawn_key=(r,))``, so a run is reproducible by its index and every
-scheme starts run r from the same initial state. A run that reaches the goal stops at
-termination (and stops being stepped); the others count up to the step limit and are flagged as
-failures. Per-episode metrics follow DESIGN.md; chosen runs also keep their full trajectory, and
-for REVERB the requested accuracy and number of SAs are binned over (position, velocity).
+scheme starts run r from the same initial state. A run of a plant whose episodes end at the goal
+stops there (and stops being stepped); the others run to the step limit. Per-episode metrics
+follow DESIGN.md (:mod:`reverb_twin.experiments.accumulator`); chosen runs also keep their full
+trajectory, and for the schemes whose agent asks for accuracy (REVERB) the requested accuracy
+and the number of SAs are binned over two features (:class:`StateSpaceGrid`).
 """
 
 from __future__ import annotations
@@ -22,11 +23,14 @@ from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.accumulator import EpisodeAccumulator
 from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
+from reverb_twin.plants.base import Plant, feature_names, state_dim
+from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import network_from_config
 from reverb_twin.twin import NonFiniteError
 
 STATE_SPACE_BINS = (24, 24)
-"""Grid of the (position, velocity) aggregation of Fig. 3(d)-(f)."""
+"""Bins of the two-feature aggregation of Fig. 3(d)-(f), kept for the schemes whose agent asks
+for accuracy (REVERB)."""
 
 
 def check_runs(runs: int) -> int:
@@ -43,39 +47,50 @@ def run_generator(seed: int, run: int) -> np.random.Generator:
 
 @dataclass
 class StateSpaceGrid:
-    """Sums over (position, velocity) bins of the requested std and the SAs selected per QI."""
+    """Sums over bins of two features (x, y) of the requested std of each and the SAs selected
+    per QI: the data of Fig. 3(d)-(f)."""
 
-    position_edges: np.ndarray
-    velocity_edges: np.ndarray
+    features: tuple[int, int]
+    feature_names: tuple[str, str]
+    x_edges: np.ndarray
+    y_edges: np.ndarray
     count: np.ndarray = field(init=False)
-    sum_std_position: np.ndarray = field(init=False)
-    sum_std_velocity: np.ndarray = field(init=False)
+    sum_std_x: np.ndarray = field(init=False)
+    sum_std_y: np.ndarray = field(init=False)
     sum_sensors: np.ndarray = field(init=False)
 
+    @classmethod
+    def over(cls, plant: Plant, features: tuple[int, int] = (0, 1)) -> StateSpaceGrid:
+        """A grid over two of the plant's features, spanning their bounds."""
+        names = feature_names(plant)
+        i, j = features
+        return cls(
+            features,
+            (names[i], names[j]),
+            np.linspace(plant.low[i], plant.high[i], STATE_SPACE_BINS[0] + 1),
+            np.linspace(plant.low[j], plant.high[j], STATE_SPACE_BINS[1] + 1),
+        )
+
     def __post_init__(self) -> None:
-        shape = (len(self.position_edges) - 1, len(self.velocity_edges) - 1)
-        for name in ("count", "sum_std_position", "sum_std_velocity", "sum_sensors"):
+        shape = (len(self.x_edges) - 1, len(self.y_edges) - 1)
+        for name in ("count", "sum_std_x", "sum_std_y", "sum_sensors"):
             setattr(self, name, np.zeros(shape))
 
+    def _bin(self, edges: np.ndarray, values: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(edges, values, side="right") - 1, 0, len(edges) - 2)
+
     def add(self, state: np.ndarray, xi2_bar: np.ndarray, n_sensors: np.ndarray) -> None:
-        i = np.clip(
-            np.searchsorted(self.position_edges, state[:, 0], side="right") - 1,
-            0,
-            self.count.shape[0] - 1,
-        )
-        j = np.clip(
-            np.searchsorted(self.velocity_edges, state[:, 1], side="right") - 1,
-            0,
-            self.count.shape[1] - 1,
-        )
-        np.add.at(self.count, (i, j), 1)
-        np.add.at(self.sum_std_position, (i, j), np.sqrt(xi2_bar[:, 0]))
-        np.add.at(self.sum_std_velocity, (i, j), np.sqrt(xi2_bar[:, 1]))
-        np.add.at(self.sum_sensors, (i, j), n_sensors)
+        fx, fy = self.features
+        cell = (self._bin(self.x_edges, state[:, fx]), self._bin(self.y_edges, state[:, fy]))
+        np.add.at(self.count, cell, 1)
+        np.add.at(self.sum_std_x, cell, np.sqrt(xi2_bar[:, fx]))
+        np.add.at(self.sum_std_y, cell, np.sqrt(xi2_bar[:, fy]))
+        np.add.at(self.sum_sensors, cell, n_sensors)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays of ``state_space.npz``."""
-        return {name: getattr(self, name) for name in STATE_SPACE_ARRAYS}
+        values = {name: getattr(self, name) for name in STATE_SPACE_ARRAYS[1:]}
+        return {"feature_names": np.array(self.feature_names), **values}
 
 
 @dataclass
@@ -163,11 +178,8 @@ def run_monte_carlo(
     check_memory(runs, config, chunk_runs)
     engine = TwinEngine(config, scheme, n_episodes=min(runs, chunk_runs))
     grid = None
-    if scheme == "reverb":
-        grid = StateSpaceGrid(
-            np.linspace(engine.plant.low[0], engine.plant.high[0], STATE_SPACE_BINS[0] + 1),
-            np.linspace(engine.plant.low[1], engine.plant.high[1], STATE_SPACE_BINS[1] + 1),
-        )
+    if get_scheme(scheme).requests_accuracy and state_dim(engine.plant) >= 2:
+        grid = StateSpaceGrid.over(engine.plant)
     # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
     bar = tqdm(
         total=runs,

@@ -40,14 +40,16 @@ EPISODES = "episodes"
 TRAJECTORIES = "trajectories"
 STATE_SPACE = "state_space.npz"
 STATE_SPACE_ARRAYS = (
-    "position_edges",
-    "velocity_edges",
+    "feature_names",
+    "x_edges",
+    "y_edges",
     "count",
-    "sum_std_position",
-    "sum_std_velocity",
+    "sum_std_x",
+    "sum_std_y",
     "sum_sensors",
 )
-"""The arrays of ``state_space.npz``: bin edges, QI counts and per-bin sums (Fig. 3(d)-(f))."""
+"""The arrays of ``state_space.npz``: the two features binned, their bin edges, QI counts and
+per-bin sums of the requested std of each and of the SAs selected (Fig. 3(d)-(f))."""
 
 
 class ResultsConflictError(ValueError):

@@ -43,6 +43,7 @@ class MountainCar:
     min_position = -1.2
     max_position = 0.6
     goal_position = 0.45
+    goal_lines: ClassVar[dict[str, float]] = {"position": goal_position}  # drawn in the figures
     goal_velocity = 0.0
     reset_low, reset_high = -0.6, -0.4
 
