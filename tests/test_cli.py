@@ -74,8 +74,8 @@ def test_evaluate_heuristic_prints_success_rate_and_cis(capsys):
     shown = {
         m[1]: tuple(map(float, m.groups()[1:])) for m in map(line.match, out.splitlines()) if m
     }
-    assert {"success rate", "steps to goal [QIs]", "transmit power sum [W]"} <= shown.keys()
-    for label, key in (("success rate", "success_rate"), ("steps to goal [QIs]", "steps")):
+    assert {"success rate", "steps [QIs]", "transmit power sum [W]"} <= shown.keys()
+    for label, key in (("success rate", "success_rate"), ("steps [QIs]", "steps")):
         mean, low, high = shown[label]
         s = summary[key]
         assert (mean, low, high) == pytest.approx((s["mean"], s["low"], s["high"]), abs=0.051)

@@ -12,30 +12,30 @@ from reverb_twin.experiments.montecarlo import run_monte_carlo
 
 METRICS = {
     "success_rate": ("success rate", "{:.3f}"),
-    "steps": ("steps to goal [QIs]", "{:.1f}"),
+    "goal_share": ("goal share (last QIs)", "{:.3f}"),
+    "steps": ("steps [QIs]", "{:.1f}"),
     "power_sum_w": ("transmit power sum [W]", "{:.4f}"),
     "sensors_per_qi": ("SAs per QI", "{:.3f}"),
-    "mrmse_position": ("RMSE position", "{:.5f}"),
-    "mrmse_velocity": ("RMSE velocity", "{:.6f}"),
     "requirement_share": ("requirement met", "{:.3f}"),
+    "env_return": ("return", "{:.2f}"),
 }
-"""How each summary metric is labelled and printed."""
+"""How each summary metric is labelled and printed; MRMSE rows are added per feature."""
 
-EVALUATION_METRICS = (
-    "success_rate",
-    "steps",
-    "power_sum_w",
-    "sensors_per_qi",
-    "mrmse_position",
-    "mrmse_velocity",
-)
-COMPARISON_METRICS = (
-    "steps",
-    "power_sum_w",
-    "sensors_per_qi",
-    "mrmse_position",
-    "requirement_share",
-)
+EVALUATION_METRICS = ("success_rate", "steps", "power_sum_w", "sensors_per_qi", "mrmse")
+COMPARISON_METRICS = ("steps", "power_sum_w", "sensors_per_qi", "mrmse", "requirement_share")
+"""``mrmse`` stands for one column per feature of the plant."""
+
+
+def _label_and_format(metric: str) -> tuple[str, str]:
+    if metric.startswith("mrmse_"):
+        return f"RMSE {metric[len('mrmse_') :]}", "{:.5g}"
+    return METRICS[metric]
+
+
+def _expand(metrics: Sequence[str], summary: dict) -> list[str]:
+    """The metrics with ``mrmse`` replaced by the summary's per-feature MRMSE metrics."""
+    features = [m for m in summary if m.startswith("mrmse_")]
+    return [f for m in metrics for f in (features if m == "mrmse" else [m])]
 
 
 def evaluate(
@@ -65,8 +65,8 @@ def print_evaluation(
     summary = evaluate(scheme, controller, config, episodes, seed, progress)
     describe = getattr(controller, "describe", lambda: type(controller).__name__)()
     print(f"{scheme}: {episodes} episodes, seed {seed}, {describe}")
-    for key in EVALUATION_METRICS:
-        label, fmt = METRICS[key]
+    for key in _expand(EVALUATION_METRICS, summary):
+        label, fmt = _label_and_format(key)
         m = summary[key]
         print(
             f"  {label:<24} {fmt.format(m['mean'])}  "
@@ -95,14 +95,15 @@ def comparison_table(
     summaries: dict[str, dict], metrics: Sequence[str] = COMPARISON_METRICS
 ) -> str:
     """The means of :func:`compare_schemes` as a plain-text table, one row per scheme."""
-    labels = [METRICS[key][0] for key in metrics]
+    metrics = _expand(metrics, next(iter(summaries.values())))
+    labels = [_label_and_format(key)[0] for key in metrics]
     widths = [max(len(label), 8) + 2 for label in labels]
     lines = [
         f"{'scheme':<12}"
         + "".join(f"{label:>{w}}" for label, w in zip(labels, widths, strict=True))
     ]
     for scheme, summary in summaries.items():
-        cells = [METRICS[key][1].format(summary[key]["mean"]) for key in metrics]
+        cells = [_label_and_format(key)[1].format(summary[key]["mean"]) for key in metrics]
         lines.append(
             f"{scheme:<12}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True))
         )
