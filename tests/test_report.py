@@ -8,14 +8,9 @@ import pytest
 from fake_results import make_fake_results
 from reverb_twin.config import Config
 from reverb_twin.experiments.metrics import read_summary, write_summary
-from reverb_twin.experiments.report import (
-    evaluate_checks,
-    paper_comparison,
-    parameters_table,
-    render_report,
-    write_outputs,
-    write_report,
-)
+from reverb_twin.experiments.paper.checks import evaluate_checks, paper_comparison
+from reverb_twin.experiments.paper.parameters import parameters_table
+from reverb_twin.experiments.report import render_report, write_outputs, write_report
 from reverb_twin.experiments.storage import (
     ResultsDamagedError,
     make_manifest,
