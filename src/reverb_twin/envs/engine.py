@@ -22,6 +22,7 @@ from gymnasium import spaces
 
 from reverb_twin.config import Config
 from reverb_twin.plants import noisy_step
+from reverb_twin.plants.base import state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.twin import DigitalTwin, check_count, check_finite, check_index, check_shape
 
@@ -55,7 +56,7 @@ class TwinEngine:
         self.n = n_episodes = check_count(n_episodes, "n_episodes")
         self.twin = DigitalTwin(config, scheme, batch_size=n_episodes)
         self.plant = self.twin.plant
-        self.k = self.plant.state_dim
+        self.k = state_dim(self.plant)
         self.uses_eta = get_scheme(scheme).requests_accuracy
         self.max_steps = config.plant.max_episode_steps
         self.log_eta_min = np.log(config.agent.eta_min)
@@ -80,7 +81,7 @@ class TwinEngine:
     @property
     def observation_space(self) -> spaces.Box:
         """Scaled state (K) and, for the filtering schemes, scaled log-std (K); about [-1, 1]."""
-        dim = self.k * (2 if self.twin.belief_kind == "ekf" else 1)
+        dim = self.k * (2 if self.twin.belief.shows_uncertainty else 1)
         return spaces.Box(-5.0, 5.0, shape=(dim,), dtype=np.float32)
 
     # --- the agent's interface ---------------------------------------------------------------
@@ -106,9 +107,9 @@ class TwinEngine:
         """What the agent sees, scaled to about [-1, 1] and clipped to the observation box."""
         rows = slice(None) if index is None else index
         low, high = self.plant.low, self.plant.high
-        seen = self.true_state if self.twin.belief_kind == "oracle" else self.twin.mean
+        seen = self.twin.mean  # Perfect's oracle belief is the true state
         parts = [2.0 * (seen[rows] - low) / (high - low) - 1.0]
-        if self.twin.belief_kind == "ekf":
+        if self.twin.belief.shows_uncertainty:
             variance = np.diagonal(self.twin.cov[rows], axis1=1, axis2=2)
             std = np.sqrt(np.maximum(variance, 0.0))
             ratio = np.maximum(std, _LOG_STD_FLOOR) / np.sqrt(self.twin.xi2)
