@@ -4,7 +4,7 @@ One step of the engine, for every episode at once (paper Sec. III, DESIGN.md cyc
     physical world  s_{t+1} = clip(f(s_t) + B a_t + u_t)      (the true plant with process noise)
     digital twin    one QI: predict, require, schedule, observe, update, power
     agent's view    the belief for the twin schemes, the true state for Perfect, raw readings for
-                    Traditional
+                    Traditional; an angle as (cos, sin), every other feature scaled to [-1, 1]
     reward          r_t - kappa * mean_k eta_{t,k}             (eq. reward_shaping, as a cost)
 
 The single env, the native vector env and the SB3 adapter all drive this class, so they cannot
@@ -22,7 +22,7 @@ from gymnasium import spaces
 
 from reverb_twin.config import Config
 from reverb_twin.plants import noisy_step
-from reverb_twin.plants.base import state_dim
+from reverb_twin.plants.base import periodic, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.twin import DigitalTwin, check_count, check_finite, check_index, check_shape
 
@@ -33,6 +33,20 @@ def check_scheme(scheme: str) -> str:
     """A clear error for an unknown scheme (the paper's five, ``all``, or a registered one)."""
     get_scheme(scheme)
     return scheme
+
+
+def _state_columns(angles: np.ndarray) -> np.ndarray:
+    """Column order of the agent's state: [scaled (K), cos (angles), sin (angles)] rearranged
+    so that each feature keeps its place, an angle's cos and sin side by side."""
+    k, n_angles = len(angles), int(angles.sum())
+    angle_rank = np.cumsum(angles) - 1
+    columns: list[int] = []
+    for feature in range(k):
+        if angles[feature]:
+            columns += [k + angle_rank[feature], k + n_angles + angle_rank[feature]]
+        else:
+            columns.append(feature)
+    return np.array(columns, dtype=np.intp)
 
 
 @dataclass(frozen=True)
@@ -63,6 +77,8 @@ class TwinEngine:
         self.log_eta_max = np.log(config.agent.eta_max)
         self._action_low = np.asarray(self.plant.action_low, dtype=np.float64)
         self._action_high = np.asarray(self.plant.action_high, dtype=np.float64)
+        self._angles = periodic(self.plant)
+        self._state_columns = _state_columns(self._angles)
         self.true_state = np.zeros((n_episodes, self.k))
         self.steps = np.zeros(n_episodes, dtype=np.int64)
         self._last: dict[str, np.ndarray] = {}
@@ -80,8 +96,9 @@ class TwinEngine:
 
     @property
     def observation_space(self) -> spaces.Box:
-        """Scaled state (K) and, for the filtering schemes, scaled log-std (K); about [-1, 1]."""
-        dim = self.k * (2 if self.twin.belief.shows_uncertainty else 1)
+        """The state (K, plus one per angle: an angle is (cos, sin)) and, for the filtering
+        schemes, the scaled log-std (K); about [-1, 1]."""
+        dim = len(self._state_columns) + (self.k if self.twin.belief.shows_uncertainty else 0)
         return spaces.Box(-5.0, 5.0, shape=(dim,), dtype=np.float32)
 
     # --- the agent's interface ---------------------------------------------------------------
@@ -104,11 +121,20 @@ class TwinEngine:
         return np.exp(self.log_eta_min + (u + 1.0) / 2.0 * (self.log_eta_max - self.log_eta_min))
 
     def observation(self, index: np.ndarray | None = None) -> np.ndarray:
-        """What the agent sees, scaled to about [-1, 1] and clipped to the observation box."""
+        """What the agent sees, scaled to about [-1, 1] and clipped to the observation box.
+
+        Each feature is mapped from the plant's bounds onto [-1, 1], except an angle, which is
+        shown as (cos, sin) in its place: no jump where it wraps at +-pi.
+        """
         rows = slice(None) if index is None else index
         low, high = self.plant.low, self.plant.high
-        seen = self.twin.mean  # Perfect's oracle belief is the true state
-        parts = [2.0 * (seen[rows] - low) / (high - low) - 1.0]
+        seen = self.twin.mean[rows]  # Perfect's oracle belief is the true state
+        state = 2.0 * (seen - low) / (high - low) - 1.0
+        if self._angles.any():
+            angle = seen[:, self._angles]
+            state = np.concatenate([state, np.cos(angle), np.sin(angle)], axis=1)
+            state = state[:, self._state_columns]
+        parts = [state]
         if self.twin.belief.shows_uncertainty:
             variance = np.diagonal(self.twin.cov[rows], axis1=1, axis2=2)
             std = np.sqrt(np.maximum(variance, 0.0))
