@@ -178,7 +178,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.policy == "heuristic":
         controller = EnergyPumpingController(args.scheme, config)
     else:
-        path = args.policy or shipped_policy_path(args.scheme)
+        path = args.policy or shipped_policy_path(args.scheme, config.plant.name)
         controller = load_policy(path, config, args.scheme)
     print_evaluation(
         args.scheme, controller, config, args.episodes, seed=args.seed, progress=not args.quiet

@@ -409,6 +409,8 @@ def load_policy(
     )
 
 
-def shipped_policy_path(scheme: str) -> Path:
-    """Where the package keeps the trained policy of ``scheme``."""
-    return Path(__file__).parent / "policies" / f"{scheme}.zip"
+def shipped_policy_path(scheme: str, plant: str = "mountain_car") -> Path:
+    """Where the package keeps the trained policy of ``scheme`` for ``plant``: the paper's
+    Mountain Car policies in ``policies/``, another plant's in ``policies/<plant>/``."""
+    folder = Path(__file__).parent / "policies"
+    return (folder if plant == "mountain_car" else folder / plant) / f"{scheme}.zip"

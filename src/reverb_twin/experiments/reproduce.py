@@ -61,7 +61,7 @@ def _controller(
     if how == "heuristic":
         return EnergyPumpingController(scheme, config)
     if how == "shipped":
-        return load_policy(shipped_policy_path(scheme), config, scheme)
+        return load_policy(shipped_policy_path(scheme, config.plant.name), config, scheme)
     from reverb_twin.agents.ppo import train  # local: torch only when training
 
     path = out / POLICIES / f"{scheme}.zip"
