@@ -1,10 +1,10 @@
 """Benchmark: the native batched envs against Stable-Baselines3's DummyVecEnv over single envs.
 
 1. Environment steps per second, REVERB, 64 episodes, the same random actions on every side:
-   the native Gymnasium vector env ``MountainCarTwinVectorEnv(64)``, the native SB3 adapter
-   ``MountainCarTwinVecEnv(64)``, and the reference ``DummyVecEnv`` of 64 ``MountainCarTwinEnv``
+   the native Gymnasium vector env ``TwinVectorEnv(64)``, the native SB3 adapter
+   ``TwinVecEnv(64)``, and the reference ``DummyVecEnv`` of 64 ``TwinEnv``
    (what SB3 users would build). Target: native >= 20x the reference.
-2. PPO training throughput (timesteps per second) through ``MountainCarTwinVecEnv`` against a
+2. PPO training throughput (timesteps per second) through ``TwinVecEnv`` against a
    ``DummyVecEnv`` of single envs, both wrapped the same way (VecNormalize) and trained with the
    same agent (``reverb_twin.agents.ppo.make_model``, the default config's ``[ppo]`` block), one
    torch thread.
@@ -30,13 +30,13 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from reverb_twin.agents.ppo import make_model
 from reverb_twin.config import load_config
-from reverb_twin.envs import MountainCarTwinEnv, MountainCarTwinVecEnv, MountainCarTwinVectorEnv
+from reverb_twin.envs import TwinEnv, TwinVecEnv, TwinVectorEnv
 
 SCHEME = "reverb"
 
 
 def dummy(n: int, scheme: str, config) -> DummyVecEnv:
-    return DummyVecEnv([lambda: MountainCarTwinEnv(scheme, config)] * n)
+    return DummyVecEnv([lambda: TwinEnv(scheme, config)] * n)
 
 
 def time_sb3(venv, actions: np.ndarray, seed: int) -> float:
@@ -59,7 +59,7 @@ def time_gymnasium(venv, actions: np.ndarray, seed: int) -> float:
 def check_same_work(config, actions: np.ndarray, seed: int) -> float:
     """Largest observation difference between the native adapter and the reference."""
     n = actions.shape[1]
-    native, ref = MountainCarTwinVecEnv(n, SCHEME, config), dummy(n, SCHEME, config)
+    native, ref = TwinVecEnv(n, SCHEME, config), dummy(n, SCHEME, config)
     for venv in (native, ref):
         venv.seed(seed)
     worst = float(np.abs(native.reset() - ref.reset()).max())
@@ -76,12 +76,12 @@ def check_same_work(config, actions: np.ndarray, seed: int) -> float:
 
 def bench_steps(config, n_envs: int, steps: int, repeats: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
-    action_dim = MountainCarTwinEnv(SCHEME, config).action_space.shape[0]
+    action_dim = TwinEnv(SCHEME, config).action_space.shape[0]
     actions = rng.uniform(-1, 1, (steps, n_envs, action_dim)).astype(np.float32)
     worst = check_same_work(config, actions[: min(steps, 60)], seed)
     sides = {
-        "native VectorEnv (Gymnasium)": (MountainCarTwinVectorEnv(n_envs, SCHEME, config), False),
-        "native VecEnv (SB3 adapter)": (MountainCarTwinVecEnv(n_envs, SCHEME, config), True),
+        "native VectorEnv (Gymnasium)": (TwinVectorEnv(n_envs, SCHEME, config), False),
+        "native VecEnv (SB3 adapter)": (TwinVecEnv(n_envs, SCHEME, config), True),
         "DummyVecEnv of single envs": (dummy(n_envs, SCHEME, config), True),
     }
     warm = actions[:10]
@@ -116,7 +116,7 @@ def train_seconds(base, config, timesteps: int, seed: int) -> float:
 def bench_training(config, timesteps: int, repeats: int, seed: int) -> None:
     hp = config.ppo
     sides = {
-        "native MountainCarTwinVecEnv": lambda: MountainCarTwinVecEnv(hp.n_envs, SCHEME, config),
+        "native TwinVecEnv": lambda: TwinVecEnv(hp.n_envs, SCHEME, config),
         "DummyVecEnv of single envs": lambda: dummy(hp.n_envs, SCHEME, config),
     }
     for make in sides.values():  # warm-up: torch kernels, imports

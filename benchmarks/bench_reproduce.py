@@ -1,7 +1,7 @@
 """Benchmark: the Monte Carlo runner's vectorized pass against the same episodes one at a time.
 
 Both sides run the same R episodes of one scheme with the same controller: ours as one batch
-through `run_monte_carlo`, the reference through a single `MountainCarTwinEnv` per episode,
+through `run_monte_carlo`, the reference through a single `TwinEnv` per episode,
 stepped in a Python loop (the way a user would without the batched runner). Target: >= 30x.
 
     .venv/bin/python benchmarks/bench_reproduce.py [--runs 200] [--scheme reverb] [--heuristic]
@@ -16,13 +16,13 @@ import torch
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
 from reverb_twin.config import load_config
-from reverb_twin.envs import MountainCarTwinEnv
+from reverb_twin.envs import TwinEnv
 from reverb_twin.experiments.montecarlo import run_generator, run_monte_carlo
 
 
 def one_at_a_time(scheme, controller, config, runs: int, seed: int) -> list[int]:
     """Each episode through its own single env, seeded like the runner's run r."""
-    env = MountainCarTwinEnv(scheme, config)
+    env = TwinEnv(scheme, config)
     steps = []
     for run in range(runs):
         env.np_random = run_generator(seed, run)  # reset() without a seed keeps this stream

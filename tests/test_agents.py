@@ -22,7 +22,7 @@ from reverb_twin.agents import (
 )
 from reverb_twin.agents.ppo import train
 from reverb_twin.config import SCHEMES, load_config
-from reverb_twin.envs import MountainCarTwinEnv, MountainCarTwinVectorEnv
+from reverb_twin.envs import TwinEnv, TwinVectorEnv
 
 SMALL_PPO = {"ppo.n_envs": 4, "ppo.n_steps": 128, "ppo.batch_size": 128, "ppo.n_epochs": 2}
 TIMESTEPS = 2048
@@ -32,7 +32,7 @@ TIMESTEPS = 2048
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_heuristic_reaches_the_goal_in_every_scheme(scheme):
     seeds = [0, 1, 2, 3, 1000, 2024]
-    venv = MountainCarTwinVectorEnv(len(seeds), scheme)
+    venv = TwinVectorEnv(len(seeds), scheme)
     controller = EnergyPumpingController(scheme, venv.config)
     obs, _ = venv.reset(seed=seeds)
     first_end = np.zeros(len(seeds), dtype=np.int64)
@@ -51,7 +51,7 @@ def test_heuristic_reaches_the_goal_in_every_scheme(scheme):
 def test_heuristic_pushes_with_the_believed_velocity():
     cfg = load_config()
     for scheme in ("perfect", "reverb"):
-        env = MountainCarTwinEnv(scheme)
+        env = TwinEnv(scheme)
         controller = EnergyPumpingController(scheme, cfg)
         obs, _ = env.reset(seed=0)
         for _ in range(60):
@@ -65,7 +65,7 @@ def test_heuristic_pushes_with_the_believed_velocity():
 
 def test_heuristic_eta_rule_through_the_envs_map():
     cfg = load_config()
-    env = MountainCarTwinEnv("reverb")
+    env = TwinEnv("reverb")
     for eta_near_goal, near_goal in ((1e4, 0.2), (300.0, -0.3)):
         controller = EnergyPumpingController("reverb", cfg, eta_near_goal, near_goal)
         obs, _ = env.reset(seed=1)
@@ -127,7 +127,7 @@ def test_training_smoke_run_gives_a_policy_that_acts(trained, small_config):
     policy = trained["plain"]
     assert isinstance(policy, TrainedPolicy) and policy.scheme == "reverb"
     assert policy.meta["total_timesteps"] == TIMESTEPS and policy.meta["seed"] == 0
-    venv = MountainCarTwinVectorEnv(16, "reverb", small_config)
+    venv = TwinVectorEnv(16, "reverb", small_config)
     obs, _ = venv.reset(seed=5)
     for _ in range(20):
         action = policy.act(obs)

@@ -12,11 +12,11 @@ import pytest
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import SCHEMES, Config
 from reverb_twin.envs import (
-    MountainCarTwinEnv,
-    MountainCarTwinVecEnv,
-    MountainCarTwinVectorEnv,
     NonFiniteError,
     TwinEngine,
+    TwinEnv,
+    TwinVecEnv,
+    TwinVectorEnv,
 )
 from reverb_twin.plants import MountainCar, noisy_step
 from reverb_twin.sensors import SensorNetwork
@@ -334,7 +334,7 @@ def test_max_sensors_beyond_m_behaves_as_m(scheme):
 def test_engine_and_vector_env_sizes_must_be_integers_of_at_least_one(n):
     with pytest.raises(ValueError, match=r"^n_episodes must be an integer in \[1, inf\), got "):
         TwinEngine(Config(), "perfect", n_episodes=n)
-    for cls in (MountainCarTwinVectorEnv, MountainCarTwinVecEnv):
+    for cls in (TwinVectorEnv, TwinVecEnv):
         with pytest.raises(ValueError, match=r"^num_envs must be an integer in \[1, inf\), got "):
             cls(n, "perfect")
 
@@ -370,7 +370,7 @@ def test_engine_checks_actions_and_indices():
     ],
 )
 def test_single_env_action_of_the_wrong_shape(scheme, action, shape):
-    env = MountainCarTwinEnv(scheme)
+    env = TwinEnv(scheme)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=rf"^action must have shape \(action_dim,\) = {shape}$"):
         env.step(action)
@@ -378,7 +378,7 @@ def test_single_env_action_of_the_wrong_shape(scheme, action, shape):
 
 @pytest.mark.parametrize("value", [np.nan, np.inf])
 def test_single_env_non_finite_action(value):
-    env = MountainCarTwinEnv("reverb")
+    env = TwinEnv("reverb")
     env.reset(seed=0)
     env.step(np.zeros(3, dtype=np.float32))
     with pytest.raises(ValueError, match=r"^non-finite action in episode 0 at QI 2$"):
@@ -386,7 +386,7 @@ def test_single_env_non_finite_action(value):
 
 
 def test_single_env_clips_finite_actions_out_of_range_as_gymnasium_does():
-    a, b = MountainCarTwinEnv("reverb"), MountainCarTwinEnv("reverb")
+    a, b = TwinEnv("reverb"), TwinEnv("reverb")
     a.reset(seed=3), b.reset(seed=3)
     for _ in range(5):
         oa, _, _, _, ia = a.step(np.array([7.0, -50.0, 2.0], dtype=np.float32))
@@ -397,7 +397,7 @@ def test_single_env_clips_finite_actions_out_of_range_as_gymnasium_does():
 
 
 def test_vector_envs_check_the_batch_of_actions():
-    venv = MountainCarTwinVectorEnv(3, "perfect")
+    venv = TwinVectorEnv(3, "perfect")
     venv.reset(seed=0)
     for actions, got in ((np.zeros((2, 1)), r"\(2, 1\)"), (np.zeros(3), r"\(3,\)")):
         with pytest.raises(
@@ -409,7 +409,7 @@ def test_vector_envs_check_the_batch_of_actions():
     actions[1, 0] = np.nan
     with pytest.raises(NonFiniteError, match=r"^non-finite action in episode 1 at QI 1$"):
         venv.step(actions)
-    sb3 = MountainCarTwinVecEnv(2, "reverb")
+    sb3 = TwinVecEnv(2, "reverb")
     sb3.reset()
     with pytest.raises(ValueError, match=r"^action must have shape \(N, action_dim\) = \(2, 3\)"):
         sb3.step(np.zeros((2, 1)))

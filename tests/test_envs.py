@@ -1,18 +1,25 @@
 """The single Gymnasium env: API conformance (Gymnasium's own checker), spaces, seeding, the
-reward shaping and eta map, the info it reports, what each scheme shows the agent, and the goal."""
+reward shaping and eta map, the info it reports, what each scheme shows the agent (angles as
+(cos, sin)), the goal, the step limit from the config, and its ``rgb_array`` frames (through
+Gymnasium's own render wrappers)."""
 
 from __future__ import annotations
+
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.envs.classic_control.continuous_mountain_car import Continuous_MountainCarEnv
 from gymnasium.utils.env_checker import check_env
-from gymnasium.wrappers import TimeLimit
+from gymnasium.wrappers import RecordVideo, RenderCollection, TimeLimit
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import SCHEMES, load_config
-from reverb_twin.envs import ENV_ID, MountainCarTwinEnv
+from reverb_twin.config import SCHEMES, Config, ConfigError, PlantConfig, load_config
+from reverb_twin.envs import ENV_ID, TwinEngine, TwinEnv
+from reverb_twin.envs.render import SCHEDULED, FrameRenderer
+from reverb_twin.plants import PLANTS, MountainCar
+from reverb_twin.plants.base import Feature
 
 INFO_KEYS = ("true_state", "belief_mean", "belief_variance", "selected", "power", "xi2_bar")
 
@@ -49,30 +56,53 @@ def assert_same_trajectory(a: list[tuple], b: list[tuple]) -> None:
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_gymnasium_env_checker_passes(scheme):
-    check_env(gym.make(ENV_ID, scheme=scheme).unwrapped, skip_render_check=True)
-    check_env(MountainCarTwinEnv(scheme), skip_render_check=True)
+def test_gymnasium_env_checker_passes_without_a_warning(scheme):
+    """Through its spec the checker also makes and renders an rgb_array env."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(ENV_ID, scheme=scheme).unwrapped)
+    check_env(TwinEnv(scheme), skip_render_check=True)  # no spec: nothing to make it again from
 
 
-def test_registered_env_has_gymnasiums_999_step_time_limit():
-    env = gym.make(ENV_ID, scheme="perfect")
-    assert env.spec.max_episode_steps == 999
-    wrapper = env
-    while not isinstance(wrapper, TimeLimit):  # it sits under the checker wrappers
-        assert isinstance(wrapper, gym.Wrapper), "no TimeLimit around the registered env"
-        wrapper = wrapper.env
+def zero_force_episode_length(env: gym.Env, cap: int) -> int:
+    """Steps until truncation under zero force, which never leaves the valley."""
     env.reset(seed=0)
-    steps, truncated = 0, False
-    while not truncated and steps < 1500:  # zero force never leaves the valley
+    for step in range(1, cap + 1):
         _, _, terminated, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
-        steps += 1
         assert not terminated
-    assert steps == 999 and truncated
+        if truncated:
+            return step
+    raise AssertionError(f"no truncation in {cap} steps")
+
+
+def wrappers_of(env: gym.Env) -> list[type]:
+    types = []
+    while isinstance(env, gym.Wrapper):
+        types.append(type(env))
+        env = env.env
+    return types
+
+
+@pytest.mark.parametrize("steps", [None, 1200])
+def test_registered_env_truncates_by_itself_at_the_configs_step_limit(steps):
+    """No TimeLimit: the config's plant.max_episode_steps (999 by default) is the limit, and an
+    override of it is honoured (a registered TimeLimit of 999 would cut 1200 short)."""
+    overrides = None if steps is None else {"plant.max_episode_steps": steps}
+    env = gym.make(ENV_ID, scheme="perfect", overrides=overrides)
+    assert TimeLimit not in wrappers_of(env)
+    expected = steps or 999
+    assert env.spec.max_episode_steps == env.unwrapped.spec.max_episode_steps == expected
+    assert gym.spec(ENV_ID).max_episode_steps is None
+    assert zero_force_episode_length(env, 1500) == expected
+    # Gymnasium's own max_episode_steps still wraps a TimeLimit, which then cuts first.
+    assert (
+        zero_force_episode_length(gym.make(ENV_ID, scheme="perfect", max_episode_steps=7), 20) == 7
+    )
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_spaces_per_scheme(scheme):
-    env = MountainCarTwinEnv(scheme)
+    env = TwinEnv(scheme)
     assert env.action_space.shape == ((3,) if scheme == "reverb" else (1,))
     assert env.observation_space.shape == ((2,) if scheme in ("perfect", "traditional") else (4,))
     assert env.action_space.dtype == np.float32 and env.observation_space.dtype == np.float32
@@ -84,15 +114,15 @@ def test_spaces_per_scheme(scheme):
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_same_seed_same_trajectory_different_seed_different(scheme):
-    env = MountainCarTwinEnv(scheme)
+    env = TwinEnv(scheme)
     global_state = np.random.get_state()[1].copy()  # noqa: NPY002 (checked untouched)
     first = rollout(env, seed=11, steps=40)
     rollout(env, seed=99, steps=17, action_seed=5)  # leave any hidden state somewhere else
     again = rollout(env, seed=11, steps=40)
-    fresh = rollout(MountainCarTwinEnv(scheme), seed=11, steps=40)
+    fresh = rollout(TwinEnv(scheme), seed=11, steps=40)
     assert_same_trajectory(first, again)
     assert_same_trajectory(first, fresh)
-    other = rollout(MountainCarTwinEnv(scheme), seed=12, steps=40)
+    other = rollout(TwinEnv(scheme), seed=12, steps=40)
     assert not np.array_equal(first[0][4]["true_state"], other[0][4]["true_state"])
     assert not np.array_equal(first[-1][0], other[-1][0])
     # Nothing draws from NumPy's global generator.
@@ -102,7 +132,7 @@ def test_same_seed_same_trajectory_different_seed_different(scheme):
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_all_randomness_is_drawn_from_env_np_random(scheme):
     """Swap the env's generator mid-episode: the rest of the episode follows only it."""
-    a, b = MountainCarTwinEnv(scheme), MountainCarTwinEnv(scheme)
+    a, b = TwinEnv(scheme), TwinEnv(scheme)
     a.reset(seed=3)
     b.reset(seed=3)
     for env in (a, b):
@@ -118,7 +148,7 @@ def test_all_randomness_is_drawn_from_env_np_random(scheme):
 
 def test_reward_is_plant_reward_minus_kappa_mean_eta():
     cfg = load_config()
-    env = MountainCarTwinEnv("reverb")
+    env = TwinEnv("reverb")
     env.reset(seed=4)
     lo, hi = np.log(cfg.agent.eta_min), np.log(cfg.agent.eta_max)
     rng = np.random.default_rng(8)
@@ -139,7 +169,7 @@ def test_reward_is_plant_reward_minus_kappa_mean_eta():
 
 def test_eta_map_endpoints_and_requirement():
     cfg = load_config()
-    env = MountainCarTwinEnv("reverb")
+    env = TwinEnv("reverb")
     env.reset(seed=5)
     xi2 = np.array(cfg.twin.dt_requirement)
     for u, eta in ((-1.0, cfg.agent.eta_min), (1.0, cfg.agent.eta_max)):
@@ -157,7 +187,7 @@ def test_eta_map_endpoints_and_requirement():
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_info_fields(scheme):
     cfg = load_config()
-    env = MountainCarTwinEnv(scheme)
+    env = TwinEnv(scheme)
     m = cfg.network.n_sensors
     obs, _ = env.reset(seed=6)
     rng = np.random.default_rng(0)
@@ -180,7 +210,7 @@ def test_info_fields(scheme):
 
 
 def test_perfect_sees_the_scaled_true_state_and_queries_nobody():
-    env = MountainCarTwinEnv("perfect")
+    env = TwinEnv("perfect")
     obs, info = env.reset(seed=7)
     np.testing.assert_allclose(obs, scaled(info["true_state"]), atol=1e-6)
     for _ in range(50):
@@ -191,7 +221,7 @@ def test_perfect_sees_the_scaled_true_state_and_queries_nobody():
 
 
 def test_traditional_sees_the_scaled_raw_reading_of_one_sa_per_feature():
-    env = MountainCarTwinEnv("traditional")
+    env = TwinEnv("traditional")
     net = env.engine.twin.network
     H = np.asarray(net.H)[:, 0, :]  # (M, K): each SA reads one feature (D = 1)
     noise_var = np.asarray(net.noise_cov)[:, 0, 0]
@@ -229,7 +259,7 @@ def test_traditional_sees_the_scaled_raw_reading_of_one_sa_per_feature():
 
 def test_unknown_scheme_is_a_clear_value_error():
     with pytest.raises(ValueError, match=r"scheme 'voi' is unknown: allowed reverb, perfect"):
-        MountainCarTwinEnv("voi")
+        TwinEnv("voi")
     with pytest.raises(ValueError, match="unknown"):
         gym.make(ENV_ID, scheme="Reverb")
 
@@ -252,7 +282,7 @@ def test_config_overrides_cap_the_selected_sas(scheme):
 
 def test_config_object_is_used():
     cfg = load_config(overrides={"agent.kappa": 0.5})
-    env = MountainCarTwinEnv("reverb", config=cfg)
+    env = TwinEnv("reverb", config=cfg)
     env.reset(seed=0)
     _, reward, _, _, _ = env.step(np.array([0.0, -1.0, -1.0], dtype=np.float32))
     assert reward == pytest.approx(-0.5 * cfg.agent.eta_min)
@@ -273,3 +303,148 @@ def test_heuristic_episode_terminates_at_the_goal(scheme):
             break
     assert terminated and info["true_state"][0] >= GOAL_POSITION
     assert info["env_reward"] == pytest.approx(100.0 - 0.1)  # goal bonus minus the last push
+
+
+# --- angles: a periodic feature is shown as (cos, sin) -----------------------------------------
+class AngleCar(MountainCar):
+    """Mountain Car whose position is declared an angle, and which draws its own panel."""
+
+    name = "angle_car"
+    features = (Feature("position", "m", periodic=True), Feature("velocity", "m/QI"))
+    drawn: list = []  # noqa: RUF012 (the calls of draw, for the test)
+
+    def draw(self, ax, state, belief_mean):
+        self.drawn.append((state, belief_mean))
+        ax.plot([0, 1], [0, 1], color="tab:green")
+
+
+@pytest.fixture
+def angle_car(monkeypatch) -> Config:
+    monkeypatch.setitem(PLANTS, "angle_car", AngleCar)
+    AngleCar.drawn.clear()
+    return Config(plant=PlantConfig(name="angle_car"))
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_an_angle_is_observed_as_cos_and_sin_in_its_place(angle_car, scheme):
+    engine = TwinEngine(angle_car, scheme, n_episodes=3)
+    k_log = 2 if scheme in ("reverb", "cost", "error") else 0
+    assert engine.observation_space.shape == (3 + k_log,)  # cos x, sin x, v (, 2 log-std)
+    mc = TwinEngine(Config(), scheme, n_episodes=3)
+    rngs = [np.random.default_rng(i) for i in range(3)]
+    engine.reset(np.arange(3), rngs)
+    mc.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
+    engine.twin.mean[:] = mc.twin.mean[:] = [[np.pi - 1e-9, 0.01], [-np.pi, 0.01], [0.3, -0.02]]
+    obs, ref = engine.observation(), mc.observation()
+    x = engine.twin.mean[:, 0]
+    np.testing.assert_allclose(obs[:, 0], np.cos(x), atol=1e-7)
+    np.testing.assert_allclose(obs[:, 1], np.sin(x), atol=1e-7)
+    np.testing.assert_array_equal(obs[:, 2:], ref[:, 1:])  # velocity and log-stds as before
+    np.testing.assert_allclose(obs[0, :2], obs[1, :2], atol=1e-7)  # no jump at +-pi
+    assert engine.observation_space.contains(obs[0])
+
+
+def test_state_columns_keep_each_feature_in_its_place():
+    from reverb_twin.envs.engine import _state_columns
+
+    # K = 4 with angles 1 and 3: [s0 .. s3, cos1, cos3, sin1, sin3] is reordered to
+    # [s0, cos1, sin1, s2, cos3, sin3]
+    columns = _state_columns(np.array([False, True, False, True]))
+    np.testing.assert_array_equal(columns, [0, 4, 6, 2, 5, 7])
+    np.testing.assert_array_equal(_state_columns(np.zeros(2, dtype=bool)), [0, 1])
+
+
+# --- config and plant ----------------------------------------------------------------------------
+def test_plant_names_its_default_config_and_must_match_a_given_one(angle_car):
+    assert TwinEnv("perfect", plant="mountain_car").config == load_config()
+    with pytest.raises(ValueError, match="plant 'nope' is unknown"):
+        TwinEnv("perfect", plant="nope")
+    with pytest.raises(ConfigError, match=r"plant='mountain_car' but the config's plant\.name is"):
+        TwinEnv("perfect", angle_car, plant="mountain_car")
+
+
+# --- rendering -----------------------------------------------------------------------------------
+def distinct_colours(frame: np.ndarray) -> int:
+    return len(np.unique(frame.reshape(-1, 3), axis=0))
+
+
+def colour_pixels(frame: np.ndarray, colour: str) -> int:
+    from matplotlib.colors import to_rgb
+
+    target = np.round(np.array(to_rgb(colour)) * 255)
+    return int((np.abs(frame.astype(int) - target).max(axis=-1) <= 2).sum())
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_rgb_array_frames_through_gymnasiums_render_collection(scheme):
+    """RenderCollection renders after reset and every step, as RecordVideo does."""
+    env = gym.make(ENV_ID, scheme=scheme, render_mode="rgb_array")
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] > 0
+    env = RenderCollection(env)
+    env.reset(seed=3)
+    scheduled = []
+    for _ in range(4):
+        *_, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+        scheduled.append(int(info["selected"].sum()))
+    frames = env.render()
+    assert len(frames) == 5
+    for frame in frames:
+        assert frame.shape == frames[0].shape and frame.shape[2] == 3 and frame.dtype == np.uint8
+        assert frame.shape[0] >= 240 and frame.shape[1] >= 320
+        assert distinct_colours(frame) > 50
+    assert not np.array_equal(frames[0], frames[-1])
+    # The scheduled SAs are filled orange: more orange after a QI that scheduled some than
+    # right after the reset (where only the legend's marker is orange).
+    if max(scheduled) > 0:
+        last = int(np.flatnonzero(scheduled)[-1]) + 1
+        assert colour_pixels(frames[last], SCHEDULED) > colour_pixels(frames[0], SCHEDULED)
+
+
+def test_frame_names_every_feature_with_its_unit_and_calls_the_plants_hook(angle_car):
+    renderer = FrameRenderer()
+    plain = TwinEngine(Config(), "cost", n_episodes=2)
+    plain.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
+    frame = renderer.draw(plain, episode=1, selected=None)
+    titles = [ax.get_title(loc="left") for ax in renderer.figure.axes]
+    assert titles[:2] == ["position [m]", "velocity [m/QI]"]
+    assert "scheduled SAs: 0 of 20" in renderer.figure.axes[2].get_title()
+    engine = TwinEngine(angle_car, "cost", n_episodes=2)
+    engine.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
+    selected = np.zeros(engine.twin.network.n_sensors, dtype=bool)
+    selected[:3] = True
+    hooked = renderer.draw(engine, episode=1, selected=selected)
+    assert hooked.shape == frame.shape  # the same size with the plant's extra panel
+    assert len(AngleCar.drawn) == 1
+    np.testing.assert_array_equal(AngleCar.drawn[0][0], engine.true_state[1])
+    np.testing.assert_array_equal(AngleCar.drawn[0][1], engine.twin.mean[1])
+    assert "scheduled SAs: 3 of 20" in renderer.figure.axes[-1].get_title()
+    assert colour_pixels(hooked, "tab:green") > 0
+
+
+def test_render_modes_other_than_rgb_array_are_a_clear_value_error():
+    for mode in ("human", "rgb_array_list", "ansi"):
+        with pytest.raises(ValueError, match=f"render_mode='{mode}' is not supported"):
+            TwinEnv("reverb", render_mode=mode)
+    with (
+        pytest.warns(UserWarning, match="not in the possible render_modes"),  # Gymnasium's
+        pytest.raises(ValueError, match="render_mode='ansi' is not supported"),
+    ):
+        gym.make(ENV_ID, scheme="reverb", render_mode="ansi")
+    env = TwinEnv("reverb")
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="without specifying any render mode"):
+        assert env.render() is None
+
+
+def test_record_video_writes_a_video(tmp_path):
+    pytest.importorskip("moviepy")
+    env = RecordVideo(
+        gym.make(ENV_ID, scheme="perfect", render_mode="rgb_array"),
+        str(tmp_path),
+        episode_trigger=lambda episode: True,
+    )
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.ones(1, dtype=np.float32))
+    env.close()
+    assert list(tmp_path.glob("*.mp4"))

@@ -26,12 +26,12 @@ from reverb_twin.agents import (
 )
 from reverb_twin.agents.ppo import make_model
 from reverb_twin.config import SCHEMES, Config, load_config
-from reverb_twin.envs import MountainCarTwinVecEnv
+from reverb_twin.envs import TwinVecEnv
 
 
 def make_policy(scheme: str, config: Config, seed: int = 0) -> TrainedPolicy:
     """An untrained but seeded PPO agent: its random weights still give varied actions."""
-    venv = MountainCarTwinVecEnv(2, scheme, config)
+    venv = TwinVecEnv(2, scheme, config)
     _, model = make_model(venv, config, seed)
     rng = np.random.default_rng(seed)
     dim = venv.observation_space.shape[0]
@@ -85,7 +85,7 @@ def test_normalization_matches_vecnormalize(saved, cfg):
     from stable_baselines3.common.vec_env import VecNormalize
 
     policy, _ = saved
-    venv = VecNormalize(MountainCarTwinVecEnv(2, "reverb", cfg), norm_reward=False)
+    venv = VecNormalize(TwinVecEnv(2, "reverb", cfg), norm_reward=False)
     venv.obs_rms.mean, venv.obs_rms.var = policy.obs_mean, policy.obs_var
     obs = observations()
     np.testing.assert_allclose(policy.normalize(obs), venv.normalize_obs(obs), rtol=1e-6)
@@ -408,7 +408,7 @@ def test_save_refuses_a_network_that_would_not_rebuild_the_same(cfg, tmp_path):
     """A ReLU network has the same weights' shapes as a Tanh one: saving it would load wrong."""
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    venv = MountainCarTwinVecEnv(2, "cost", cfg)
+    venv = TwinVecEnv(2, "cost", cfg)
     relu = ActorCriticPolicy(
         venv.observation_space, venv.action_space, lambda _: 1e-3, activation_fn=torch.nn.ReLU
     )

@@ -1,7 +1,7 @@
 """The native vector envs step N episodes as one batch; they must give exactly the transitions of
 N single envs, across autoresets, under both autoreset conventions.
 
-References: N single ``MountainCarTwinEnv`` driven by hand, Gymnasium's ``SyncVectorEnv``
+References: N single ``TwinEnv`` driven by hand, Gymnasium's ``SyncVectorEnv``
 (next-step autoreset) and Stable-Baselines3's ``DummyVecEnv`` over ``Monitor``-wrapped single
 envs (same-step autoreset, ``terminal_observation``, episode statistics).
 
@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import SCHEMES
-from reverb_twin.envs import MountainCarTwinEnv, MountainCarTwinVecEnv, MountainCarTwinVectorEnv
+from reverb_twin.envs import TwinEnv, TwinVecEnv, TwinVectorEnv
 
 SHORT = {"plant.max_episode_steps": 25}  # many autoresets in a few steps
 N, STEPS, SEED = 4, 80, 123
@@ -70,8 +70,8 @@ def test_vector_env_equals_single_envs_across_next_step_autoresets(scheme, drive
     reach the goal at different steps (about 80 to 110), so live and restarting episodes mix."""
     limit, steps = (25, STEPS) if driver == "random" else (120, 150)
     overrides = {"plant.max_episode_steps": limit}
-    venv = MountainCarTwinVectorEnv(N, scheme, overrides=overrides)
-    singles = [MountainCarTwinEnv(scheme, overrides=overrides) for _ in range(N)]
+    venv = TwinVectorEnv(N, scheme, overrides=overrides)
+    singles = [TwinEnv(scheme, overrides=overrides) for _ in range(N)]
     controller = EnergyPumpingController(scheme, venv.config)
     obs, _ = venv.reset(seed=SEED)
     for i, env in enumerate(singles):
@@ -105,11 +105,14 @@ def test_vector_env_equals_single_envs_across_next_step_autoresets(scheme, drive
         assert goals >= N and mixed
 
 
+@pytest.mark.parametrize("plant", ["mountain_car", "pendulum"])
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_vector_env_equals_gymnasium_sync_vector_env(scheme):
-    """Gymnasium's own next-step autoreset over single envs is the reference."""
-    venv = MountainCarTwinVectorEnv(N, scheme, overrides=SHORT)
-    ref = SyncVectorEnv([partial(MountainCarTwinEnv, scheme, overrides=SHORT)] * N)
+def test_vector_env_equals_gymnasium_sync_vector_env(scheme, plant):
+    """Gymnasium's own next-step autoreset over single envs is the reference, for each plant
+    (Pendulum: an angle in the observation, no goal, a 2 N m torque bound)."""
+    venv = TwinVectorEnv(N, scheme, overrides=SHORT, plant=plant)
+    ref = SyncVectorEnv([partial(TwinEnv, scheme, overrides=SHORT, plant=plant)] * N)
+    assert venv.config.plant.name == plant
     assert venv.single_observation_space == ref.single_observation_space
     assert venv.single_action_space == ref.single_action_space
     assert venv.observation_space == ref.observation_space
@@ -128,8 +131,8 @@ def test_vector_env_equals_gymnasium_sync_vector_env(scheme):
 
 def test_vector_env_seed_list_and_spaces():
     seeds = [5, 17, 3]
-    venv = MountainCarTwinVectorEnv(3, "reverb")
-    single = MountainCarTwinEnv("reverb")
+    venv = TwinVectorEnv(3, "reverb")
+    single = TwinEnv("reverb")
     assert venv.observation_space == batch_space(single.observation_space, 3)
     assert venv.action_space == batch_space(single.action_space, 3)
     assert venv.observation_space.shape == (3, 4) and venv.action_space.shape == (3, 3)
@@ -148,14 +151,14 @@ def test_vector_env_seed_list_and_spaces():
     with pytest.raises(ValueError, match="2 seeds for 3 environments"):
         venv.reset(seed=[1, 2])
     with pytest.raises(ValueError, match="num_envs"):
-        MountainCarTwinVectorEnv(0, "reverb")
+        TwinVectorEnv(0, "reverb")
     with pytest.raises(ValueError, match="unknown"):
-        MountainCarTwinVectorEnv(2, "nope")
+        TwinVectorEnv(2, "nope")
 
 
 def test_vector_env_same_seed_same_batch_different_seed_different():
     def run(seed):
-        venv = MountainCarTwinVectorEnv(3, "cost", overrides=SHORT)
+        venv = TwinVectorEnv(3, "cost", overrides=SHORT)
         obs = [venv.reset(seed=seed)[0]]
         for a in random_actions(venv.single_action_space, 3, 30, seed=0):
             obs.append(venv.step(a)[0])
@@ -175,8 +178,8 @@ def sb3_rollout(venv, actions: np.ndarray, seed: int) -> list:
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_sb3_adapter_equals_dummy_vec_env_of_monitored_single_envs(scheme):
-    native = MountainCarTwinVecEnv(N, scheme, overrides=SHORT)
-    ref = DummyVecEnv([lambda: Monitor(MountainCarTwinEnv(scheme, overrides=SHORT))] * N)
+    native = TwinVecEnv(N, scheme, overrides=SHORT)
+    ref = DummyVecEnv([lambda: Monitor(TwinEnv(scheme, overrides=SHORT))] * N)
     assert native.num_envs == ref.num_envs
     assert native.observation_space == ref.observation_space
     assert native.action_space == ref.action_space
@@ -207,8 +210,8 @@ def test_sb3_adapter_equals_dummy_vec_env_of_monitored_single_envs(scheme):
 def test_sb3_adapter_same_step_autoreset_against_single_envs():
     """Done envs return the reset obs now; the terminal obs is in the info."""
     scheme = "reverb"
-    native = MountainCarTwinVecEnv(N, scheme, overrides=SHORT)
-    singles = [MountainCarTwinEnv(scheme, overrides=SHORT) for _ in range(N)]
+    native = TwinVecEnv(N, scheme, overrides=SHORT)
+    singles = [TwinEnv(scheme, overrides=SHORT) for _ in range(N)]
     native.seed(SEED)
     obs = native.reset()
     for i, env in enumerate(singles):
@@ -227,7 +230,7 @@ def test_sb3_adapter_same_step_autoreset_against_single_envs():
 
 
 def test_sb3_adapter_reseeding_and_attribute_access():
-    native = MountainCarTwinVecEnv(2, "perfect")
+    native = TwinVecEnv(2, "perfect")
     native.seed(1)
     first = native.reset()
     native.step(np.ones((2, 1), dtype=np.float32))

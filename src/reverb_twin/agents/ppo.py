@@ -1,6 +1,6 @@
 """Train the paper's actor-critic agent (PPO, Sec. III) with Stable-Baselines3.
 
-PPO collects straight from the native batched env (``MountainCarTwinVecEnv``) through
+PPO collects straight from the native batched env (``TwinVecEnv``) through
 VecNormalize, with generalized state-dependent exploration (gSDE). The hyperparameters live in
 the config's ``[ppo]`` section. Same scheme, config and seed give the same policy.
 """
@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 
 from reverb_twin.agents.policy_file import TrainedPolicy
 from reverb_twin.config import Config
-from reverb_twin.envs import MountainCarTwinVecEnv
+from reverb_twin.envs import TwinVecEnv
 from reverb_twin.envs.engine import check_scheme
 
 
@@ -174,7 +174,7 @@ def train(
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        base = MountainCarTwinVecEnv(hp.n_envs, scheme, config)
+        base = TwinVecEnv(hp.n_envs, scheme, config)
         base.seed(seed)
         venv, model = make_model(base, config, seed)
         out = Path(out_dir) if out_dir is not None else None

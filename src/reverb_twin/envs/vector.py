@@ -1,11 +1,10 @@
-"""Native vector envs: N episodes stepped as one batch through the batched core, no env loop.
+"""``TwinVectorEnv``: N episodes stepped as one batch through the batched core, no env loop.
 
-``MountainCarTwinVectorEnv`` is a Gymnasium 1.x ``VectorEnv`` with next-step autoreset (an
-episode that ended is reset by the following ``step``, which ignores its action and returns its
-first observation with reward 0). ``MountainCarTwinVecEnv`` adapts the same engine to
-Stable-Baselines3's ``VecEnv`` (same-step autoreset with ``terminal_observation``), so PPO
-collects from it directly. Sub-env i seeded with ``seed`` draws exactly what a single
-``MountainCarTwinEnv`` seeded with ``seed + i`` draws.
+A Gymnasium 1.x ``VectorEnv`` with next-step autoreset (an episode that ended is reset by the
+following ``step``, which ignores its action and returns its first observation with reward 0),
+and the ``vector_entry_point`` of every registered ID. Sub-env i seeded with ``seed`` draws
+exactly what a single ``TwinEnv`` seeded with ``seed + i`` draws. The SB3 adapter over the same
+engine is :class:`reverb_twin.envs.sb3.TwinVecEnv`.
 """
 
 from __future__ import annotations
@@ -13,14 +12,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
-import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from reverb_twin.config import Config, load_config
+from reverb_twin.config import Config
+from reverb_twin.envs.defaults import resolve_config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.twin import check_count, check_shape
 
@@ -36,17 +34,24 @@ def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> list[np.
     return [seeding.np_random(s)[0] for s in seeds]
 
 
-def _make_engine(
-    num_envs: int, scheme: str, config: Config | None, overrides: dict[str, Any] | None
+def make_engine(
+    num_envs: int,
+    scheme: str,
+    config: Config | None,
+    overrides: dict[str, Any] | None,
+    plant: str | None,
 ) -> TwinEngine:
+    """The engine of ``num_envs`` episodes, with the config resolved as ``TwinEnv`` does."""
     num_envs = check_count(num_envs, "num_envs")
-    config = config or load_config()
-    config = config.with_overrides(overrides) if overrides else config
-    return TwinEngine(config, scheme, n_episodes=num_envs)
+    return TwinEngine(resolve_config(plant, config, overrides), scheme, n_episodes=num_envs)
 
 
-class MountainCarTwinVectorEnv(VectorEnv):
-    """``num_envs`` episodes of one scheme as a Gymnasium vector env (next-step autoreset)."""
+class TwinVectorEnv(VectorEnv):
+    """``num_envs`` episodes of one scheme as a Gymnasium vector env (next-step autoreset).
+
+    ``scheme``, ``config``, ``overrides`` and ``plant`` are those of
+    :class:`~reverb_twin.envs.twin_env.TwinEnv`.
+    """
 
     metadata: ClassVar[dict[str, Any]] = {
         "autoreset_mode": AutoresetMode.NEXT_STEP,
@@ -59,8 +64,10 @@ class MountainCarTwinVectorEnv(VectorEnv):
         scheme: str = "reverb",
         config: Config | None = None,
         overrides: dict[str, Any] | None = None,
+        *,
+        plant: str | None = None,
     ) -> None:
-        self.engine = _make_engine(num_envs, scheme, config, overrides)
+        self.engine = make_engine(num_envs, scheme, config, overrides, plant)
         self.config = self.engine.config
         self.num_envs = num_envs
         self.scheme = scheme
@@ -117,73 +124,3 @@ class MountainCarTwinVectorEnv(VectorEnv):
             info["_true_state"][restart] = True
         self._needs_reset = terminated | truncated
         return obs, reward, terminated, truncated, info
-
-
-class MountainCarTwinVecEnv(VecEnv):
-    """The same engine as a Stable-Baselines3 ``VecEnv`` (same-step autoreset)."""
-
-    def __init__(
-        self,
-        num_envs: int,
-        scheme: str = "reverb",
-        config: Config | None = None,
-        overrides: dict[str, Any] | None = None,
-    ) -> None:
-        self.engine = _make_engine(num_envs, scheme, config, overrides)
-        self.config = self.engine.config
-        self.scheme = scheme
-        self.render_mode = None  # read by VecEnv.__init__; nothing here renders
-        super().__init__(num_envs, self.engine.observation_space, self.engine.action_space)
-        self._rngs = episode_streams(None, num_envs)
-        self._actions: np.ndarray | None = None
-        self._returns = np.zeros(num_envs)
-
-    def reset(self) -> np.ndarray:
-        if self._seeds[0] is not None:
-            self._rngs = episode_streams(list(self._seeds), self.num_envs)
-        self._reset_seeds()
-        self._returns[:] = 0.0
-        return self.engine.reset(np.arange(self.num_envs), self._rngs)
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
-
-    def step_wait(self):
-        out = self.engine.step(self._actions, self._rngs)
-        obs, done = out.observation, out.terminated | out.truncated
-        self._returns += out.reward
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for i in np.flatnonzero(done):
-            infos[i]["terminal_observation"] = obs[i].copy()
-            infos[i]["TimeLimit.truncated"] = bool(out.truncated[i])
-            infos[i]["episode"] = {"r": float(self._returns[i]), "l": int(self.engine.steps[i])}
-        if done.any():
-            restart = np.flatnonzero(done)
-            obs = obs.copy()
-            obs[restart] = self.engine.reset(restart, [self._rngs[i] for i in restart])
-            self._returns[restart] = 0.0
-        return obs, out.reward.astype(np.float32), done, infos
-
-    def close(self) -> None:
-        return None
-
-    # SB3's VecEnv interface for attribute access; the batch has one shared set of attributes.
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        return list(self._get_indices(indices))
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(
-        self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
-    ) -> list[Any]:
-        method = getattr(self, method_name)
-        return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(
-        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
-    ) -> list[bool]:
-        return [False for _ in self._indices(indices)]
