@@ -437,14 +437,17 @@ def test_render_modes_other_than_rgb_array_are_a_clear_value_error():
 
 
 def test_record_video_writes_a_video(tmp_path):
+    """Gymnasium's RecordVideo (needs moviepy, not a dependency: skipped without it)."""
     pytest.importorskip("moviepy")
+    folder = tmp_path / "videos"
     env = RecordVideo(
         gym.make(ENV_ID, scheme="perfect", render_mode="rgb_array"),
-        str(tmp_path),
+        str(folder),
         episode_trigger=lambda episode: True,
     )
     env.reset(seed=0)
     for _ in range(5):
         env.step(np.ones(1, dtype=np.float32))
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    (video,) = folder.glob("*.mp4")
+    assert video.stat().st_size > 1000
