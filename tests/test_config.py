@@ -17,6 +17,7 @@ from reverb_twin.config import (
     BANDWIDTH,
     DISTANCE,
     NOISE_POWER_DBM,
+    NOISE_STD,
     OUTAGE_PROBABILITY,
     PATH_LOSS_EXPONENT,
     RICIAN_FACTOR_DB,
@@ -33,7 +34,7 @@ from reverb_twin.config import (
 )
 from reverb_twin.plants import make_plant
 from reverb_twin.schemes import SCHEME_REGISTRY
-from reverb_twin.sensors import network_from_config
+from reverb_twin.sensors import SensorNetwork, network_from_config
 
 
 def test_packaged_paper_config_equals_the_defaults():
@@ -245,6 +246,21 @@ PROBES = [
     (["ppo.net_arch=[8,8,8,8,8,8,8,8,8]"], r"ppo\.net_arch has 9 hidden layers: allowed at most 8"),
     (["network.sensors_per_feature=[6000, 6000]"], r"gives M = 12000 .*allowed M in \[1, 10000\]"),
     (["twin.initial_mean=[1e308, 0]"], r"twin\.initial_mean\[0\] .*\[-1.2, 0.6\] \(the state bo"),
+    (
+        ["plant.process_noise_cov=[[1e308, 0], [0, 1e308]]"],
+        r"plant\.process_noise_cov\[0\]\[0\] = 1e\+308 .*allowed \[-1e\+100, 1e\+100\]",
+    ),
+    (
+        ["network.noise_std_range=[[1e-160, 1e-150], [0.001, 0.01]]"],
+        r"network\.noise_std_range\[0\]\[0\] = 1e-160 .*allowed \[1e-50, 1e\+49\]",
+    ),
+    (
+        ["network.sensors=[{H = [[1, 0]], noise_cov = [[1e-200]], distance = 5}]"],
+        r"network\.sensors\[0\]\.noise_cov must be positive definite with eigenvalues in \[1e-100,",
+    ),
+    (["twin.dt_requirement=[1e-300, 0.001]"], r"twin\.dt_requirement\[0\] .*\[1e-100, 1e\+100\]"),
+    (["agent.eta_max=1e200"], r"agent\.eta_max = 1e\+200 .*allowed \[1e-100, 1e\+100\]"),
+    (["agent.kappa=1e200"], r"agent\.kappa = 1e\+200 .*allowed \[0, 1e\+100\]"),
 ]
 
 
@@ -365,6 +381,18 @@ def test_the_largest_variance_keeps_the_ekf_predict_finite_and_1e308_does_not():
         assert np.all(np.isfinite(cov)) == finite
     with pytest.raises(ConfigError, match=r"twin\.initial_variance\[1\] .*allowed \[0, 1e\+100\]"):
         Config().with_overrides({"twin.initial_variance": [0.1, math.nextafter(1e100, 2e100)]})
+
+
+def test_the_noise_std_ends_keep_the_readings_information_finite():
+    """Measured: below a noise std of about 7.5e-155 (a variance under ~1e-308) a reading's
+    information H^T C_w^-1 H overflows, and the EKF's update gives NaN."""
+    for std in (NOISE_STD.low, NOISE_STD.high):
+        config = Config().with_overrides({"network.noise_std_range": [[std, std]] * 2})
+        network = network_from_config(config)
+        assert np.all(np.isfinite(network.information.sum(axis=0)))
+    tiny = SensorNetwork(H=[[[1.0, 0.0]]], noise_cov=[[[1e-320]]], distance=[5.0])
+    with np.errstate(all="ignore"):
+        assert not np.all(np.isfinite(tiny.information))
 
 
 def test_the_spectral_efficiency_limit_holds_at_40_bits_per_hz_and_not_beyond():

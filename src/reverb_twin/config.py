@@ -75,7 +75,10 @@ VARIANCE = Range(
 VARIANCE_OR_ZERO = dataclasses.replace(VARIANCE, low=0)
 COVARIANCE_ENTRY = dataclasses.replace(VARIANCE, low=-VARIANCE.high)
 NOISE_STD = Range(
-    1e-50, 1e50, reason="a standard deviation: its square must be a variance in [1e-100, 1e100]"
+    1e-50,
+    1e49,
+    reason="a standard deviation, whose square is a variance within [1e-100, 1e100] (1e50 "
+    "squares to just above 1e100)",
 )
 OBSERVATION_GAIN = Range(-1e50, 1e50, reason="so that H^T C_w^-1 H stays finite")
 ETA = Range(1e-100, 1e100, reason="eta is a precision 1/xi^2, the inverse of a variance")
