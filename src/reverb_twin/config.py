@@ -2,8 +2,9 @@
 
 Every parameter of DESIGN.md's table lives here, in one frozen dataclass per concept. The paper's
 set-up is the packaged file ``configs/paper.toml``, where each value carries a comment with its
-source. Bad values raise :class:`ConfigError` naming the field and the allowed range, before any
-work starts; an unknown field is an error too, so a typo cannot pass silently.
+source. Bad values raise :class:`ConfigError` naming the field and the allowed range or the
+expected type, before any work starts; an unknown field is an error too, so a typo cannot pass
+silently. A config whose Lemma 1 power is not finite and positive is refused (:func:`check_power`).
 
 >>> cfg = load_config()                                   # the paper's set-up
 >>> cfg = cfg.with_overrides({"twin.max_sensors": 5})     # change one field from Python
@@ -37,8 +38,9 @@ class ConfigError(ValueError):
 
 
 # --------------------------------------------------------------------------------------------
-# Allowed ranges. Each says why its ends are where they are; the limits of the model were found by
-# test (tests/test_config.py shows each one holds at its end and fails just beyond it).
+# Allowed ranges. Each says why its ends are where they are. The model's limits were found by
+# test: tests/test_config.py computes Lemma 1's power at the ends of the channel's ranges and
+# refuses just beyond them, and shows where the inverse Marcum Q and the EKF stop being finite.
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Range:
