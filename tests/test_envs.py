@@ -357,7 +357,7 @@ def test_state_columns_keep_each_feature_in_its_place():
 # --- config and plant ----------------------------------------------------------------------------
 def test_plant_names_its_default_config_and_must_match_a_given_one(angle_car):
     assert TwinEnv("perfect", plant="mountain_car").config == load_config()
-    with pytest.raises(ValueError, match="plant 'nope' is unknown"):
+    with pytest.raises(ValueError, match="plant.name = 'nope' is unknown"):
         TwinEnv("perfect", plant="nope")
     with pytest.raises(ConfigError, match=r"plant='mountain_car' but the config's plant\.name is"):
         TwinEnv("perfect", angle_car, plant="mountain_car")

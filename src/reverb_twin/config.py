@@ -645,24 +645,66 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
 
 
 def paper_config_path() -> Path:
-    """The packaged TOML file that holds the paper's set-up."""
+    """The packaged TOML file that holds the paper's set-up (Mountain Car's default config)."""
     return Path(str(resources.files("reverb_twin") / "configs" / "paper.toml"))
+
+
+DEFAULT_PLANT = "mountain_car"
+
+
+def plant_config_path(plant: str) -> Path:
+    """A plant's default config: its ``default_config``, a file name under the package's
+    ``configs/`` or, for a user's plant, a path of its own."""
+    from reverb_twin.plants import PLANTS  # local: plants import nothing from config
+
+    _choice("plant.name", plant, sorted(PLANTS))
+    name = Path(PLANTS[plant].default_config)
+    if name.is_absolute():
+        return name
+    return Path(str(resources.files("reverb_twin") / "configs")) / name
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as err:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {err.strerror}") from None
+    except ValueError as err:  # TOMLDecodeError, not UTF-8, or an integer of over 4300 digits
+        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {err}") from None
+
+
+def _layer(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``top``'s fields over ``base``'s, section by section (a field replaces, a section merges)."""
+    merged = {name: dict(fields) for name, fields in base.items()}
+    for name, fields in top.items():
+        if isinstance(fields, Mapping) and isinstance(merged.get(name), dict):
+            merged[name].update(fields)
+        else:
+            merged[name] = fields
+    return merged
 
 
 def load_config(
     path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
 ) -> Config:
-    """Load a TOML config (the paper's set-up by default) and apply dotted overrides."""
-    path = Path(path) if path is not None else paper_config_path()
-    if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} does not exist")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise ConfigError(f"config file {str(path)!r} cannot be read: {err.strerror}") from None
-    except ValueError as err:  # TOMLDecodeError, not UTF-8, or an integer of over 4300 digits
-        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {err}") from None
-    config = config_from_dict(data)
+    """Load a config in layers: the plant's default config, then the file at ``path`` (which
+    need only say what differs), then the dotted ``overrides``.
+
+    The plant is ``plant.name`` of the overrides, else of the file, else Mountain Car, whose
+    default config is the paper's set-up (``configs/paper.toml``).
+    """
+    user = _read_toml(Path(path)) if path is not None else {}
+    plant = (overrides or {}).get("plant.name")
+    if plant is None:
+        section = user.get("plant", {})
+        plant = (
+            section.get("name", DEFAULT_PLANT) if isinstance(section, Mapping) else DEFAULT_PLANT
+        )
+    if not isinstance(plant, str):
+        raise ConfigError(f"plant.name must be a string, got {_show(plant)}")
+    config = config_from_dict(_layer(_read_toml(plant_config_path(plant)), user))
     return config.with_overrides(overrides) if overrides else config
 
 

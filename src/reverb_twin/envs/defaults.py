@@ -8,25 +8,14 @@ PendulumTwin-v0")`` run the same experiment. Light: TOML and numpy only, no torc
 from __future__ import annotations
 
 from collections.abc import Mapping
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 from reverb_twin.config import Config, ConfigError, load_config
-from reverb_twin.plants import PLANTS
-
-
-def default_config_path(plant: str) -> Path:
-    """The packaged TOML named by the plant's ``default_config`` (``paper.toml`` for
-    Mountain Car)."""
-    if plant not in PLANTS:
-        raise ValueError(f"plant {plant!r} is unknown: allowed {sorted(PLANTS)}")
-    return Path(str(resources.files("reverb_twin") / "configs" / PLANTS[plant].default_config))
 
 
 def default_config(plant: str | None = None) -> Config:
     """The plant's default config; the paper's set-up (Mountain Car) when no plant is named."""
-    return load_config() if plant is None else load_config(default_config_path(plant))
+    return load_config() if plant is None else load_config(overrides={"plant.name": plant})
 
 
 def resolve_config(
