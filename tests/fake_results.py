@@ -93,7 +93,7 @@ def _simulate(scheme: str, x0: float, rng: np.random.Generator, limit: int = 400
     q = np.array([3e-4, 3e-6])  # larger than the config's, so that sensors are needed
     x, v = x0, 0.0
     var = np.array([0.0033, 1e-8])
-    out = {k: [] for k in ("true_state", "mean", "variance", "xi2_bar", "force", "eta", "mask")}
+    out = {k: [] for k in ("true_state", "mean", "variance", "xi2_bar", "action", "eta", "mask")}
     out["power"] = []
     for _ in range(limit):
         var = var + q
@@ -131,7 +131,7 @@ def _simulate(scheme: str, x0: float, rng: np.random.Generator, limit: int = 400
             ("mean", mean),
             ("variance", var.copy()),
             ("xi2_bar", xi2_bar),
-            ("force", force),
+            ("action", [force]),
             ("eta", eta),
             ("mask", mask),
             ("power", float(sensor_power[mask].sum())),

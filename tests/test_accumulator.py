@@ -41,7 +41,7 @@ def test_columns_equal_a_literal_loop_over_a_real_run():
         assert columns["power_sum_w"][i] == pytest.approx(sum(q["power"] for q in qis))
         assert columns["energy_j"][i] == pytest.approx(columns["power_sum_w"][i] * 5e-3)
         assert columns["sensors_per_qi"][i] == pytest.approx(
-            np.mean([q["selected"].sum() for q in qis])
+            np.mean([q["mask"].sum() for q in qis])
         )
         assert columns["rmse_position"][i] == pytest.approx(np.sqrt(np.mean(err[:, 0] ** 2)))
         assert columns["rmse_velocity"][i] == pytest.approx(np.sqrt(np.mean(err[:, 1] ** 2)))
@@ -58,7 +58,7 @@ def _info(truth, mean, n_sensors=3):
         "belief_variance": np.full((n, 2), 1e-4),
         "xi2_bar": np.full((n, 2), 1e-3),
         "power": np.ones(n),
-        "selected": np.ones((n, n_sensors), bool),
+        "mask": np.ones((n, n_sensors), bool),
     }
 
 

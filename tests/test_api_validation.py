@@ -393,7 +393,7 @@ def test_single_env_clips_finite_actions_out_of_range_as_gymnasium_does():
         ob, _, _, _, ib = b.step(np.array([1.0, -1.0, 1.0], dtype=np.float32))
         np.testing.assert_array_equal(oa, ob)
         np.testing.assert_array_equal(ia["true_state"], ib["true_state"])
-        assert ia["force"] == 1.0
+        assert ia["action"][0] == 1.0
 
 
 def test_vector_envs_check_the_batch_of_actions():

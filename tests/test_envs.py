@@ -21,7 +21,7 @@ from reverb_twin.envs.render import SCHEDULED, FrameRenderer
 from reverb_twin.plants import PLANTS, MountainCar
 from reverb_twin.plants.base import Feature
 
-INFO_KEYS = ("true_state", "belief_mean", "belief_variance", "selected", "power", "xi2_bar")
+INFO_KEYS = ("true_state", "belief_mean", "belief_variance", "mask", "power", "xi2_bar")
 
 # The reference bounds of the agent's scaled state: Gymnasium's own observation box.
 _GYM = Continuous_MountainCarEnv()
@@ -197,10 +197,10 @@ def test_info_fields(scheme):
         assert set(INFO_KEYS) <= info.keys()
         assert info["true_state"].shape == info["belief_mean"].shape == (2,)
         assert info["belief_variance"].shape == info["xi2_bar"].shape == (2,)
-        assert info["selected"].dtype == bool and info["selected"].shape == (m,)
+        assert info["mask"].dtype == bool and info["mask"].shape == (m,)
         assert np.all(info["belief_variance"] >= 0.0)
         assert np.isfinite(info["power"]) and info["power"] >= 0.0
-        assert (info["power"] > 0) == info["selected"].any()
+        assert (info["power"] > 0) == info["mask"].any()
         expected = np.minimum(xi2, 1.0 / info["eta"]) if scheme == "reverb" else xi2
         np.testing.assert_allclose(info["xi2_bar"], expected, rtol=1e-12)
         assert ("eta" in info) == (scheme == "reverb")
@@ -216,7 +216,7 @@ def test_perfect_sees_the_scaled_true_state_and_queries_nobody():
     for _ in range(50):
         obs, _, _, _, info = env.step(np.ones(1, dtype=np.float32))
         np.testing.assert_allclose(obs, scaled(info["true_state"]), atol=1e-6)
-        assert not info["selected"].any() and info["power"] == 0.0
+        assert not info["mask"].any() and info["power"] == 0.0
         np.testing.assert_array_equal(info["belief_mean"], info["true_state"])
 
 
@@ -240,10 +240,10 @@ def test_traditional_sees_the_scaled_raw_reading_of_one_sa_per_feature():
         env.reset(seed=seed)
         for _ in range(100):
             obs, _, _, _, info = env.step(np.ones(1, dtype=np.float32))
-            sel = np.flatnonzero(info["selected"])
+            sel = np.flatnonzero(info["mask"])
             assert sorted(H[sel].argmax(axis=1)) == [0, 1]  # one SA per feature
             chosen.update(sel.tolist())
-            assert np.isnan(readings[-1][~info["selected"]]).all()  # only they transmitted
+            assert np.isnan(readings[-1][~info["mask"]]).all()  # only they transmitted
             np.testing.assert_allclose(obs, scaled(info["belief_mean"]), atol=1e-6)
             for m in sel:
                 k = int(H[m].argmax())
@@ -274,7 +274,7 @@ def test_config_overrides_cap_the_selected_sas(scheme):
         n = []
         for _ in range(40):  # reverb: the strictest eta, so Algorithm 1 wants many SAs
             *_, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
-            n.append(int(info["selected"].sum()))
+            n.append(int(info["mask"].sum()))
         counts[cap] = n
     assert max(counts[3]) == 3
     assert max(counts[10]) > 3
@@ -357,7 +357,7 @@ def test_state_columns_keep_each_feature_in_its_place():
 # --- config and plant ----------------------------------------------------------------------------
 def test_plant_names_its_default_config_and_must_match_a_given_one(angle_car):
     assert TwinEnv("perfect", plant="mountain_car").config == load_config()
-    with pytest.raises(ValueError, match="plant.name = 'nope' is unknown"):
+    with pytest.raises(ValueError, match=r"plant\.name = 'nope' is unknown"):
         TwinEnv("perfect", plant="nope")
     with pytest.raises(ConfigError, match=r"plant='mountain_car' but the config's plant\.name is"):
         TwinEnv("perfect", angle_car, plant="mountain_car")
@@ -385,7 +385,7 @@ def test_rgb_array_frames_through_gymnasiums_render_collection(scheme):
     scheduled = []
     for _ in range(4):
         *_, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
-        scheduled.append(int(info["selected"].sum()))
+        scheduled.append(int(info["mask"].sum()))
     frames = env.render()
     assert len(frames) == 5
     for frame in frames:

@@ -101,7 +101,7 @@ def test_load_trajectory_runs(full_folder, tmp_path):
     episode = load_trajectory(full_folder, "reverb")
     assert episode["run"] == 0
     assert episode["feature_names"] == ["position", "velocity"]
-    t = len(episode["force"])
+    t = len(episode["action"])
     assert episode["mask"].shape == (t, 20) and episode["variance"].shape == (t, 2)
     with pytest.raises(MissingDataError, match="no run 3"):
         load_trajectory(full_folder, "reverb", run=3)

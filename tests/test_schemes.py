@@ -48,7 +48,7 @@ def test_a_registered_scheme_runs_in_the_env_and_the_runner(registered):
     check_env(env, skip_render_check=True)  # it has no render modes
     assert env.action_space.shape == (3,)  # force and one eta per feature
     _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
-    assert info["selected"].sum() <= 2
+    assert info["mask"].sum() <= 2
     result = run_monte_carlo(
         registered, EnergyPumpingController(registered, Config()), Config(), 4, progress=False
     )

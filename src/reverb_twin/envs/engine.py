@@ -189,10 +189,10 @@ class TwinEngine:
             "true_state": true_state,
             "belief_mean": out.mean,
             "belief_variance": np.diagonal(out.cov, axis1=1, axis2=2).copy(),
-            "selected": out.mask,
+            "mask": out.mask,
             "power": out.power,
             "xi2_bar": out.xi2_bar,
-            "force": np.clip(plant_action, self._action_low, self._action_high)[:, 0],
+            "action": np.clip(plant_action, self._action_low, self._action_high),
         }
         if eta is not None:
             info["eta"] = eta

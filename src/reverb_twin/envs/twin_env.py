@@ -102,7 +102,7 @@ class TwinEnv(gym.Env):
         out = self.engine.step(action[None], [self.np_random])
         info = {key: value[0] for key, value in out.info.items()}
         info["env_reward"] = float(out.env_reward[0])
-        self._selected = info["selected"]
+        self._selected = info["mask"]
         return (
             out.observation[0],
             float(out.reward[0]),

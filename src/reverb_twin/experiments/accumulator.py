@@ -62,7 +62,7 @@ class EpisodeAccumulator:
         self.steps[rows] += 1
         self.power_sum[rows] += info["power"]
         self.energy[rows] += info["power"] * self.slot_seconds
-        self.sensors_sum[rows] += info["selected"].sum(axis=1)
+        self.sensors_sum[rows] += info["mask"].sum(axis=1)
         self.squared_error[rows] += error**2
         met = np.all(info["belief_variance"] <= info["xi2_bar"], axis=1)
         self.requirement_met[rows] += met

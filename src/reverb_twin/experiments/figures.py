@@ -115,7 +115,7 @@ def load_trajectory(
             episode["feature_names"] = [str(n) for n in data["feature_names"]]
         if "xi2" in data.files:
             episode["xi2"] = np.asarray(data["xi2"], dtype=float)
-    needed = {"true_state", "mean", "variance", "xi2_bar", "force", "mask", "power"}
+    needed = {"true_state", "mean", "variance", "xi2_bar", "action", "mask", "power"}
     missing = sorted(needed - set(episode))
     if missing:
         raise MissingDataError(f"{path}, run {run}, lacks the arrays {missing}")
@@ -164,7 +164,7 @@ def _max_sensors(folder: Path) -> int | None:
 
 
 # --------------------------------------------------------------------------------------------
-# Fig. 3 (a)-(c): trajectories and force
+# Fig. 3 (a)-(c): trajectories and action
 # --------------------------------------------------------------------------------------------
 def fig3_trajectories(
     folder: str | os.PathLike[str],
@@ -181,7 +181,7 @@ def fig3_trajectories(
             f"no trajectories of {list(schemes)} under {folder / TRAJECTORIES}: nothing to plot"
         )
     episodes = {s: load_trajectory(folder, s, run) for s in present}
-    longest = max(len(e["force"]) for e in episodes.values())
+    longest = max(len(e["action"]) for e in episodes.values())
     name = episodes[present[0]]["feature_names"][feature]
     unit = feature_units(folder).get(name, "-")
     plant = _plant(folder)
@@ -199,9 +199,11 @@ def fig3_trajectories(
     handles: dict[str, Any] = {}
     for i, (ax, scheme) in enumerate(zip(axes, present, strict=True)):
         ep = episodes[scheme]
-        qi = np.arange(1, len(ep["force"]) + 1)
+        qi = np.arange(1, len(ep["action"]) + 1)
         twin = ax.twinx()
-        (action,) = twin.step(qi, ep["force"], where="mid", color=action_color, lw=0.8, alpha=0.5)
+        (action,) = twin.step(
+            qi, ep["action"][:, 0], where="mid", color=action_color, lw=0.8, alpha=0.5
+        )
         handles["applied action a (right axis)"] = action
         twin.set_ylim(action_low - margin, action_high + margin)
         twin.set_ylabel("action a", color=action_color)
@@ -446,7 +448,7 @@ def fig5_uncertainty_evolution(
     ep = load_trajectory(folder, scheme, run)
     names = ep["feature_names"]
     units = feature_units(folder)
-    t = len(ep["force"])
+    t = len(ep["action"])
     qi = np.arange(1, t + 1)
     xi2 = ep.get("xi2")
     counts = ep["mask"].sum(axis=1)

@@ -114,7 +114,7 @@ class MonteCarloResult:
         return [dict(zip(names, values, strict=True)) for values in zip(*lists, strict=True)]
 
 
-_TRAJECTORY_KEYS = ("true_state", "mean", "variance", "xi2_bar", "force", "eta", "mask", "power")
+_TRAJECTORY_KEYS = ("true_state", "mean", "variance", "xi2_bar", "action", "eta", "mask", "power")
 
 CHUNK_RUNS = 4096
 """Runs stepped side by side at most. Larger batches gain little speed and cost memory in
@@ -240,7 +240,7 @@ def _run_chunk(
         info = out.info
         tally.add(active, info, out.reward, out.env_reward)
         if grid is not None:
-            grid.add(info["true_state"], info["xi2_bar"], info["selected"].sum(axis=1))
+            grid.add(info["true_state"], info["xi2_bar"], info["mask"].sum(axis=1))
         for pos in np.flatnonzero(np.isin(active, list(recorded))):
             _record(traces[int(active[pos])], info, pos, engine.k)
         done = out.terminated | out.truncated
@@ -270,7 +270,7 @@ def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: in
     trace["mean"].append(info["belief_mean"][pos])
     trace["variance"].append(info["belief_variance"][pos])
     trace["xi2_bar"].append(info["xi2_bar"][pos])
-    trace["force"].append(info["force"][pos])
+    trace["action"].append(info["action"][pos])
     trace["eta"].append(info["eta"][pos] if "eta" in info else np.full(k, np.nan))
-    trace["mask"].append(info["selected"][pos])
+    trace["mask"].append(info["mask"][pos])
     trace["power"].append(info["power"][pos])

@@ -193,7 +193,7 @@ def episode_lengths(folder: Path) -> str:
             episode = figures.load_trajectory(folder, scheme)
         except figures.MissingDataError:
             continue
-        parts.append(f"{display_name(scheme)} {len(episode['force'])} QIs")
+        parts.append(f"{display_name(scheme)} {len(episode['action'])} QIs")
     return ", ".join(parts)
 
 
