@@ -13,6 +13,7 @@ import numpy as np
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.plants import make_plant
+from reverb_twin.plants.base import state_dim
 from reverb_twin.schemes import get_scheme
 
 
@@ -23,6 +24,11 @@ class EnergyPumpingController:
         self, scheme: str, config: Config, eta_near_goal: float = 1e4, near_goal: float = 0.2
     ) -> None:
         self.scheme = check_scheme(scheme)
+        if config.plant.name != "mountain_car":
+            raise ValueError(
+                f"the energy-pumping heuristic drives mountain_car, not {config.plant.name!r}: "
+                "train a policy for that plant (reverb-twin train) instead"
+            )
         agent = config.agent
         if not agent.eta_min <= eta_near_goal <= agent.eta_max:
             raise ValueError(
@@ -31,7 +37,7 @@ class EnergyPumpingController:
             )
         plant = make_plant(config.plant.name, config.plant.process_noise_cov)
         self._low, self._high = plant.low, plant.high
-        self.k = plant.state_dim
+        self.k = state_dim(plant)
         self.near_goal = near_goal
         # The inverse of the env's log-scale eta map, so the rule is stated in eta itself.
         span = np.log(agent.eta_max) - np.log(agent.eta_min)

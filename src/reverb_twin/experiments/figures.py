@@ -34,6 +34,7 @@ from reverb_twin.experiments.storage import (
     read_manifest,
 )
 from reverb_twin.plants import PLANTS
+from reverb_twin.plants.base import feature_names
 from reverb_twin.schemes import SCHEME_REGISTRY, display_name
 
 log = logging.getLogger(__name__)
@@ -137,12 +138,10 @@ def _from_manifest(folder: Path, k: int) -> tuple[list[str], np.ndarray | None]:
         return names, xi2
     config = read_manifest(folder).get("config", {})
     try:
-        from reverb_twin.plants import PLANTS
-
-        known = list(PLANTS[config["plant"]["name"]].feature_names)
+        known = list(feature_names(PLANTS[config["plant"]["name"]]))
         if len(known) == k:
             names = known
-    except (ImportError, KeyError, TypeError):
+    except (KeyError, TypeError):
         pass
     requirement = config.get("twin", {}).get("dt_requirement")
     if requirement is not None and len(requirement) == k:

@@ -30,6 +30,7 @@ from reverb_twin.experiments.montecarlo import (
 )
 from reverb_twin.lock import folder_lock
 from reverb_twin.plants import make_plant
+from reverb_twin.plants.base import feature_names
 from reverb_twin.schemes import PAPER_SCHEMES
 
 CONTROLLERS = ("shipped", "train", "heuristic")
@@ -79,7 +80,7 @@ def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> list[Pa
     """Write one finished scheme's episodes, trajectories and state-space grid; their paths."""
     plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     arrays = {
-        "feature_names": np.array(plant.feature_names),
+        "feature_names": np.array(feature_names(plant)),
         "xi2": np.array(config.twin.dt_requirement),
     }
     arrays |= {

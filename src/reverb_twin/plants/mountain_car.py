@@ -28,8 +28,6 @@ class MountainCar:
         Feature("position", "m"),
         Feature("velocity", "m/QI"),
     )
-    state_dim: ClassVar[int] = len(features)
-    feature_names: ClassVar[tuple[str, ...]] = tuple(f.name for f in features)
     action_low: ClassVar[tuple[float, ...]] = (-1.0,)
     action_high: ClassVar[tuple[float, ...]] = (1.0,)
     max_episode_steps: ClassVar[int] = 999  # Gymnasium's TimeLimit
