@@ -25,16 +25,13 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from reverb_twin.experiments.metrics import read_summary
+from reverb_twin.experiments.results_folder import ResultsFolder
 from reverb_twin.experiments.storage import (
-    MANIFEST,
     STATE_SPACE,
     STATE_SPACE_ARRAYS,
     TRAJECTORIES,
     atomic_write_bytes,
-    read_manifest,
 )
-from reverb_twin.plants import PLANTS
-from reverb_twin.plants.base import feature_names
 from reverb_twin.schemes import SCHEME_REGISTRY, display_name
 
 log = logging.getLogger(__name__)
@@ -56,22 +53,9 @@ def _color(scheme: str, index: int) -> str:
     return color or f"C{index % 10}"
 
 
-def _plant(folder: Path) -> Any:
-    """The plant class the folder's results were run with, or None if unknown here."""
-    if not (folder / MANIFEST).is_file():
-        return None
-    return PLANTS.get(read_manifest(folder)["config"].get("plant", {}).get("name"))
-
-
 def feature_units(folder: str | os.PathLike[str]) -> dict[str, str]:
     """Each feature's unit, from the plant the folder's results were run with ({} if unknown)."""
-    plant = _plant(Path(folder))
-    return {f.name: f.unit for f in plant.features} if plant is not None else {}
-
-
-def _goal_lines(folder: Path) -> dict[str, float]:
-    """Feature values that mark the plant's goal (Mountain Car: position 0.45), if it has any."""
-    return dict(getattr(_plant(folder), "goal_lines", {}))
+    return ResultsFolder(folder).units
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -122,44 +106,16 @@ def load_trajectory(
         raise MissingDataError(f"{path}, run {run}, lacks the arrays {missing}")
     k = episode["true_state"].shape[1]
     if "feature_names" not in episode or "xi2" not in episode:
-        names, xi2 = _from_manifest(Path(folder), k)
-        episode.setdefault("feature_names", names)
+        results = ResultsFolder(folder)
+        known = results.features
+        episode.setdefault(
+            "feature_names", known if len(known) == k else [f"feature {i}" for i in range(k)]
+        )
+        xi2 = results.xi2_array(k)
         if xi2 is not None:
             episode.setdefault("xi2", xi2)
     episode["run"] = run
     return episode
-
-
-def _from_manifest(folder: Path, k: int) -> tuple[list[str], np.ndarray | None]:
-    """Feature names and xi^2 from the manifest's config, for files that do not carry them."""
-    names = [f"feature {i}" for i in range(k)]
-    xi2 = None
-    if not (folder / MANIFEST).is_file():
-        return names, xi2
-    config = read_manifest(folder).get("config", {})
-    try:
-        known = list(feature_names(PLANTS[config["plant"]["name"]]))
-        if len(known) == k:
-            names = known
-    except (KeyError, TypeError):
-        pass
-    requirement = config.get("twin", {}).get("dt_requirement")
-    if requirement is not None and len(requirement) == k:
-        xi2 = np.asarray(requirement, dtype=float)
-    return names, xi2
-
-
-def _feature_index(names: Sequence[str], wanted: str) -> int:
-    return list(names).index(wanted) if wanted in names else 0
-
-
-def _max_sensors(folder: Path) -> int | None:
-    if not (folder / MANIFEST).is_file():
-        return None
-    try:
-        return int(read_manifest(folder)["config"]["twin"]["max_sensors"])
-    except (KeyError, TypeError, ValueError):
-        return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -182,9 +138,10 @@ def fig3_trajectories(
     episodes = {s: load_trajectory(folder, s, run) for s in present}
     longest = max(len(e["action"]) for e in episodes.values())
     name = episodes[present[0]]["feature_names"][feature]
-    unit = feature_units(folder).get(name, "-")
-    plant = _plant(folder)
-    goal = _goal_lines(folder).get(name)
+    results = ResultsFolder(folder)
+    unit = results.units.get(name, "-")
+    plant = results.plant
+    goal = results.goal_lines.get(name)
     action_low, action_high = (
         (-1.0, 1.0) if plant is None else (plant.action_low[0], plant.action_high[0])
     )
@@ -270,9 +227,10 @@ def fig3_state_space(folder: str | os.PathLike[str]) -> Path:
     with np.errstate(invalid="ignore", divide="ignore"):
         means = {n: np.where(visited, d[f"sum_{n}"] / count, np.nan) for n in ("std_x", "std_y")}
         means["sensors"] = np.where(visited, d["sum_sensors"] / count, np.nan)
-    units = feature_units(folder)
+    results = ResultsFolder(folder)
+    units = results.units
     x, y = names
-    c_max = _max_sensors(folder)
+    c_max = results.max_sensors
     panels = [
         (
             "std_x",
@@ -286,7 +244,7 @@ def fig3_state_space(folder: str | os.PathLike[str]) -> Path:
         ),
         ("sensors", "(f) No. selected SAs", "mean no. of selected SAs per QI"),
     ]
-    goals = _goal_lines(folder)
+    goals = results.goal_lines
     fig = Figure(figsize=(15, 4.4), layout="constrained")
     axes = fig.subplots(1, 3, sharey=True)
     for ax, (name, title, label) in zip(axes, panels, strict=True):
@@ -384,11 +342,8 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
         raise MissingDataError(str(err)) from None
     schemes = list(summary)
     features = [m[len("mrmse_") :] for m in next(iter(summary.values())) if m.startswith("mrmse_")]
-    units = feature_units(folder)
-    xi2: dict[str, float] = {}
-    if (folder / MANIFEST).is_file():
-        requirement = read_manifest(folder)["config"]["twin"]["dt_requirement"]
-        xi2 = dict(zip(("position", "velocity"), requirement, strict=False))
+    results = ResultsFolder(folder)
+    units, xi2 = results.units, results.xi2
 
     fig = Figure(figsize=(4.2 * (1 + len(features)), 4.2), layout="constrained")
     axes = fig.subplots(1, 1 + len(features), squeeze=False)[0]
@@ -446,7 +401,8 @@ def fig5_uncertainty_evolution(
     folder = Path(folder)
     ep = load_trajectory(folder, scheme, run)
     names = ep["feature_names"]
-    units = feature_units(folder)
+    results = ResultsFolder(folder)
+    units = results.units
     t = len(ep["action"])
     qi = np.arange(1, t + 1)
     xi2 = ep.get("xi2")
@@ -472,7 +428,7 @@ def fig5_uncertainty_evolution(
         ax.grid(alpha=0.3, which="major")
     bar_ax = axes[-1]
     handles["no. selected SAs"] = bar_ax.bar(qi, counts, width=0.9, color="tab:green")
-    c_max = _max_sensors(folder)
+    c_max = results.max_sensors
     if c_max is not None:
         handles[f"capacity C = {c_max}"] = bar_ax.axhline(c_max, color="k", ls=":", lw=1)
         bar_ax.set_ylim(0, c_max * 1.15)

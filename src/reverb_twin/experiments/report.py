@@ -16,18 +16,16 @@ from reverb_twin.experiments.markdown import ci, table
 from reverb_twin.experiments.metrics import (
     SUMMARY_CSV,
     SUMMARY_JSON,
-    read_episodes,
     read_summary,
     write_summary,
 )
-from reverb_twin.experiments.paper.checks import DIFFERENCES_NOTE, PAPER_PLANT, paper_sections
+from reverb_twin.experiments.paper.checks import DIFFERENCES_NOTE, paper_sections
 from reverb_twin.experiments.paper.parameters import parameters_table
+from reverb_twin.experiments.results_folder import ResultsFolder
 from reverb_twin.experiments.storage import (
     ResultsDamagedError,
     atomic_write_text,
     git_revision,
-    read_manifest,
-    scheme_records,
 )
 from reverb_twin.schemes import display_name
 
@@ -86,11 +84,12 @@ def summary_table(
 
 def render_report(folder: str | os.PathLike[str], command: str | None = None) -> str:
     """The text of ``report.md`` for ``folder`` (needs manifest.json and summary.json)."""
-    folder = Path(folder)
-    manifest = read_manifest(folder)
+    results = ResultsFolder(folder)
+    folder = results.path
+    manifest = results.manifest
     summary = read_summary(folder)
-    config = manifest.get("config", {})
-    runs = manifest.get("runs")
+    config = results.config
+    runs = manifest["runs"]
     command = command or manifest.get("command") or f"reverb-twin reproduce --out {folder}"
     revision = manifest.get("git_revision", "unknown")
     now = git_revision()
@@ -100,36 +99,35 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
         f"- Command: `{command}`",
         f"- Git revision of the results: `{revision}`"
         + (f" (report written at `{now}`)" if now != revision else ""),
-        f"- Monte Carlo runs per scheme: {runs}; seed: {manifest.get('seed')}; "
+        f"- Monte Carlo runs per scheme: {runs}; seed: {manifest['seed']}; "
         f"created: {manifest.get('created', 'unknown')}",
-        f"- Config fingerprint: `{manifest.get('config_fingerprint', 'unknown')}`",
+        f"- Config fingerprint: `{manifest['config_fingerprint']}`",
     ]
     if "wall_seconds" in manifest:
         lines.append(f"- Wall time: {manifest['wall_seconds']} s")
     lines.append(f"- Controller: {manifest['controller']}")
-    records = scheme_records(manifest)
-    unfinished = [s for s in manifest["schemes"] if s not in records]
-    if unfinished:
-        names = ", ".join(display_name(s) for s in unfinished)
+    if results.unfinished:
+        names = ", ".join(display_name(s) for s in results.unfinished)
         lines.append(f"- **Incomplete**: {names} did not finish; the results below lack them.")
-    if records:
+    if results.records:
         lines += ["", "Each scheme's controller, and the command that ran it:", ""]
         lines += [
             f"- {display_name(s)}: {r.controller}; `{r.command or command}`"
-            for s, r in records.items()
+            for s, r in results.records.items()
         ]
 
     lines += ["", "## Summary (mean [95% CI] over runs)", ""]
-    lines += summary_table(summary, figures.feature_units(folder))
+    lines += summary_table(summary, results.units)
+    limit = config.get("plant", {}).get("max_episode_steps")
     lines += [
         "",
         "Intervals: Student t for means (clipped to the metric's range, e.g. no negative watts), "
-        "Wilson score for the success rate. Steps count the "
-        "999-QI limit for failed episodes. Power is the sum over the episode of the scheduled "
+        f"Wilson score for the success rate. Steps count the {limit}-QI limit for episodes that "
+        "did not reach the goal. Power is the sum over the episode of the scheduled "
         "SAs' transmit powers, as the paper reports it; energy is power times transmission time.",
     ]
 
-    if config.get("plant", {}).get("name") == PAPER_PLANT:
+    if results.is_paper_scenario:
         lines += ["", *paper_sections(folder, summary, config)]
     lines += ["", "## Figures", ""]
     for name, caption in FIGURE_CAPTIONS.items():
@@ -139,7 +137,7 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
             lines += [f"### {caption}", "", "Not drawn: its data are not in this folder.", ""]
 
     lines += ["## Parameters", ""]
-    if config.get("plant", {}).get("name") == PAPER_PLANT:
+    if results.is_paper_scenario:
         lines += parameters_table(config, runs)
         lines += ["", "## Why the absolute numbers differ from the paper's", "", DIFFERENCES_NOTE]
     else:
@@ -165,15 +163,14 @@ def write_outputs(folder: str | os.PathLike[str], log: Callable[[str], None] = p
     or whose data differ from what the manifest recorded, is refused with
     :class:`ResultsDamagedError`.
     """
-    folder = Path(folder)
-    manifest = read_manifest(folder)
-    unfinished = [s for s in manifest["schemes"] if s not in manifest["completed"]]
-    if unfinished:
+    results = ResultsFolder(folder)
+    folder = results.path
+    if results.unfinished:
         raise ResultsDamagedError(
-            f"{folder}: {', '.join(unfinished)} did not finish; "
+            f"{folder}: {', '.join(results.unfinished)} did not finish; "
             f"`reverb-twin reproduce --resume --out {folder}` completes the run"
         )
-    columns = read_episodes(folder)
+    columns = results.episodes()
     write_summary(folder, columns)
     notes: list[str] = []
     drawn = figures.draw_all(folder, notes)
