@@ -13,8 +13,9 @@ import argparse
 import time
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import SCHEMES, load_config
+from reverb_twin.config import load_config
 from reverb_twin.experiments.evaluation import compare_schemes, comparison_table
+from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 
 def main() -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reverb_twin.config import SCHEMES, Config
+from reverb_twin.config import Config
 from reverb_twin.experiments.accumulator import episode_columns
 from reverb_twin.experiments.metrics import episodes_path
 from reverb_twin.experiments.storage import (
@@ -27,6 +27,7 @@ from reverb_twin.experiments.storage import (
     write_columns_csv,
     write_manifest,
 )
+from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 XI2 = np.array([0.01, 0.001])
 FEATURES = np.array(["position", "velocity"])

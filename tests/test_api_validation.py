@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import SCHEMES, Config
+from reverb_twin.config import Config
 from reverb_twin.envs import (
     NonFiniteError,
     TwinEngine,
@@ -19,6 +19,7 @@ from reverb_twin.envs import (
     TwinVectorEnv,
 )
 from reverb_twin.plants import MountainCar, noisy_step
+from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.sensors import SensorNetwork
 from reverb_twin.twin import DigitalTwin
 

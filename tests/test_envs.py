@@ -15,11 +15,12 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import RecordVideo, RenderCollection, TimeLimit
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import SCHEMES, Config, ConfigError, PlantConfig, load_config
+from reverb_twin.config import Config, ConfigError, PlantConfig, load_config
 from reverb_twin.envs import ENV_ID, TwinEngine, TwinEnv
 from reverb_twin.envs.render import SCHEDULED, FrameRenderer
 from reverb_twin.plants import PLANTS, MountainCar
 from reverb_twin.plants.base import Feature
+from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 INFO_KEYS = ("true_state", "belief_mean", "belief_variance", "mask", "power", "xi2_bar")
 

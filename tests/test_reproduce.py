@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from reverb_twin import cli
-from reverb_twin.config import SCHEMES, Config
+from reverb_twin.config import Config
 from reverb_twin.experiments import montecarlo, reproduce
 from reverb_twin.experiments.metrics import read_summary
 from reverb_twin.experiments.storage import (
@@ -18,6 +18,7 @@ from reverb_twin.experiments.storage import (
     read_manifest,
     scheme_records,
 )
+from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 RUNS = 12
 FILES = [

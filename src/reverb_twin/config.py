@@ -29,9 +29,6 @@ import numpy as np
 
 Matrix = tuple[tuple[float, ...], ...]
 
-SCHEMES = ("reverb", "perfect", "cost", "error", "traditional")
-"""The five schemes of the paper's Section V (DESIGN.md, 'Schemes')."""
-
 
 class ConfigError(ValueError):
     """A configuration value is missing, unknown or out of its allowed range."""
