@@ -20,7 +20,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy import linalg
 
-from reverb_twin.config import Config
+from reverb_twin.config import Config, load_config
 from reverb_twin.plants import noisy_step
 from reverb_twin.twin import DigitalTwin
 
@@ -167,7 +167,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=15, help="timed runs of ours")
     parser.add_argument("--loop-repeats", type=int, default=3, help="timed runs of the loop")
     args = parser.parse_args()
-    cfg = Config()
+    cfg = load_config()
     work = args.qis * B
     print(f"B = {B} episodes, M = 20 SAs, C = {cfg.twin.max_sensors}, {args.qis} QIs per run")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-from reverb_twin.config import Config
+from reverb_twin.config import Config, load_config
 from reverb_twin.plants import MountainCar
 from reverb_twin.sensors import SensorNetwork, random_network
 
@@ -23,7 +23,7 @@ settings.load_profile("core")
 
 @pytest.fixture(scope="session")
 def cfg() -> Config:
-    return Config()
+    return load_config()
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.experiments.accumulator import episode_columns
 from reverb_twin.experiments.metrics import episodes_path
 from reverb_twin.experiments.storage import (
@@ -178,7 +178,7 @@ def make_fake_results(
 
     Each scheme is recorded as the runner records it: its files with their checksums."""
     folder = Path(tmp_path) / "results"
-    config = Config()
+    config = load_config()
     manifest = make_manifest(config, runs=runs, seed=7, schemes=schemes, controller="fake")
     write_manifest(folder, manifest)
     rows = _episode_rows(schemes, runs, rng, passing)

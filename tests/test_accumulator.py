@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.accumulator import EpisodeAccumulator, episode_columns
 from reverb_twin.experiments.montecarlo import run_generator
@@ -16,7 +16,7 @@ from reverb_twin.plants.pendulum import Pendulum
 
 
 def test_columns_equal_a_literal_loop_over_a_real_run():
-    config, n = Config(), 6
+    config, n = load_config(), 6
     engine = TwinEngine(config, "reverb", n)
     controller = EnergyPumpingController("reverb", config)
     rngs = [run_generator(4, r) for r in range(n)]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.envs import (
     NonFiniteError,
     TwinEngine,
@@ -30,7 +30,7 @@ POISONED = pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeW
 
 @pytest.fixture
 def twin() -> DigitalTwin:
-    return DigitalTwin(Config(), "reverb", batch_size=B)
+    return DigitalTwin(load_config(), "reverb", batch_size=B)
 
 
 def _state(n: int = B) -> np.ndarray:
@@ -52,11 +52,11 @@ def _assert_unchanged(twin: DigitalTwin, before: dict[str, np.ndarray]) -> None:
 @pytest.mark.parametrize("batch_size", [0, -1, 2.5, True, "8", None])
 def test_batch_size_must_be_an_integer_of_at_least_one(batch_size):
     with pytest.raises(ValueError, match=r"^batch_size must be an integer in \[1, inf\), got "):
-        DigitalTwin(Config(), batch_size=batch_size)
+        DigitalTwin(load_config(), batch_size=batch_size)
 
 
 def test_numpy_integer_batch_size_is_fine():
-    assert DigitalTwin(Config(), batch_size=np.int64(3)).mean.shape == (3, 2)
+    assert DigitalTwin(load_config(), batch_size=np.int64(3)).mean.shape == (3, 2)
 
 
 @pytest.mark.parametrize(
@@ -148,7 +148,7 @@ def test_a_wrong_length_mask_passed_to_reset_is_refused(twin):
 
 
 def test_reset_checks_the_true_state():
-    twin = DigitalTwin(Config(), "perfect", batch_size=B)
+    twin = DigitalTwin(load_config(), "perfect", batch_size=B)
     with pytest.raises(
         ValueError, match=r"true_state must have shape \(len\(index\), K\) = \(2, 2\)"
     ):
@@ -235,27 +235,27 @@ def _assert_stops_at(twin, qis, episode, qi, quantity):
 
 @POISONED
 def test_an_infinite_reading_at_qi_5_names_the_episode_qi_and_observations(monkeypatch):
-    twin = DigitalTwin(Config(), "cost", batch_size=8)  # cost: every QI schedules C SAs
+    twin = DigitalTwin(load_config(), "cost", batch_size=8)  # cost: every QI schedules C SAs
     monkeypatch.setattr(SensorNetwork, "observe", _nth_call_poisons(SensorNetwork.observe, 5, 3))
     _assert_stops_at(twin, 10, episode=3, qi=5, quantity="observations")
 
 
 @POISONED
 def test_a_nan_model_step_at_qi_5_names_the_belief_mean(monkeypatch):
-    twin = DigitalTwin(Config(), "reverb", batch_size=8)
+    twin = DigitalTwin(load_config(), "reverb", batch_size=8)
     monkeypatch.setattr(twin.plant, "step", _nth_call_poisons(twin.plant.step, 5, 6, np.nan))
     _assert_stops_at(twin, 10, episode=6, qi=5, quantity="belief mean")
 
 
 @POISONED
 def test_an_infinite_jacobian_at_qi_5_names_the_belief_covariance(monkeypatch):
-    twin = DigitalTwin(Config(), "error", batch_size=8)
+    twin = DigitalTwin(load_config(), "error", batch_size=8)
     monkeypatch.setattr(twin.plant, "jacobian", _nth_call_poisons(twin.plant.jacobian, 5, 0))
     _assert_stops_at(twin, 10, episode=0, qi=5, quantity="belief covariance")
 
 
 def test_an_infinite_power_names_the_episode_of_the_index():
-    twin = DigitalTwin(Config(), "cost", batch_size=8)
+    twin = DigitalTwin(load_config(), "cost", batch_size=8)
     _drive(twin, 4)
     twin.sensor_power = np.where(np.arange(20) == np.argmin(twin.network.distance), np.inf, 1.0)
     state = _state(2)
@@ -265,7 +265,7 @@ def test_an_infinite_power_names_the_episode_of_the_index():
 
 @POISONED
 def test_the_engine_names_its_episode_and_that_episodes_qi(monkeypatch):
-    engine = TwinEngine(Config(), "cost", n_episodes=4)
+    engine = TwinEngine(load_config(), "cost", n_episodes=4)
     rngs = [np.random.default_rng(i) for i in range(4)]
     engine.reset(np.arange(4), rngs)
     for _ in range(4):
@@ -282,7 +282,7 @@ def test_the_engine_names_its_episode_and_that_episodes_qi(monkeypatch):
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_a_clean_run_never_raises(scheme):
     """Every episode of the batch to its end under the heuristic controller, all QIs checked."""
-    cfg, n = Config(), 16
+    cfg, n = load_config(), 16
     engine = TwinEngine(cfg, scheme, n_episodes=n)
     controller = EnergyPumpingController(scheme, cfg)
     rngs = [np.random.default_rng(100 + i) for i in range(n)]
@@ -308,9 +308,9 @@ def _peak_bytes_of_steps(twin: DigitalTwin, qis: int) -> int:
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_max_sensors_beyond_m_behaves_as_m(scheme):
-    m = DigitalTwin(Config()).network.n_sensors
-    huge = Config().with_overrides({"twin.max_sensors": 10**9})
-    exact = Config().with_overrides({"twin.max_sensors": m})
+    m = DigitalTwin(load_config()).network.n_sensors
+    huge = load_config().with_overrides({"twin.max_sensors": 10**9})
+    exact = load_config().with_overrides({"twin.max_sensors": m})
     peaks = {}
     for name, cfg in (("huge", huge), ("exact", exact)):
         peaks[name] = _peak_bytes_of_steps(DigitalTwin(cfg, scheme, batch_size=64), 3)
@@ -334,14 +334,14 @@ def test_max_sensors_beyond_m_behaves_as_m(scheme):
 @pytest.mark.parametrize("n", [0, -1, 2.5, True, None])
 def test_engine_and_vector_env_sizes_must_be_integers_of_at_least_one(n):
     with pytest.raises(ValueError, match=r"^n_episodes must be an integer in \[1, inf\), got "):
-        TwinEngine(Config(), "perfect", n_episodes=n)
+        TwinEngine(load_config(), "perfect", n_episodes=n)
     for cls in (TwinVectorEnv, TwinVecEnv):
         with pytest.raises(ValueError, match=r"^num_envs must be an integer in \[1, inf\), got "):
             cls(n, "perfect")
 
 
 def test_engine_checks_actions_and_indices():
-    engine = TwinEngine(Config(), "reverb", n_episodes=3)
+    engine = TwinEngine(load_config(), "reverb", n_episodes=3)
     rngs = [np.random.default_rng(i) for i in range(3)]
     engine.reset(np.arange(3), rngs)
     with pytest.raises(ValueError, match=r"^action must have shape \(N, action_dim\) = \(3, 3\)"):

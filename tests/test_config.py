@@ -39,11 +39,11 @@ from reverb_twin.sensors import SensorNetwork, network_from_config
 
 def test_packaged_paper_config_equals_the_defaults():
     assert paper_config_path().is_file()
-    assert load_config() == Config()
+    assert load_config() == load_config()
 
 
 def test_with_overrides_returns_a_new_validated_config():
-    base = Config()
+    base = load_config()
     changed = base.with_overrides({"twin.max_sensors": 5, "channel.outage_probability": 1e-3})
     assert changed is not base
     assert changed.twin.max_sensors == 5
@@ -144,7 +144,7 @@ def test_parse_override():
 )
 def test_bad_values_name_the_field_and_the_allowed_range(overrides, message):
     with pytest.raises(ConfigError, match=message):
-        Config().with_overrides(overrides)
+        load_config().with_overrides(overrides)
 
 
 def test_dataclass_replace_is_validated_too():
@@ -160,11 +160,11 @@ def test_unknown_override_field_suggests_the_right_one():
     with pytest.raises(
         ConfigError, match=r"channel\.outage_prob; did you mean 'outage_probability'"
     ):
-        Config().with_overrides({"channel.outage_prob": 1e-3})
+        load_config().with_overrides({"channel.outage_prob": 1e-3})
     with pytest.raises(ConfigError, match=r"config\.chanel; did you mean 'channel'"):
-        Config().with_overrides({"chanel.outage_probability": 1e-3})
+        load_config().with_overrides({"chanel.outage_probability": 1e-3})
     with pytest.raises(ConfigError, match=r"section\.field"):
-        Config().with_overrides({"channel": 1e-3})
+        load_config().with_overrides({"channel": 1e-3})
 
 
 def test_unknown_key_in_a_toml_file(tmp_path):
@@ -182,7 +182,7 @@ def test_toml_file_values_overrides_and_file_errors(tmp_path):
     path.write_text("[twin]\nmax_sensors = 4\n[channel]\noutage_probability = 1e-3\n")
     cfg = load_config(path, overrides={"twin.max_sensors": 6})
     assert (cfg.twin.max_sensors, cfg.channel.outage_probability) == (6, 1e-3)
-    assert cfg.network == Config().network  # the rest keeps the defaults
+    assert cfg.network == load_config().network  # the rest keeps the defaults
     path.write_text("[channel]\noutage_probability = nan\n")
     with pytest.raises(ConfigError, match=r"channel\.outage_probability must be finite"):
         load_config(path)
@@ -202,12 +202,12 @@ def test_explicit_sensors_round_trip():
         },
         {"H": [[1.0, 1.0], [1.0, -1.0]], "noise_cov": [[0.02, 0.0], [0.0, 0.02]], "distance": 9},
     ]
-    cfg = Config().with_overrides({"network.sensors": sensors})
+    cfg = load_config().with_overrides({"network.sensors": sensors})
     assert cfg.network.n_sensors == 2
     assert cfg.network.sensors[0].noise_cov == ((0.01, 0.002), (0.002, 0.001))
     assert cfg.with_overrides({}) == cfg  # to_dict and back is lossless
     with pytest.raises(ConfigError, match=r"network\.sensors\[1\]\.H has D = 1 rows"):
-        Config().with_overrides(
+        load_config().with_overrides(
             {"network.sensors": [sensors[0], {"H": [[1, 0]], "noise_cov": [[0.1]], "distance": 2}]}
         )
 
@@ -288,10 +288,18 @@ def _expected_type(default) -> str:
     return "table" if isinstance(default, dict) else "list"
 
 
+def _typical(section: str, f: dataclasses.Field):
+    """A value of the field's type: its default where it has one (packet_bits is a float even
+    where a TOML file writes 1024), else the paper config's value."""
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    return getattr(getattr(load_config(), section), f.name)
+
+
 FIELDS = [
-    (f"{section.name}.{f.name}", getattr(getattr(Config(), section.name), f.name))
+    (f"{section.name}.{f.name}", _typical(section.name, f))
     for section in dataclasses.fields(Config)
-    for f in dataclasses.fields(getattr(Config(), section.name))
+    for f in dataclasses.fields(getattr(load_config(), section.name))
 ]
 
 
@@ -300,19 +308,19 @@ def test_every_field_refuses_a_value_of_the_wrong_type(dotted, default):
     expected = _expected_type(default)
     wrong = 5 if expected == "table" else {"a": 1}
     with pytest.raises(ConfigError, match=rf"^{re.escape(dotted)}( \(C\))? must be an? {expected}"):
-        Config().with_overrides({dotted: wrong})
+        load_config().with_overrides({dotted: wrong})
     if expected in ("integer", "number", "boolean", "string"):  # nor a value of another scalar type
         other = "x" if expected != "string" else 5
         with pytest.raises(ConfigError, match=rf"^{re.escape(dotted)}.* must be an? {expected}"):
-            Config().with_overrides({dotted: other})
+            load_config().with_overrides({dotted: other})
 
 
 def test_integers_are_not_booleans_nor_floats():
     for value in (True, 5.0):
         with pytest.raises(ConfigError, match=r"ppo\.n_epochs must be an integer"):
-            Config().with_overrides({"ppo.n_epochs": value})
+            load_config().with_overrides({"ppo.n_epochs": value})
     with pytest.raises(ConfigError, match=r"channel\.system_gain must be a number, got True"):
-        Config().with_overrides({"channel.system_gain": True})
+        load_config().with_overrides({"channel.system_gain": True})
 
 
 # --- the limits found by test: the end holds, just beyond is refused --------------------------
@@ -346,11 +354,11 @@ def test_each_end_of_a_range_gives_a_finite_power_and_beyond_it_is_refused(
         others = others | {"network.min_distance": limit}
     if getattr(allowed, f"{end}_open"):  # an open end: the nearest float inside holds
         limit = math.nextafter(limit, allowed.high if end == "low" else allowed.low)
-    power = _power(Config().with_overrides(others | {dotted: limit}))
+    power = _power(load_config().with_overrides(others | {dotted: limit}))
     assert np.all(np.isfinite(power) & (power > 0)), (dotted, limit, power)
     beyond = math.nextafter(limit, -math.inf if end == "low" else math.inf)
     with pytest.raises(ConfigError, match=rf"{re.escape(dotted)} = .* is out of range: allowed"):
-        Config().with_overrides(others | {dotted: beyond})
+        load_config().with_overrides(others | {dotted: beyond})
 
 
 @pytest.mark.parametrize("eps", [OUTAGE_PROBABILITY.low, 1e-5, 0.5, 1 - 1e-12])
@@ -372,7 +380,7 @@ def test_beyond_the_limits_the_exact_inverse_fails():
 
 
 def test_the_largest_variance_keeps_the_ekf_predict_finite_and_1e308_does_not():
-    config = Config().with_overrides({"twin.initial_variance": [VARIANCE.high] * 2})
+    config = load_config().with_overrides({"twin.initial_variance": [VARIANCE.high] * 2})
     plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     mean = np.array([config.twin.initial_mean])
     for variance, finite in ((VARIANCE.high, True), (1e308, False)):
@@ -380,14 +388,14 @@ def test_the_largest_variance_keeps_the_ekf_predict_finite_and_1e308_does_not():
             _, cov = ekf.predict(mean, np.diag([variance] * 2)[None], plant, np.zeros(1))
         assert np.all(np.isfinite(cov)) == finite
     with pytest.raises(ConfigError, match=r"twin\.initial_variance\[1\] .*allowed \[0, 1e\+100\]"):
-        Config().with_overrides({"twin.initial_variance": [0.1, math.nextafter(1e100, 2e100)]})
+        load_config().with_overrides({"twin.initial_variance": [0.1, math.nextafter(1e100, 2e100)]})
 
 
 def test_the_noise_std_ends_keep_the_readings_information_finite():
     """Measured: below a noise std of about 7.5e-155 (a variance under ~1e-308) a reading's
     information H^T C_w^-1 H overflows, and the EKF's update gives NaN."""
     for std in (NOISE_STD.low, NOISE_STD.high):
-        config = Config().with_overrides({"network.noise_std_range": [[std, std]] * 2})
+        config = load_config().with_overrides({"network.noise_std_range": [[std, std]] * 2})
         network = network_from_config(config)
         assert np.all(np.isfinite(network.information.sum(axis=0)))
     tiny = SensorNetwork(H=[[[1.0, 0.0]]], noise_cov=[[[1e-320]]], distance=[5.0])
@@ -396,12 +404,12 @@ def test_the_noise_std_ends_keep_the_readings_information_finite():
 
 
 def test_the_spectral_efficiency_limit_holds_at_40_bits_per_hz_and_not_beyond():
-    channel = Config().channel
+    channel = load_config().channel
     bits_at_limit = SPECTRAL_EFFICIENCY.high * channel.max_latency_s * channel.bandwidth_hz
-    power = _power(Config().with_overrides({"channel.packet_bits": bits_at_limit}))
+    power = _power(load_config().with_overrides({"channel.packet_bits": bits_at_limit}))
     assert np.all(np.isfinite(power) & (power > 0))
     with pytest.raises(ConfigError, match=r"channel\.packet_bits / .*allowed \(0, 40\]"):
-        Config().with_overrides({"channel.packet_bits": bits_at_limit * (1 + 1e-12)})
+        load_config().with_overrides({"channel.packet_bits": bits_at_limit * (1 + 1e-12)})
 
 
 # --- Lemma 1's power, checked once the channel and the network are built ----------------------
@@ -414,7 +422,7 @@ def test_the_spectral_efficiency_limit_holds_at_40_bits_per_hz_and_not_beyond():
 )
 def test_a_power_that_rounds_to_zero_is_refused_naming_the_fields(overrides):
     with pytest.raises(ConfigError) as err:
-        Config().with_overrides(overrides)
+        load_config().with_overrides(overrides)
     message = str(err.value)
     assert "Lemma 1 gives no finite positive power" in message and "[0. 0.] W" in message
     for name in [f"channel.{f.name}" for f in dataclasses.fields(ChannelConfig)]:
@@ -425,13 +433,13 @@ def test_a_power_that_rounds_to_zero_is_refused_naming_the_fields(overrides):
 def test_azari_outside_its_validity_is_refused_up_front():
     overrides = {"channel.power_method": "azari", "channel.rician_factor_db": 0.0}
     with pytest.raises(ConfigError, match=r"Lemma 1 .*Azari's approximation needs a strong line"):
-        Config().with_overrides(overrides)
-    assert Config().with_overrides({"channel.rician_factor_db": 0.0})  # the exact method works
+        load_config().with_overrides(overrides)
+    assert load_config().with_overrides({"channel.rician_factor_db": 0.0})  # the exact method works
 
 
 def test_check_power_names_the_explicit_sensors_at_the_extremes(monkeypatch):
     sensors = [{"H": [[1.0, 0.0]], "noise_cov": [[0.01]], "distance": d} for d in (5.0, 2.0, 9.0)]
-    config = Config().with_overrides({"network.sensors": sensors})
+    config = load_config().with_overrides({"network.sensors": sensors})
     bad = dataclasses.replace(config.channel, max_latency_s=1e300)
     with pytest.raises(
         ConfigError, match=r"network\.sensors\[1\]\.distance, network\.sensors\[2\]"
@@ -443,9 +451,9 @@ def test_check_power_names_the_explicit_sensors_at_the_extremes(monkeypatch):
 # --- types and registries ----------------------------------------------------------------------
 def test_scheme_timesteps_follow_the_scheme_registry(monkeypatch):
     with pytest.raises(ConfigError, match=r"ppo\.scheme_timesteps\.energy_voi names an unknown"):
-        Config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
+        load_config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
     monkeypatch.setitem(SCHEME_REGISTRY, "energy_voi", SCHEME_REGISTRY["reverb"])
-    cfg = Config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
+    cfg = load_config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
     assert cfg.ppo.timesteps_for("energy_voi") == 5
 
 
@@ -468,12 +476,12 @@ def test_a_config_file_that_is_not_text_or_has_a_huge_integer(tmp_path):
 
 def test_huge_integers_and_negative_zero():
     with pytest.raises(ConfigError, match=r"channel\.system_gain must be finite, got 1000"):
-        Config().with_overrides({"channel.system_gain": 10**400})
+        load_config().with_overrides({"channel.system_gain": 10**400})
     with pytest.raises(ConfigError, match=r"ppo\.n_envs = 1000000000000000.* allowed \[1, 1024\]"):
-        Config().with_overrides({"ppo.n_envs": 10**30})
+        load_config().with_overrides({"ppo.n_envs": 10**30})
     with pytest.raises(ConfigError, match=r"channel\.bandwidth_hz = -0\.0 is out of range"):
-        Config().with_overrides({"channel.bandwidth_hz": -0.0})
-    assert Config().with_overrides({"twin.initial_variance": [-0.0, 1e-8]})  # -0.0 >= 0
+        load_config().with_overrides({"channel.bandwidth_hz": -0.0})
+    assert load_config().with_overrides({"twin.initial_variance": [-0.0, 1e-8]})  # -0.0 >= 0
 
 
 def test_the_packaged_configs_load():

@@ -36,7 +36,7 @@ from reverb_twin.plants import make_plant
 from reverb_twin.plants.base import action_dim
 from reverb_twin.sensors import network_from_config
 
-SECTIONS = {s.name: getattr(Config(), s.name) for s in dataclasses.fields(Config)}
+SECTIONS = {s.name: getattr(load_config(), s.name) for s in dataclasses.fields(Config)}
 REAL_FIELDS = [
     f"{name}.{f.name}" for name, sec in SECTIONS.items() for f in dataclasses.fields(sec)
 ]
@@ -158,8 +158,11 @@ def extreme(default) -> st.SearchStrategy:
 
 
 def _default(dotted: str):
+    """The field's default where it has one (its type: packet_bits is a float even where a TOML
+    file writes 1024), else the paper config's value."""
     section, _, name = dotted.partition(".")
-    return getattr(SECTIONS[section], name)
+    (f,) = [f for f in dataclasses.fields(SECTIONS[section]) if f.name == name]
+    return f.default if f.default is not dataclasses.MISSING else getattr(SECTIONS[section], name)
 
 
 bare_words = st.text(st.characters(blacklist_categories=["Cs"]), max_size=12)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from conftest import correlated_network, random_psd
 from reverb_twin import ekf
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.plants import MountainCar, noisy_step
 from reverb_twin.sensors import SensorNetwork
 from reverb_twin.twin import DigitalTwin
@@ -131,7 +131,7 @@ def test_predict_equals_filterpy_with_the_jacobian_and_c_u(plant):
 
 
 def test_a_million_qis_stay_finite_symmetric_and_psd():
-    cfg = Config()
+    cfg = load_config()
     b, steps = 1000, 1000
     twin = DigitalTwin(cfg, "reverb", batch_size=b)
     car: MountainCar = twin.plant

@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import RecordVideo, RenderCollection, TimeLimit
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config, ConfigError, PlantConfig, load_config
+from reverb_twin.config import Config, ConfigError, load_config
 from reverb_twin.envs import ENV_ID, TwinEngine, TwinEnv
 from reverb_twin.envs.render import SCHEDULED, FrameRenderer
 from reverb_twin.plants import PLANTS, MountainCar
@@ -323,7 +323,7 @@ class AngleCar(MountainCar):
 def angle_car(monkeypatch) -> Config:
     monkeypatch.setitem(PLANTS, "angle_car", AngleCar)
     AngleCar.drawn.clear()
-    return Config(plant=PlantConfig(name="angle_car"))
+    return load_config(overrides={"plant.name": "angle_car"})
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
@@ -331,7 +331,7 @@ def test_an_angle_is_observed_as_cos_and_sin_in_its_place(angle_car, scheme):
     engine = TwinEngine(angle_car, scheme, n_episodes=3)
     k_log = 2 if scheme in ("reverb", "cost", "error") else 0
     assert engine.observation_space.shape == (3 + k_log,)  # cos x, sin x, v (, 2 log-std)
-    mc = TwinEngine(Config(), scheme, n_episodes=3)
+    mc = TwinEngine(load_config(), scheme, n_episodes=3)
     rngs = [np.random.default_rng(i) for i in range(3)]
     engine.reset(np.arange(3), rngs)
     mc.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
@@ -403,7 +403,7 @@ def test_rgb_array_frames_through_gymnasiums_render_collection(scheme):
 
 def test_frame_names_every_feature_with_its_unit_and_calls_the_plants_hook(angle_car):
     renderer = FrameRenderer()
-    plain = TwinEngine(Config(), "cost", n_episodes=2)
+    plain = TwinEngine(load_config(), "cost", n_episodes=2)
     plain.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
     frame = renderer.draw(plain, episode=1, selected=None)
     titles = [ax.get_title(loc="left") for ax in renderer.figure.axes]

@@ -6,29 +6,29 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.experiments.evaluation import compare_schemes, comparison_table, evaluate
 from reverb_twin.experiments.montecarlo import run_monte_carlo
 
 
 def _heuristic(scheme: str) -> EnergyPumpingController:
-    return EnergyPumpingController(scheme, Config())
+    return EnergyPumpingController(scheme, load_config())
 
 
 def test_compare_schemes_equals_one_evaluation_per_scheme():
-    summaries = compare_schemes(("cost", "error"), _heuristic, Config(), runs=6, seed=3)
+    summaries = compare_schemes(("cost", "error"), _heuristic, load_config(), runs=6, seed=3)
     assert list(summaries) == ["cost", "error"]
     for scheme, summary in summaries.items():
-        alone = evaluate(scheme, _heuristic(scheme), Config(), 6, seed=3, progress=False)
+        alone = evaluate(scheme, _heuristic(scheme), load_config(), 6, seed=3, progress=False)
         assert summary == alone
-        rows = run_monte_carlo(scheme, _heuristic(scheme), Config(), 6, seed=3, progress=False)
+        rows = run_monte_carlo(scheme, _heuristic(scheme), load_config(), 6, seed=3, progress=False)
         power = np.mean([r["power_sum_w"] for r in rows.rows])
         assert summary["power_sum_w"]["mean"] == pytest.approx(power)
     assert summaries["error"]["power_sum_w"]["mean"] > summaries["cost"]["power_sum_w"]["mean"]
 
 
 def test_comparison_table_has_one_row_per_scheme_with_the_means():
-    summaries = compare_schemes(("reverb", "perfect"), _heuristic, Config(), runs=4)
+    summaries = compare_schemes(("reverb", "perfect"), _heuristic, load_config(), runs=4)
     lines = comparison_table(summaries).splitlines()
     assert lines[0].split()[:2] == ["scheme", "steps"]
     assert [line.split()[0] for line in lines[1:]] == ["reverb", "perfect"]

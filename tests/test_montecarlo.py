@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config
+from reverb_twin.config import Config, load_config
 from reverb_twin.experiments.montecarlo import run_generator, run_monte_carlo
 
 
 @pytest.fixture(scope="module")
 def config() -> Config:
-    return Config()
+    return load_config()
 
 
 def _run(config, scheme="reverb", runs=8, **kwargs):

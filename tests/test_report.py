@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fake_results import make_fake_results
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.experiments.metrics import read_summary, write_summary
 from reverb_twin.experiments.paper.checks import evaluate_checks, paper_comparison
 from reverb_twin.experiments.paper.parameters import parameters_table
@@ -150,7 +150,7 @@ def test_paper_comparison_ratios(passing):
 
 
 def test_parameters_table_sources():
-    config = Config().with_overrides(
+    config = load_config().with_overrides(
         {"channel.path_loss_exponent": 3.0, "twin.dt_requirement": [0.02, 0.001]}
     )
     table = "\n".join(parameters_table(config.to_dict(), runs=1000))
@@ -196,7 +196,7 @@ def test_an_unfinished_run_is_refused_but_its_report_says_so(tmp_path):
 def test_xi2_from_the_config_drives_the_mrmse_check(tmp_path):
     folder = make_fake_results(tmp_path, np.random.default_rng(6), schemes=("reverb",))
     write_summary(folder)
-    strict = Config().with_overrides({"twin.dt_requirement": [1e-4, 1e-6]})
+    strict = load_config().with_overrides({"twin.dt_requirement": [1e-4, 1e-6]})
     manifest = make_manifest(strict, 20, 7, ["reverb"], controller="fake")
     manifest["completed"] = read_manifest(folder)["completed"]
     write_manifest(folder, manifest)

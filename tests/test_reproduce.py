@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from reverb_twin import cli
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.experiments import montecarlo, reproduce
 from reverb_twin.experiments.metrics import read_summary
 from reverb_twin.experiments.storage import (
@@ -133,7 +133,7 @@ def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_
 
 def test_a_folder_of_another_config_is_refused_unless_forced(results, tmp_path):
     out = _reproduce(tmp_path / "other", schemes=["perfect"])
-    other = Config().with_overrides({"twin.max_sensors": 4})
+    other = load_config().with_overrides({"twin.max_sensors": 4})
     with pytest.raises(ResultsConflictError, match="different experiment"):
         _reproduce(out, schemes=["perfect"], config=other)
     _reproduce(out, schemes=["perfect"], config=other, force=True)

@@ -10,7 +10,7 @@ from scipy import linalg, stats
 
 from conftest import correlated_network
 from reverb_twin import scheduling
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.scheduling import voi_schedule
 from reverb_twin.schemes import SCHEME_REGISTRY, get_scheme
 from reverb_twin.sensors import SensorNetwork, random_network
@@ -84,7 +84,7 @@ def three_feature_network(rng: np.random.Generator) -> SensorNetwork:
 
 
 NETWORKS = {
-    "default": lambda rng: random_network(Config()),
+    "default": lambda rng: random_network(load_config()),
     "ties": tie_network,
     "mixed": lambda rng: mixed_network(),
     "two_row": lambda rng: correlated_network(rng, 6, k=2, d=2),
@@ -308,7 +308,7 @@ def test_schedulers_leave_their_inputs_unchanged(name, batch):
     """A B = 1 batch moved to batch-last is already contiguous, so a careless kernel would
     write the posterior into the caller's prior."""
     rng = np.random.default_rng(11)
-    net = random_network(Config())
+    net = random_network(load_config())
     prior, xi2_bar = random_episodes(rng, batch, net.state_dim)
     prior_before, xi2_before = prior.copy(), xi2_bar.copy()
     schedule = get_scheme(name).scheduler(prior, net, xi2_bar, 10, np.random.default_rng(0))

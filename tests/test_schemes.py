@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from reverb_twin import schemes
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.beliefs import KalmanBelief, LeastSquaresBelief, OracleBelief
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.envs import TwinEnv
 from reverb_twin.experiments.montecarlo import run_monte_carlo
 from reverb_twin.scheduling import cost_schedule
@@ -45,13 +45,17 @@ def test_the_paper_schemes_are_registered_with_their_belief():
 
 
 def test_a_registered_scheme_runs_in_the_env_and_the_runner(registered):
-    env = TwinEnv(registered, Config())
+    env = TwinEnv(registered, load_config())
     check_env(env, skip_render_check=True)  # it has no render modes
     assert env.action_space.shape == (3,)  # force and one eta per feature
     _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     assert info["mask"].sum() <= 2
     result = run_monte_carlo(
-        registered, EnergyPumpingController(registered, Config()), Config(), 4, progress=False
+        registered,
+        EnergyPumpingController(registered, load_config()),
+        load_config(),
+        4,
+        progress=False,
     )
     assert all(row["success"] == 1 and row["sensors_per_qi"] <= 2 for row in result.rows)
 

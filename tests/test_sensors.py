@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from conftest import correlated_network
-from reverb_twin.config import Config, ConfigError
+from reverb_twin.config import ConfigError, load_config
 from reverb_twin.sensors import SensorNetwork, network_from_config, random_network
 
 
@@ -29,7 +29,7 @@ def test_default_network_layout(cfg, network):
 
 
 def test_layout_is_uniform_over_the_annulus_and_noise_uniform_in_range():
-    cfg = Config().with_overrides({"network.sensors_per_feature": [2000, 2000]})
+    cfg = load_config().with_overrides({"network.sensors_per_feature": [2000, 2000]})
     net = random_network(cfg, np.random.default_rng(3))
     # Uniform over the disc, d >= d_min: d^2 ~ U[d_min^2, d_max^2].
     assert stats.kstest(net.distance**2, stats.uniform(1.0, 399.0).cdf).pvalue > 1e-3
@@ -122,7 +122,7 @@ def test_scalar_feature_variance_is_noise_over_gain_squared(network):
 
 def test_explicit_sensors_from_config():
     spec = {"H": [[1.0, 0.5]], "noise_cov": [[0.01]], "distance": 7.0}
-    cfg = Config().with_overrides({"network.sensors": [spec, {**spec, "distance": 3.0}]})
+    cfg = load_config().with_overrides({"network.sensors": [spec, {**spec, "distance": 3.0}]})
     net = network_from_config(cfg)
     assert net.n_sensors == 2
     np.testing.assert_array_equal(net.distance, [7.0, 3.0])

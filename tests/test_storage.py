@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from reverb_twin.atomic import atomic_write
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.experiments import storage
 from reverb_twin.experiments.storage import (
     ResultsConflictError,
@@ -114,7 +114,7 @@ def test_write_csv_rejects_mismatched_rows_before_writing(tmp_path, row, message
 
 
 def _manifest(config=None, runs=10, seed=3, controller="shipped"):
-    return make_manifest(config or Config(), runs, seed, ["reverb", "perfect"], controller)
+    return make_manifest(config or load_config(), runs, seed, ["reverb", "perfect"], controller)
 
 
 def test_manifest_round_trip_and_records(tmp_path):
@@ -122,7 +122,7 @@ def test_manifest_round_trip_and_records(tmp_path):
     write_manifest(tmp_path, manifest)
     back = read_manifest(tmp_path)
     assert back == json.loads(json.dumps(manifest))
-    assert back["config_fingerprint"] == Config().fingerprint()
+    assert back["config_fingerprint"] == load_config().fingerprint()
     assert scheme_records(back) == {}
     data = atomic_write_text(tmp_path / "episodes" / "reverb.csv", "run\n0\n1\n")
     record_scheme(tmp_path, "reverb", [data], (0, 2), "PPO", "reverb-twin reproduce")
@@ -182,7 +182,7 @@ def test_a_garbled_scheme_record_is_refused(tmp_path, record, message):
 
 
 def test_check_compatible(tmp_path):
-    config = Config()
+    config = load_config()
     fp = config.fingerprint()
     assert check_compatible(tmp_path, _manifest(config)) == []  # empty folder: fine
     write_manifest(tmp_path, _manifest(config, runs=10, seed=3))

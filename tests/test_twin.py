@@ -7,7 +7,7 @@ import pytest
 
 from reverb_twin import ekf
 from reverb_twin.channel import required_power
-from reverb_twin.config import Config
+from reverb_twin.config import load_config
 from reverb_twin.plants import noisy_step
 from reverb_twin.scheduling import voi_schedule
 from reverb_twin.twin import DigitalTwin
@@ -23,7 +23,7 @@ def _eta(rng, b, cfg):
 
 def _run(scheme: str, seed: int, steps: int = 50):
     """A closed loop: the real plant, a fixed bang-bang force, random eta; all from one seed."""
-    cfg = Config()
+    cfg = load_config()
     world, twin_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     twin = DigitalTwin(cfg, scheme, batch_size=B)
     state = twin.plant.initial_state(B, world)
@@ -38,7 +38,7 @@ def _run(scheme: str, seed: int, steps: int = 50):
 
 
 def test_one_qi_is_predict_require_schedule_observe_update_power():
-    cfg = Config()
+    cfg = load_config()
     twin = DigitalTwin(cfg, "reverb", batch_size=B)
     rng = np.random.default_rng(41)
     # A belief some QIs into an episode, so that the prior is not the initial one.
@@ -71,7 +71,7 @@ def test_one_qi_is_predict_require_schedule_observe_update_power():
 
 
 def test_eta_none_keeps_the_dt_requirement():
-    twin = DigitalTwin(Config(), "cost", batch_size=3)
+    twin = DigitalTwin(load_config(), "cost", batch_size=3)
     np.testing.assert_array_equal(twin.requirement(None), np.tile([0.01, 0.001], (3, 1)))
     np.testing.assert_array_equal(
         twin.requirement(np.array([[10.0, 10.0], [1e6, 1.0], [1.0, 1e4]])),
@@ -80,7 +80,7 @@ def test_eta_none_keeps_the_dt_requirement():
 
 
 def test_qi_counts_and_reset_restarts_only_those_episodes():
-    cfg = Config()
+    cfg = load_config()
     twin = DigitalTwin(cfg, "reverb", batch_size=8)
     rng = np.random.default_rng(43)
     state = twin.plant.initial_state(8, rng)
@@ -105,7 +105,7 @@ def test_qi_counts_and_reset_restarts_only_those_episodes():
 
 
 def test_initial_belief_is_the_configured_one():
-    twin = DigitalTwin(Config(), "reverb", batch_size=4)
+    twin = DigitalTwin(load_config(), "reverb", batch_size=4)
     np.testing.assert_array_equal(twin.mean, np.tile([-0.5, 0.0], (4, 1)))
     np.testing.assert_array_equal(twin.cov, np.tile(np.diag([1 / 300, 1e-8]), (4, 1, 1)))
 
@@ -124,7 +124,7 @@ def test_same_seed_is_bit_identical_and_another_seed_differs(scheme):
 
 
 def test_scheme_specific_beliefs_and_selections():
-    cfg = Config()
+    cfg = load_config()
     sensor_power = required_power(DigitalTwin(cfg).network.distance, cfg.channel)
     cost, error, perfect, trad = (
         _run(s, 9, 5) for s in ("cost", "error", "perfect", "traditional")
@@ -151,7 +151,7 @@ def test_scheme_specific_beliefs_and_selections():
 
 
 def test_perfect_belief_is_the_true_state():
-    cfg = Config()
+    cfg = load_config()
     twin = DigitalTwin(cfg, "perfect", batch_size=4)
     rng = np.random.default_rng(44)
     state = twin.plant.initial_state(4, rng)
@@ -165,4 +165,4 @@ def test_perfect_belief_is_the_true_state():
 
 def test_bad_scheme_is_rejected():
     with pytest.raises(ValueError, match=r"scheme 'greedy' is unknown: allowed reverb, perfect, "):
-        DigitalTwin(Config(), "greedy")
+        DigitalTwin(load_config(), "greedy")

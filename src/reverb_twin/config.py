@@ -244,11 +244,12 @@ def check_covariance(name: str, matrix: Any, size: int | None = None) -> np.ndar
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PlantConfig:
-    """The physical process (DESIGN.md table: 'plant', 'process noise C_u')."""
+    """The physical process (DESIGN.md table: 'plant', 'process noise C_u'). No defaults here:
+    a plant's numbers live in its default config (``load_config``)."""
 
-    name: str = "mountain_car"
-    process_noise_cov: Matrix = ((1e-6, 5e-8), (5e-8, 1e-8))
-    max_episode_steps: int = 999
+    name: str
+    process_noise_cov: Matrix
+    max_episode_steps: int
 
     def __post_init__(self) -> None:
         from reverb_twin.plants import PLANTS  # local: plants import nothing from config
@@ -278,8 +279,8 @@ class SensorSpec:
 class NetworkConfig:
     """The SA network. Either drawn at random (the default) or listed in ``sensors``."""
 
-    sensors_per_feature: tuple[int, ...] = (10, 10)
-    noise_std_range: Matrix = ((0.01, 0.1), (0.001, 0.01))
+    sensors_per_feature: tuple[int, ...]
+    noise_std_range: Matrix
     max_distance: float = 20.0
     min_distance: float = 1.0
     layout_seed: int = 2024
@@ -391,14 +392,15 @@ class ChannelConfig:
         return 10 ** (self.noise_power_dbm / 10) * 1e-3
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TwinConfig:
-    """The DT: requirement xi^2, capacity C and the initial belief."""
+    """The DT: requirement xi^2, capacity C and the initial belief (the plant's numbers come
+    from its default config)."""
 
-    dt_requirement: tuple[float, ...] = (0.01, 0.001)
+    dt_requirement: tuple[float, ...]
     max_sensors: int = 10
-    initial_mean: tuple[float, ...] = (-0.5, 0.0)
-    initial_variance: tuple[float, ...] = (0.0033333333333333335, 1e-8)  # var of U[-0.6, -0.4]
+    initial_mean: tuple[float, ...]
+    initial_variance: tuple[float, ...]
 
     def __post_init__(self) -> None:
         _vector("twin.dt_requirement", self.dt_requirement, allowed=VARIANCE)
@@ -531,15 +533,16 @@ def check_power(channel: ChannelConfig, network: NetworkConfig) -> None:
         ) from None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Config:
     """A whole experiment. Cross-section checks (sizes that must agree, the plant's state bounds,
-    a finite Lemma 1 power) run here."""
+    a finite Lemma 1 power) run here. The plant, network and twin sections have no defaults:
+    :func:`load_config` gives a plant's default config."""
 
-    plant: PlantConfig = field(default_factory=PlantConfig)
-    network: NetworkConfig = field(default_factory=NetworkConfig)
+    plant: PlantConfig
+    network: NetworkConfig
     channel: ChannelConfig = field(default_factory=ChannelConfig)
-    twin: TwinConfig = field(default_factory=TwinConfig)
+    twin: TwinConfig
     agent: AgentConfig = field(default_factory=AgentConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
@@ -637,6 +640,18 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
         if not isinstance(values, Mapping):
             raise ConfigError(f"[{name}] must be a table of fields, got {_show(values)}")
         _reject_unknown(name, values, {f.name for f in dataclasses.fields(cls)})
+        required = {
+            f.name
+            for f in dataclasses.fields(cls)
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        }
+        missing = sorted(required - set(values))
+        if missing:
+            raise ConfigError(
+                f"[{name}] is missing {', '.join(f'{name}.{m}' for m in missing)}; a file loaded "
+                "with load_config (or --config) is layered on its plant's default config and "
+                "need only say what differs"
+            )
         sections[name] = cls(**{key: _tuples(value) for key, value in values.items()})
     return Config(**sections)
 
