@@ -23,6 +23,7 @@ from scipy import linalg
 from reverb_twin.config import Config, load_config
 from reverb_twin.plants import noisy_step
 from reverb_twin.twin import DigitalTwin
+from reverb_twin.world import World
 
 B = 1000
 
@@ -30,6 +31,11 @@ B = 1000
 # --------------------------------------------------------------------------------------------
 # The workload
 # --------------------------------------------------------------------------------------------
+def qi(twin: DigitalTwin, state, force, eta, rng):
+    """One QI of ``twin``, its SAs reading the true ``state`` (the world's job)."""
+    return twin.step(force, eta, World(twin.plant, twin.network).observer(state, rng), rng)
+
+
 def make_workload(cfg: Config, qis: int, eta: float | None, seed: int = 0):
     """Run the real plant and a REVERB twin for 50 warm-up QIs (a bang-bang controller pumps
     energy), then record ``qis`` QIs of true states, forces, eta and reading seeds."""
@@ -43,7 +49,7 @@ def make_workload(cfg: Config, qis: int, eta: float | None, seed: int = 0):
 
     for _ in range(50):
         state = noisy_step(twin.plant, state, force, rng)
-        out = twin.step(state, force, draw_eta(), rng)
+        out = qi(twin, state, force, draw_eta(), rng)
         force = np.where(out.mean[:, 1] >= 0, 1.0, -1.0)
     belief = (twin.mean.copy(), twin.cov.copy())
     steps = []
@@ -62,7 +68,7 @@ def run_ours(cfg: Config, scheme: str, belief, steps):
     twin.mean, twin.cov = belief[0].copy(), belief[1].copy()
     outs = []
     for state, force, eta, seed in steps:
-        outs.append(twin.step(state, force, eta, np.random.default_rng(seed)))
+        outs.append(qi(twin, state, force, eta, np.random.default_rng(seed)))
     return outs
 
 

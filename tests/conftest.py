@@ -48,3 +48,12 @@ def correlated_network(rng: np.random.Generator, m: int, k: int = 2, d: int = 2)
     H = rng.standard_normal((m, d, k))
     noise = random_psd(rng, m, d, floor=0.05) * 0.01
     return SensorNetwork(H=H, noise_cov=noise, distance=rng.uniform(1.0, 20.0, m))
+
+
+def qi(twin, true_state, action, eta, rng, index=None):
+    """One QI of ``twin`` with the true world in ``true_state``: the world's SAs are read with
+    ``rng``, which the scheduler draws from too (as the engine does)."""
+    from reverb_twin.world import World
+
+    observe = World(twin.plant, twin.network).observer(np.asarray(true_state, float), rng)
+    return twin.step(action, eta, observe, rng, index=index)

@@ -9,6 +9,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from conftest import qi
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
 from reverb_twin.envs import (
@@ -22,6 +23,7 @@ from reverb_twin.plants import MountainCar, noisy_step
 from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.sensors import SensorNetwork
 from reverb_twin.twin import DigitalTwin
+from reverb_twin.world import Readings
 
 B = 4
 # A poisoned quantity spreads NaN through numpy before the twin's check stops the QI.
@@ -63,14 +65,6 @@ def test_numpy_integer_batch_size_is_fine():
     ("args", "message"),
     [
         (
-            (_state()[:, :1], np.zeros(B), None),
-            r"true_state must have shape \(B, K\) = \(4, 2\), got \(4, 1\)",
-        ),
-        (
-            (_state(3), np.zeros(B), None),
-            r"true_state must have shape \(B, K\) = \(4, 2\), got \(3, 2\)",
-        ),
-        (
             (_state(), np.zeros(3), None),
             r"action must have shape \(B, A\) = \(4, 1\), got \(3, 1\)",
         ),
@@ -86,30 +80,56 @@ def test_numpy_integer_batch_size_is_fine():
             (_state(), np.zeros(B), np.ones(2)),
             r"eta must have shape \(B, K\) = \(4, 2\), got \(2,\)",
         ),
-        (
-            ("abc", np.zeros(B), None),
-            r"true_state must be a numeric array of shape \(B, K\) = \(4, 2\)",
-        ),
     ],
 )
 def test_step_names_the_argument_and_its_expected_shape(twin, args, message):
     before = _snapshot(twin)
     with pytest.raises(ValueError, match=f"^{message}$"):
-        twin.step(*args, np.random.default_rng(1))
+        qi(twin, *args, np.random.default_rng(1))
     _assert_unchanged(twin, before)
 
 
-def test_step_with_index_expects_arrays_of_len_index(twin):
+def _observer(values, exact=None):
+    """A world that answers with ``values`` (and ``exact``) whatever is scheduled."""
+    return lambda mask, want_exact: Readings(values, exact)
+
+
+@pytest.mark.parametrize(
+    ("values", "index", "message"),
+    [
+        (np.zeros((B, 19, 1)), None, r"readings must have shape \(B, M, D\) = \(4, 20, 1\)"),
+        (
+            np.zeros((B, 20, 1)),
+            [0, 2],
+            r"readings must have shape \(len\(index\), M, D\) = \(2, 20, 1\), got \(4, 20, 1\)",
+        ),
+        ("abc", None, r"readings must be a numeric array of shape \(B, M, D\) = \(4, 20, 1\)"),
+    ],
+)
+def test_step_checks_what_the_world_returns(twin, values, index, message):
+    before = _snapshot(twin)
+    with pytest.raises(ValueError, match=message):
+        twin.step(np.zeros(B if index is None else 2), None, _observer(values), None, index)
+    _assert_unchanged(twin, before)
+
+
+def test_the_oracle_needs_the_exact_state_from_its_perfect_sensor():
+    twin = DigitalTwin(load_config(), "perfect", batch_size=B)
+    readings = np.full((B, 20, 1), np.nan)
     with pytest.raises(
-        ValueError, match=r"true_state must have shape \(len\(index\), K\) = \(2, 2\)"
+        ValueError, match=r"exact_state must have shape \(B, K\) = \(4, 2\), got \(\)"
     ):
-        twin.step(_state(), np.zeros(B), None, np.random.default_rng(1), index=[0, 2])
+        twin.step(np.zeros(B), None, _observer(readings), None)
+    with pytest.raises(ValueError, match=r"exact_state must have shape \(B, K\) = \(4, 2\)"):
+        twin.step(np.zeros(B), None, _observer(readings, _state(3)), None)
+    out = twin.step(np.zeros(B), None, _observer(readings, _state()), None)
+    np.testing.assert_array_equal(out.mean, _state())
 
 
 @pytest.mark.parametrize("eta", [0.0, -1.0])
 def test_eta_must_be_positive(twin, eta):
     with pytest.raises(ValueError, match=r"eta must be positive and finite: allowed \(0, inf\)"):
-        twin.step(_state(), np.zeros(B), np.full((B, 2), eta), np.random.default_rng(1))
+        qi(twin, _state(), np.zeros(B), np.full((B, 2), eta), np.random.default_rng(1))
 
 
 @pytest.mark.parametrize(
@@ -129,7 +149,7 @@ def test_eta_must_be_positive(twin, eta):
 def test_step_and_reset_check_the_index(twin, index, message):
     before = _snapshot(twin)
     with pytest.raises(ValueError, match=message):
-        twin.step(_state(2), np.zeros(2), None, np.random.default_rng(1), index=index)
+        qi(twin, _state(2), np.zeros(2), None, np.random.default_rng(1), index=index)
     with pytest.raises(ValueError, match=message):
         twin.reset(index)
     _assert_unchanged(twin, before)
@@ -137,7 +157,7 @@ def test_step_and_reset_check_the_index(twin, index, message):
 
 def test_a_wrong_length_mask_passed_to_reset_is_refused(twin):
     rng = np.random.default_rng(2)
-    twin.step(_state(), np.ones(B), np.full((B, 2), 10.0), rng)
+    qi(twin, _state(), np.ones(B), np.full((B, 2), 10.0), rng)
     before = _snapshot(twin)
     for mask in (np.array([True, False]), np.ones(B + 1, dtype=bool)):
         with pytest.raises(ValueError, match=r"a boolean index must have shape \(B,\) = \(4,\)"):
@@ -147,15 +167,15 @@ def test_a_wrong_length_mask_passed_to_reset_is_refused(twin):
     np.testing.assert_array_equal(twin.qi, [1, 0, 1, 0])
 
 
-def test_reset_checks_the_true_state():
+def test_reset_checks_the_exact_state():
     twin = DigitalTwin(load_config(), "perfect", batch_size=B)
     with pytest.raises(
-        ValueError, match=r"true_state must have shape \(len\(index\), K\) = \(2, 2\)"
+        ValueError, match=r"exact_state must have shape \(len\(index\), K\) = \(2, 2\)"
     ):
         twin.reset([0, 1], _state())
     bad = _state(2)
     bad[1, 1] = np.inf
-    with pytest.raises(NonFiniteError, match=r"^non-finite true_state in episode 3 at QI 0$"):
+    with pytest.raises(NonFiniteError, match=r"^non-finite exact state in episode 3 at QI 0$"):
         twin.reset([2, 3], bad)
     np.testing.assert_array_equal(twin.mean, np.tile([-0.5, 0.0], (B, 1)))  # unchanged
 
@@ -165,11 +185,11 @@ def test_reset_checks_the_true_state():
 # --------------------------------------------------------------------------------------------
 def test_a_nan_force_is_refused_and_the_belief_stays_finite(twin):
     rng = np.random.default_rng(3)
-    twin.step(_state(), np.ones(B), np.full((B, 2), 10.0), rng)
+    qi(twin, _state(), np.ones(B), np.full((B, 2), 10.0), rng)
     before = _snapshot(twin)
     force = np.array([1.0, 1.0, np.nan, 1.0])
     with pytest.raises(ValueError, match=r"^non-finite action in episode 2 at QI 2$") as caught:
-        twin.step(_state(), force, np.full((B, 2), 10.0), rng)
+        qi(twin, _state(), force, np.full((B, 2), 10.0), rng)
     assert isinstance(caught.value, NonFiniteError)
     assert (caught.value.episode, caught.value.qi, caught.value.quantity) == (2, 2, "action")
     _assert_unchanged(twin, before)
@@ -177,20 +197,30 @@ def test_a_nan_force_is_refused_and_the_belief_stays_finite(twin):
 
 
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
-def test_a_non_finite_state_or_eta_is_refused(twin, value):
+def test_a_non_finite_reading_or_eta_is_refused(value):
+    twin = DigitalTwin(load_config(), "error", batch_size=B)  # schedules C SAs every QI
     rng = np.random.default_rng(4)
     state = _state()
-    state[1, 0] = value
-    with pytest.raises(ValueError, match=r"^non-finite true_state in episode 1 at QI 1$"):
-        twin.step(state, np.zeros(B), None, rng)
+    state[1, 0] = value  # the world's SAs read a broken state
+    with pytest.raises(ValueError, match=r"^non-finite observations in episode 1 at QI 1$"):
+        qi(twin, state, np.zeros(B), None, rng)
     eta = np.full((B, 2), 10.0)
     eta[3, 1] = value
     with pytest.raises(ValueError, match=r"^non-finite eta in episode 3 at QI 1$"):
-        twin.step(_state(), np.zeros(B), eta, rng)
+        qi(twin, _state(), np.zeros(B), eta, rng)
     # With index, the error names the twin's episode, not the position in the arrays.
-    with pytest.raises(ValueError, match=r"^non-finite true_state in episode 3 at QI 1$"):
-        twin.step(state[:2], np.zeros(2), None, rng, index=[0, 3])
+    with pytest.raises(ValueError, match=r"^non-finite observations in episode 3 at QI 1$"):
+        qi(twin, state[:2], np.zeros(2), None, rng, index=[0, 3])
     assert np.isfinite(twin.mean).all() and np.all(twin.qi == 0)
+
+
+def test_the_engine_refuses_a_non_finite_true_state():
+    engine = TwinEngine(load_config(), "reverb", n_episodes=2)
+    rngs = [np.random.default_rng(i) for i in range(2)]
+    engine.reset(np.arange(2), rngs)
+    engine.true_state[1, 1] = np.nan
+    with pytest.raises(NonFiniteError, match=r"^non-finite true_state in episode 1 at QI 1$"):
+        engine.step(np.zeros((2, 3)), rngs)
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,7 +233,7 @@ def _drive(twin: DigitalTwin, qis: int, seed: int = 5) -> None:
     eta = np.full((twin.batch_size, 2), 100.0) if twin.scheme == "reverb" else None
     for _ in range(qis):
         state = noisy_step(plant, state, force, world)
-        out = twin.step(state, force, eta, world)
+        out = qi(twin, state, force, eta, world)
         force = np.where(out.mean[:, 1] >= 0, 1.0, -1.0)
 
 
@@ -260,7 +290,7 @@ def test_an_infinite_power_names_the_episode_of_the_index():
     twin.sensor_power = np.where(np.arange(20) == np.argmin(twin.network.distance), np.inf, 1.0)
     state = _state(2)
     with pytest.raises(NonFiniteError, match=r"^non-finite power in episode 5 at QI 5$"):
-        twin.step(state, np.zeros(2), None, np.random.default_rng(6), index=[5, 2])
+        qi(twin, state, np.zeros(2), None, np.random.default_rng(6), index=[5, 2])
 
 
 @POISONED
@@ -321,7 +351,7 @@ def test_max_sensors_beyond_m_behaves_as_m(scheme):
         _drive(twin, 5)
         rng = np.random.default_rng(7)
         eta = np.full((64, 2), 1e6) if scheme == "reverb" else None  # as many SAs as it takes
-        outs[name] = twin.step(_state(64), np.ones(64), eta, rng)
+        outs[name] = qi(twin, _state(64), np.ones(64), eta, rng)
     for field in ("mask", "order", "mean", "cov", "power"):
         np.testing.assert_array_equal(
             getattr(outs["huge"], field), getattr(outs["exact"], field), err_msg=field

@@ -7,7 +7,7 @@ from filterpy.kalman import KalmanFilter
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import correlated_network, random_psd
+from conftest import correlated_network, qi, random_psd
 from reverb_twin import ekf
 from reverb_twin.config import load_config
 from reverb_twin.plants import MountainCar, noisy_step
@@ -144,7 +144,7 @@ def test_a_million_qis_stay_finite_symmetric_and_psd():
     for _ in range(steps):
         state = noisy_step(car, state, force, rng)
         eta = np.exp(rng.uniform(lo, hi, (b, 2)))
-        out = twin.step(state, force, eta, rng)
+        out = qi(twin, state, force, eta, rng)
         cov = out.cov
         assert np.isfinite(out.mean).all() and np.isfinite(cov).all()
         assert np.array_equal(cov, cov.swapaxes(1, 2))

@@ -108,19 +108,19 @@ def test_chunks_give_the_result_of_one_batch(config):
 
 def test_a_non_finite_state_names_the_run_and_the_qi(config, monkeypatch):
     """Run 5's plant state turns infinite at its third QI: the error names run 5 and QI 3."""
-    from reverb_twin.envs import engine as engine_module
+    from reverb_twin.world import World
 
-    real = engine_module.noisy_step
+    real = World.advance
     qi = {"n": 0}
 
-    def poisoned(plant, state, force, rngs):
+    def poisoned(self, state, action, rngs):
         qi["n"] += 1
-        out = real(plant, state, force, rngs)
+        out = real(self, state, action, rngs)
         if qi["n"] == 3:
             out[5 - 4, 0] = np.inf  # the chunk starts at run 4: its row 1 is run 5
         return out
 
-    monkeypatch.setattr(engine_module, "noisy_step", poisoned)
+    monkeypatch.setattr(World, "advance", poisoned)
     with pytest.raises(ValueError, match=r"reverb, run 5, QI 3: the true_state is not finite"):
         _run(config, runs=4, run_offset=4, record=())
 

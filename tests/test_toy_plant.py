@@ -10,6 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import toy_plant  # noqa: F401  (registers the plant "toy3")
+from conftest import qi
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
 from reverb_twin.envs import TwinEnv, TwinVectorEnv
@@ -33,7 +34,7 @@ def test_twin_and_env_with_three_features(config):
     twin = DigitalTwin(config, "reverb", batch_size=4)
     rng = np.random.default_rng(0)
     state = twin.plant.initial_state(4, rng)
-    out = twin.step(state, np.ones(4), np.full((4, 3), 1e3), rng)
+    out = qi(twin, state, np.ones(4), np.full((4, 3), 1e3), rng)
     assert out.mean.shape == (4, 3) and out.cov.shape == (4, 3, 3)
     for scheme in ("reverb", "perfect", "traditional"):
         env = TwinEnv(scheme, config)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import qi
 from reverb_twin import ekf
 from reverb_twin.channel import required_power
 from reverb_twin.config import load_config
@@ -27,12 +28,12 @@ def _run(scheme: str, seed: int, steps: int = 50):
     world, twin_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     twin = DigitalTwin(cfg, scheme, batch_size=B)
     state = twin.plant.initial_state(B, world)
-    twin.reset(true_state=state)
+    twin.reset(exact_state=state)
     force = np.zeros(B)
     outs = []
     for _ in range(steps):
         state = noisy_step(twin.plant, state, force, world)
-        outs.append(twin.step(state, force, _eta(world, B, cfg), twin_rng))
+        outs.append(qi(twin, state, force, _eta(world, B, cfg), twin_rng))
         force = np.where(outs[-1].mean[:, 1] >= 0, 1.0, -1.0)
     return outs
 
@@ -47,7 +48,7 @@ def test_one_qi_is_predict_require_schedule_observe_update_power():
     mean0, cov0 = twin.mean.copy(), twin.cov.copy()
     state = twin.plant.clip(mean0 + rng.normal(0, [0.03, 0.003], (B, 2)))
     force, eta = rng.uniform(-1, 1, B), _eta(rng, B, cfg)
-    out = twin.step(state, force, eta, np.random.default_rng(42))
+    out = qi(twin, state, force, eta, np.random.default_rng(42))
 
     prior_mean, prior_cov = ekf.predict(mean0, cov0, twin.plant, force)
     xi2_bar = np.minimum(np.array(cfg.twin.dt_requirement), 1.0 / eta)
@@ -86,7 +87,7 @@ def test_qi_counts_and_reset_restarts_only_those_episodes():
     state = twin.plant.initial_state(8, rng)
     for _ in range(5):
         state = noisy_step(twin.plant, state, np.ones(8), rng)
-        twin.step(state, np.ones(8), _eta(rng, 8, cfg), rng)
+        qi(twin, state, np.ones(8), _eta(rng, 8, cfg), rng)
     np.testing.assert_array_equal(twin.qi, 5)
     mean_before, cov_before = twin.mean.copy(), twin.cov.copy()
     twin.reset(np.array([1, 5]))
@@ -155,11 +156,11 @@ def test_perfect_belief_is_the_true_state():
     twin = DigitalTwin(cfg, "perfect", batch_size=4)
     rng = np.random.default_rng(44)
     state = twin.plant.initial_state(4, rng)
-    twin.reset(true_state=state)
+    twin.reset(exact_state=state)
     np.testing.assert_array_equal(twin.mean, state)
     np.testing.assert_array_equal(twin.cov, 0.0)
     nxt = noisy_step(twin.plant, state, np.ones(4), rng)
-    out = twin.step(nxt, np.ones(4), None, rng)
+    out = qi(twin, nxt, np.ones(4), None, rng)
     np.testing.assert_array_equal(out.mean, nxt)
 
 

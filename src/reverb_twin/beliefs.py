@@ -42,7 +42,7 @@ class Evidence:
     prior_cov: np.ndarray  # (B, K, K)
     schedule: Schedule  # the scheduler's choice and the posterior covariance of it
     readings: np.ndarray  # (B, M, D), NaN where not scheduled
-    exact_state: np.ndarray  # (B, K), read only by the oracle
+    exact_state: np.ndarray | None  # (B, K), from a perfect sensor: only the oracle asks
 
 
 class Belief(Protocol):

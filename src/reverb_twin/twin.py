@@ -4,7 +4,7 @@ Order of a QI, for every episode at once:
     1. predict   the EKF prior from the last belief and the applied action (eq. prior_error);
     2. require   xi_bar^2 = min(xi^2, 1 / eta_t) (eq. glob_qos);
     3. schedule  a scheduler picks at most C SAs (Algorithm 1 for REVERB);
-    4. observe   the scheduled SAs read the true state;
+    4. observe   the true world returns the scheduled SAs' readings (:mod:`reverb_twin.world`);
     5. update    the EKF posterior with those readings (eq. pos_update);
     6. power     each scheduled SA transmits at its Lemma 1 power (eq. power_require).
 
@@ -33,6 +33,7 @@ from reverb_twin.plants import Plant, make_plant
 from reverb_twin.plants.base import action_dim, periodic, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import SensorNetwork, network_from_config
+from reverb_twin.world import Observer
 
 
 class NonFiniteError(ValueError):
@@ -133,7 +134,8 @@ class DigitalTwin:
     """The DT of one scheme over a batch of B episodes.
 
     >>> twin = DigitalTwin(load_config(), scheme="reverb", batch_size=8)
-    >>> out = twin.step(true_state, action, eta, rng)      # one QI for all 8 episodes
+    >>> world = World(twin.plant, twin.network)
+    >>> out = twin.step(action, eta, world.observer(true_state, rng), rng)  # one QI, 8 episodes
     """
 
     def __init__(
@@ -171,26 +173,26 @@ class DigitalTwin:
         cov = np.tile(np.diag(self.config.twin.initial_variance).astype(np.float64), (n, 1, 1))
         return mean, cov
 
-    def reset(self, index: np.ndarray | None = None, true_state: np.ndarray | None = None) -> None:
+    def reset(self, index: np.ndarray | None = None, exact_state: np.ndarray | None = None) -> None:
         """Start episodes ``index`` (all by default) afresh: initial belief, QI count 0.
 
-        ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart, and
-        ``true_state`` (len(index), K) their initial states; Perfect's oracle belief starts at
-        the true state when it is given.
+        ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart.
+        Perfect's oracle belief starts at ``exact_state`` (len(index), K), the initial states
+        its perfect sensor reads, when it is given.
         """
         k = state_dim(self.plant)
         rows = np.arange(self.batch_size) if index is None else check_index(index, self.batch_size)
-        if true_state is not None:  # checked before anything changes
-            true_state = check_shape(true_state, "true_state", (len(rows), k), "(len(index), K)")
-            check_finite({"true_state": np.isfinite(true_state)}, rows, np.zeros_like(rows))
+        if exact_state is not None:  # checked before anything changes
+            exact_state = check_shape(exact_state, "exact_state", (len(rows), k), "(len(index), K)")
+            check_finite({"exact state": np.isfinite(exact_state)}, rows, np.zeros_like(rows))
         if index is None:
             self.mean, self.cov = self.initial_belief(self.batch_size)
             self.qi = np.zeros(self.batch_size, np.int64)
         else:
             self.mean[rows], self.cov[rows] = self.initial_belief(len(rows))
             self.qi[rows] = 0
-        if self.belief.starts_exact and true_state is not None:
-            self.mean[rows] = true_state
+        if self.belief.starts_exact and exact_state is not None:
+            self.mean[rows] = exact_state
             self.cov[rows] = 0.0
 
     def requirement(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
@@ -208,20 +210,23 @@ class DigitalTwin:
 
     def step(
         self,
-        true_state: np.ndarray,
         action: np.ndarray,
         eta: np.ndarray | None,
+        observe: Observer,
         rng: RandomSource,
         index: np.ndarray | None = None,
     ) -> TwinStep:
         """Run one QI for the batch: predict, require, schedule, observe, update, power.
 
-        ``true_state`` (B, K) is the plant's state s_t after the plant's ``action`` a_{t-1}
-        (B, A) was applied (for a plant with one action component, (B,) will do);
-        ``eta`` (B, K) is the agent's requested accuracy (None for the schemes without it).
-        With ``index``, only those episodes take the QI (the arrays then hold just them): an
-        episode that has ended, or waits to be reset, neither changes nor draws random numbers.
-        A non-finite input or result raises :class:`NonFiniteError`, and the QI is not kept.
+        ``action`` (B, A) is the plant's action a_{t-1} since the last QI (for a plant with one
+        action component, (B,) will do); ``eta`` (B, K) is the agent's requested accuracy (None
+        for the schemes without it). ``observe(mask, exact)`` returns the readings of the
+        scheduled SAs from the true world (:meth:`reverb_twin.world.World.observer`): the twin
+        never sees the true state, except through a perfect sensor (Perfect's oracle).
+        ``rng`` is the scheduler's random source. With ``index``, only those episodes take the
+        QI (the arrays then hold just them): an episode that has ended, or waits to be reset,
+        neither changes nor draws random numbers. A non-finite input or result raises
+        :class:`NonFiniteError`, and the QI is not kept.
         """
         if index is None:
             rows, batch, b = slice(None), self.batch_size, "B"
@@ -230,11 +235,10 @@ class DigitalTwin:
             rows = episodes = check_index(index, self.batch_size)
             batch, b = len(rows), "len(index)"
         k, a = state_dim(self.plant), action_dim(self.plant)
-        true_state = check_shape(true_state, "true_state", (batch, k), f"({b}, K)")
         if a == 1 and np.ndim(action) == 1:
             action = np.asarray(action)[:, None]
         action = check_shape(action, "action", (batch, a), f"({b}, A)")
-        finite = {"true_state": np.isfinite(true_state), "action": np.isfinite(action)}
+        finite = {"action": np.isfinite(action)}
         if eta is not None:
             eta = check_shape(eta, "eta", (batch, k), f"({b}, K)")
             finite["eta"] = np.isfinite(eta)
@@ -243,13 +247,19 @@ class DigitalTwin:
         prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
         xi2_bar = self.requirement(eta, batch)
         schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
-        readings = self.network.observe(true_state, schedule.mask, rng)
+        seen = observe(schedule.mask, self.belief.starts_exact)
+        m, d = self.network.n_sensors, self.network.H.shape[1]
+        readings = check_shape(seen.values, "readings", (batch, m, d), f"({b}, M, D)")
+        finite = {"observations": np.isfinite(readings) | ~schedule.mask[..., None]}
+        if self.belief.starts_exact:
+            exact = check_shape(seen.exact_state, "exact_state", (batch, k), f"({b}, K)")
+            finite["exact state"] = np.isfinite(exact)
+        check_finite(finite, episodes, qi)
         mean, cov = self.belief.update(
-            Evidence(prior_mean, prior_cov, schedule, readings, exact_state=true_state)
+            Evidence(prior_mean, prior_cov, schedule, readings, exact_state=seen.exact_state)
         )
         power = schedule.mask @ self.sensor_power
         finite = {
-            "observations": np.isfinite(readings) | ~schedule.mask[..., None],  # NaN: unscheduled
             "belief covariance": np.isfinite(cov),  # before the mean, which it makes non-finite
             "belief mean": np.isfinite(mean),
             "power": np.isfinite(power),

@@ -21,10 +21,10 @@ import numpy as np
 from gymnasium import spaces
 
 from reverb_twin.config import Config
-from reverb_twin.plants import noisy_step
 from reverb_twin.plants.base import periodic, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.twin import DigitalTwin, check_count, check_finite, check_index, check_shape
+from reverb_twin.world import World
 
 _LOG_STD_FLOOR = 1e-12  # Perfect's oracle belief has zero variance
 
@@ -70,6 +70,7 @@ class TwinEngine:
         self.n = n_episodes = check_count(n_episodes, "n_episodes")
         self.twin = DigitalTwin(config, scheme, batch_size=n_episodes)
         self.plant = self.twin.plant
+        self.world = World(self.plant, self.twin.network)
         self.k = state_dim(self.plant)
         self.uses_eta = get_scheme(scheme).requests_accuracy
         self.max_steps = config.plant.max_episode_steps
@@ -174,8 +175,10 @@ class TwinEngine:
         eta = self.eta_from_action(action)
         rngs = list(rngs)
         previous = self.true_state[index]
-        true_state = noisy_step(self.plant, previous, plant_action, rngs)
-        out = self.twin.step(true_state, plant_action, eta, rngs, index=index)
+        true_state = self.world.advance(previous, plant_action, rngs)
+        check_finite({"true_state": np.isfinite(true_state)}, index, self.steps[index] + 1)
+        observe = self.world.observer(true_state, rngs)
+        out = self.twin.step(plant_action, eta, observe, rngs, index=index)
         self.true_state[index] = true_state
         self.steps[index] += 1
         env_reward = self.plant.reward(true_state, plant_action, previous)
