@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from reverb_twin.config import Config, load_config, parse_override
+from reverb_twin.config import DISTANCE, Config, load_config, parse_override
 from reverb_twin.lock import folder_lock
 from reverb_twin.plugins import import_modules, load_entry_points
 from reverb_twin.schemes import PAPER_SCHEMES, scheme_names
@@ -72,20 +72,14 @@ def _scheme_policy(text: str) -> tuple[str, Path]:
     return _scheme(scheme), Path(path)
 
 
-DISTANCE_RANGE_M = (1e-3, 1e6)
-"""Distances ``power`` accepts: Lemma 1's path loss d^-alpha is a far-field model, and beyond
-1000 km the powers overflow for the larger path-loss exponents."""
-
-
 def _distance(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    low, high = DISTANCE_RANGE_M
-    if not (math.isfinite(value) and low <= value <= high):
+    if not (math.isfinite(value) and value in DISTANCE):
         raise argparse.ArgumentTypeError(
-            f"{text} is out of range: allowed [{low:g}, {high:g}] metres"
+            f"{text} is out of range: allowed [{DISTANCE.low:g}, {DISTANCE.high:g}] metres"
         )
     return value
 
