@@ -110,6 +110,19 @@ def periodic(plant: Plant | type) -> np.ndarray:
     return np.array([f.periodic for f in plant.features], dtype=bool)
 
 
+def process_noise(given: np.ndarray | None, default: np.ndarray) -> np.ndarray:
+    """C_u: ``given`` if any (checked against the default's shape), else ``default``."""
+    cov = default if given is None else np.asarray(given, dtype=float)
+    if cov.shape != default.shape:
+        raise ValueError(f"process_noise_cov must have shape {default.shape}, got {cov.shape}")
+    return cov
+
+
+def scalar_action(action: np.ndarray, batch: int) -> np.ndarray:
+    """The one component, (B,), of an action of shape (B, 1) or (B,)."""
+    return np.asarray(action, dtype=np.float64).reshape(batch, -1)[:, 0]
+
+
 def wrap_angle(x: np.ndarray) -> np.ndarray:
     """An angle mapped onto [-pi, pi)."""
     return (np.asarray(x) + np.pi) % (2 * np.pi) - np.pi

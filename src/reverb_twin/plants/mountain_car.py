@@ -12,12 +12,7 @@ from typing import ClassVar
 import numpy as np
 
 from reverb_twin.gaussian import RandomSource, uniform
-from reverb_twin.plants.base import Feature
-
-
-def _force(action: np.ndarray, batch: int) -> np.ndarray:
-    """The one action component, (B,), from an action of shape (B, 1) or (B,)."""
-    return np.asarray(action, dtype=np.float64).reshape(batch, -1)[:, 0]
+from reverb_twin.plants.base import Feature, process_noise, scalar_action
 
 
 class MountainCar:
@@ -47,11 +42,9 @@ class MountainCar:
 
     def __init__(self, process_noise_cov: np.ndarray | None = None) -> None:
         """``process_noise_cov`` is C_u (2, 2); default: DESIGN.md's (std 1e-3, 1e-4, rho 0.5)."""
-        default = np.array([[1e-6, 5e-8], [5e-8, 1e-8]])
-        cov = default if process_noise_cov is None else np.asarray(process_noise_cov, float)
-        if cov.shape != (2, 2):
-            raise ValueError(f"process_noise_cov must have shape (2, 2), got {cov.shape}")
-        self.process_noise_cov = cov
+        self.process_noise_cov = process_noise(
+            process_noise_cov, np.array([[1e-6, 5e-8], [5e-8, 1e-8]])
+        )
 
     @property
     def low(self) -> np.ndarray:
@@ -62,7 +55,7 @@ class MountainCar:
         return np.array([self.max_position, self.max_speed])
 
     def _velocity_and_position(self, state: np.ndarray, action: np.ndarray):
-        force = np.clip(_force(action, len(state)), -1.0, 1.0)
+        force = np.clip(scalar_action(action, len(state)), -1.0, 1.0)
         raw_velocity = state[:, 1] + force * self.power - self.hill * np.cos(3 * state[:, 0])
         velocity = np.clip(raw_velocity, -self.max_speed, self.max_speed)
         raw_position = state[:, 0] + velocity
@@ -108,5 +101,5 @@ class MountainCar:
     ) -> np.ndarray:
         """Gymnasium's reward on arriving in ``state``: -0.1 a^2 per step, +100 at the goal
         (a unclipped). ``previous`` is not needed."""
-        force = _force(action, len(state))
+        force = scalar_action(action, len(state))
         return np.where(self.at_goal(state), 100.0, 0.0) - 0.1 * force**2

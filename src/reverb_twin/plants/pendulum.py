@@ -19,12 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from reverb_twin.gaussian import RandomSource, uniform
-from reverb_twin.plants.base import Feature, wrap_angle
-
-
-def _torque(action: np.ndarray, batch: int) -> np.ndarray:
-    """The one action component, (B,), from an action of shape (B, 1) or (B,)."""
-    return np.asarray(action, dtype=np.float64).reshape(batch, -1)[:, 0]
+from reverb_twin.plants.base import Feature, process_noise, scalar_action, wrap_angle
 
 
 class Pendulum:
@@ -58,11 +53,7 @@ class Pendulum:
         theta_dot by 0.3 rad/s per step), so the task stays Gymnasium's, yet nonzero, so that the
         twin's prior keeps growing between readings (pendulum.toml gives the reasoning).
         """
-        default = np.diag([1e-6, 1e-4])
-        cov = default if process_noise_cov is None else np.asarray(process_noise_cov, float)
-        if cov.shape != (2, 2):
-            raise ValueError(f"process_noise_cov must have shape (2, 2), got {cov.shape}")
-        self.process_noise_cov = cov
+        self.process_noise_cov = process_noise(process_noise_cov, np.diag([1e-6, 1e-4]))
 
     @property
     def low(self) -> np.ndarray:
@@ -74,7 +65,7 @@ class Pendulum:
 
     def _raw_speed(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         """theta_dot + (3 g / (2 l) sin theta + 3 / (m l^2) u') dt, before the speed clip."""
-        u = np.clip(_torque(action, len(state)), -self.max_torque, self.max_torque)
+        u = np.clip(scalar_action(action, len(state)), -self.max_torque, self.max_torque)
         g, m, length, dt = self.g, self.m, self.length, self.dt
         # The same expression as Gymnasium's, so that the two round alike.
         return (
@@ -126,6 +117,6 @@ class Pendulum:
 
         -(theta^2 + 0.1 theta_dot^2 + 0.001 u'^2), theta wrapped, u' the clipped torque.
         """
-        u = np.clip(_torque(action, len(previous)), -self.max_torque, self.max_torque)
+        u = np.clip(scalar_action(action, len(previous)), -self.max_torque, self.max_torque)
         theta, speed = wrap_angle(previous[:, 0]), previous[:, 1]
         return -(theta**2 + 0.1 * speed**2 + 0.001 * (u**2))
