@@ -80,3 +80,39 @@ def test_entry_point_plugins_are_loaded(monkeypatch):
     monkeypatch.setattr(plugins.metadata, "entry_points", lambda group: [broken])
     with pytest.raises(ValueError, match="plugin 'bad'"):
         plugins.load_entry_points()
+
+
+def test_a_users_scheme_end_to_end_through_the_python_api(tmp_path, monkeypatch):
+    """Register, train, save, load, evaluate and reproduce, all in this process."""
+    from reverb_twin.agents import load_policy
+    from reverb_twin.agents.ppo import train
+    from reverb_twin.config import load_config
+    from reverb_twin.experiments.evaluation import evaluate
+    from reverb_twin.experiments.reproduce import reproduce
+
+    monkeypatch.syspath_prepend(str(HERE))
+    import plugin_scheme  # noqa: F401  (registers two_nearest)
+
+    try:
+        small = {"ppo.n_envs": 2, "ppo.n_steps": 64, "ppo.batch_size": 64, "ppo.n_epochs": 1}
+        config = load_config(overrides=small)
+        policy = train("two_nearest", config, total_timesteps=128, progress=False)
+        path = policy.save(tmp_path / "two_nearest.zip")
+        loaded = load_policy(path, config, "two_nearest")
+        assert loaded.meta["total_timesteps"] == policy.meta["total_timesteps"]
+        summary = evaluate("two_nearest", loaded, config, 3, progress=False)
+        assert summary["sensors_per_qi"]["mean"] <= 2
+        out = reproduce(
+            tmp_path / "results",
+            runs=3,
+            schemes=["two_nearest"],
+            controller="heuristic",
+            config=config,
+            progress=False,
+            log=lambda _: None,
+            policy_files={"two_nearest": path},
+        )
+        assert "Two nearest" in (out / "report.md").read_text()
+    finally:
+        schemes.SCHEME_REGISTRY.pop("two_nearest", None)
+        sys.modules.pop("plugin_scheme", None)
