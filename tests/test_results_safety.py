@@ -291,3 +291,11 @@ def test_read_only_mounts_and_full_disks_name_the_path(
     assert _reproduce(out) == 2
     err = _one_line_error(capsys)
     assert os.strerror(code) in err and str(out) in err
+
+
+def test_an_unfit_controller_is_refused_before_anything_is_written(tmp_path, capsys):
+    out = tmp_path / "never"
+    argv = ["reproduce", "--set", "plant.name=pendulum", "--heuristic", "--runs", "3"]
+    assert cli.main([*argv, "--quiet", "--out", str(out)]) == 2
+    assert "heuristic drives mountain_car" in _one_line_error(capsys)
+    assert not out.exists()

@@ -44,25 +44,30 @@ def controller_id(how: str, policy_files: Mapping[str, Path]) -> str:
     return "; ".join([how, *sorted(given)])
 
 
-def _controller(
-    scheme: str,
-    how: str,
-    config: Config,
-    seed: int,
-    out: Path,
-    policy_files: Mapping[str, Path],
-    trained: dict[str, str],
-    log: Callable[[str], None],
-    progress: bool,
-) -> Controller:
-    """The controller a scheme is evaluated with: a given policy file, the shipped policy, one
-    trained here (reused on resume only if its sha256 is the one recorded), or the heuristic."""
+def _ready_controller(
+    scheme: str, how: str, config: Config, policy_files: Mapping[str, Path]
+) -> Controller | None:
+    """The controller of a scheme that needs no training: a given policy file, the shipped
+    policy or the heuristic; None for a scheme that is to be trained here."""
     if scheme in policy_files:
         return load_policy(policy_files[scheme], config, scheme)
     if how == "heuristic":
         return EnergyPumpingController(scheme, config)
     if how == "shipped":
         return load_policy(shipped_policy_path(scheme, config.plant.name), config, scheme)
+    return None
+
+
+def _trained_controller(
+    scheme: str,
+    config: Config,
+    seed: int,
+    out: Path,
+    trained: dict[str, str],
+    log: Callable[[str], None],
+    progress: bool,
+) -> Controller:
+    """A policy trained here, reused on resume only if its sha256 is the one recorded."""
     from reverb_twin.agents.ppo import train  # local: torch only when training
 
     path = out / POLICIES / f"{scheme}.zip"
@@ -73,6 +78,9 @@ def _controller(
     policy = train(scheme, config, seed=seed, progress=progress)
     policy.save(path)
     trained[scheme] = storage.sha256_file(path)
+    manifest = storage.read_manifest(out)
+    manifest["trained_policies"] = trained
+    storage.write_manifest(out, manifest)
     return policy
 
 
@@ -157,8 +165,9 @@ def reproduce(
     if controller not in CONTROLLERS:
         raise ValueError(f"controller {controller!r} is unknown: allowed {CONTROLLERS}")
     policy_files = {check_scheme(s): Path(p) for s, p in (policy_files or {}).items()}
-    for scheme, path in policy_files.items():
-        load_policy(path, config, scheme)  # refuse a bad file before any work
+    # Every controller that needs no training is built now, so a bad policy file or a
+    # controller unfit for the plant is refused before anything is written.
+    ready = {s: _ready_controller(s, controller, config, policy_files) for s in schemes}
     check_runs(runs)
     check_memory(runs, config)
     out = Path(out)
@@ -180,13 +189,9 @@ def reproduce(
         for scheme in schemes:
             if scheme in done:
                 continue
-            agent = _controller(
-                scheme, controller, config, seed, out, policy_files, trained, log, progress
+            agent = ready[scheme] or _trained_controller(
+                scheme, config, seed, out, trained, log, progress
             )
-            if trained:
-                manifest = storage.read_manifest(out)
-                manifest["trained_policies"] = trained
-                storage.write_manifest(out, manifest)
             result = run_monte_carlo(
                 scheme, agent, config, runs, seed=seed, progress=progress, log=log
             )
