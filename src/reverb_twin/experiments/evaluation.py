@@ -21,7 +21,15 @@ METRICS = {
 }
 """How each summary metric is labelled and printed; MRMSE rows are added per feature."""
 
-EVALUATION_METRICS = ("success_rate", "steps", "power_sum_w", "sensors_per_qi", "mrmse")
+EVALUATION_METRICS = (
+    "success_rate",
+    "goal_share",
+    "steps",
+    "env_return",
+    "power_sum_w",
+    "sensors_per_qi",
+    "mrmse",
+)
 COMPARISON_METRICS = ("steps", "power_sum_w", "sensors_per_qi", "mrmse", "requirement_share")
 """``mrmse`` stands for one column per feature of the plant."""
 
