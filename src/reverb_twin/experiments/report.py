@@ -43,16 +43,21 @@ FIGURE_CAPTIONS = {
 
 # --------------------------------------------------------------------------------------------
 def summary_table(
-    summary: Mapping[str, Mapping[str, Any]], units: Mapping[str, str] | None = None
+    summary: Mapping[str, Mapping[str, Any]],
+    units: Mapping[str, str] | None = None,
+    goal_window: int = 1,
 ) -> list[str]:
     """Markdown table lines: one row per scheme, mean [95% CI] per metric; ``units`` maps a
-    feature to its unit."""
+    feature to its unit. With ``goal_window`` > 1 (a plant whose episodes run to the step
+    limit) the share of the last QIs at the goal gets a column."""
     units = units or {}
+    shares = goal_window > 1
     features = [m[len("mrmse_") :] for m in next(iter(summary.values())) if m.startswith("mrmse_")]
     header = [
         "scheme",
         "runs",
         "success rate",
+        *([f"goal share [last {goal_window} QIs]"] if shares else []),
         "steps [QIs]",
         "power sum [W]",
         "energy [J]",
@@ -69,6 +74,7 @@ def summary_table(
                 display_name(scheme),
                 str(entry["n_runs"]),
                 ci(entry["success_rate"], percent=True),
+                *([ci(entry["goal_share"], percent=True)] if shares else []),
                 ci(entry["steps"]),
                 ci(entry["power_sum_w"]),
                 ci(entry["energy_j"]),
@@ -117,14 +123,23 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
         ]
 
     lines += ["", "## Summary (mean [95% CI] over runs)", ""]
-    lines += summary_table(summary, results.units)
+    plant = results.plant
+    window = plant.success_window if plant is not None else 1
+    lines += summary_table(summary, results.units, window)
     limit = config.get("plant", {}).get("max_episode_steps")
+    if plant is None or plant.terminates_at_goal:
+        steps = f"Steps count the {limit}-QI limit for episodes that did not reach the goal."
+    else:
+        steps = (
+            f"Every episode runs to the {limit}-QI limit; success means at the goal in its last "
+            f"QI, and the goal share is the share of its last {window} QIs at the goal."
+        )
     lines += [
         "",
         "Intervals: Student t for means (clipped to the metric's range, e.g. no negative watts), "
-        f"Wilson score for the success rate. Steps count the {limit}-QI limit for episodes that "
-        "did not reach the goal. Power is the sum over the episode of the scheduled "
-        "SAs' transmit powers, as the paper reports it; energy is power times transmission time.",
+        f"Wilson score for the success rate. {steps} Power is the sum over the episode of the "
+        "scheduled SAs' transmit powers, as the paper reports it; energy is power times "
+        "transmission time.",
     ]
 
     if results.is_paper_scenario:
