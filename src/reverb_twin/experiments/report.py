@@ -32,7 +32,7 @@ from reverb_twin.schemes import display_name
 REPORT = "report.md"
 
 FIGURE_CAPTIONS = {
-    figures.FIG3_TRAJECTORIES: "Fig. 3(a)-(c): trajectory and applied force of one episode",
+    figures.FIG3_TRAJECTORIES: "Fig. 3(a)-(c): trajectory and applied action of one episode",
     figures.FIG3_STATE_SPACE: "Fig. 3(d)-(f): REVERB's requested uncertainty and selected SAs "
     "over the state space",
     figures.FIG4_POWER_MRMSE: "Fig. 4: power consumption and MRMSE per scheme",
