@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import tomllib
@@ -488,3 +489,33 @@ def test_the_packaged_configs_load():
     for path in paper_config_path().parent.glob("*.toml"):
         config = load_config(path)
         assert np.all(np.isfinite(_power(config)))
+
+
+def test_configs_are_layered_plant_scenario_user_then_set(tmp_path):
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(
+        '[plant]\nname = "pendulum"\n[twin]\nmax_sensors = 6\n[ppo]\nn_epochs = 3\n'
+    )
+    user = tmp_path / "mine.toml"
+    user.write_text("[twin]\nmax_sensors = 4\n[channel]\npath_loss_exponent = 3.0\n")
+    config = load_config([scenario, user], {"channel.path_loss_exponent": 2.0})
+    pendulum = load_config(overrides={"plant.name": "pendulum"})
+    assert config.plant == pendulum.plant  # the plant's defaults underneath
+    assert config.network == pendulum.network
+    assert config.ppo.n_epochs == 3  # the scenario
+    assert config.twin.max_sensors == 4  # the user's file over the scenario
+    assert config.twin.dt_requirement == pendulum.twin.dt_requirement  # a section merges
+    assert config.channel.path_loss_exponent == 2.0  # --set last
+    assert load_config() == load_config([]) == load_config(None)
+
+
+def test_the_cli_layers_repeated_config_files(tmp_path, capsys):
+    from reverb_twin.cli import main
+
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text('[plant]\nname = "pendulum"\n')
+    user = tmp_path / "mine.toml"
+    user.write_text("[twin]\nmax_sensors = 4\n")
+    assert main(["config", "--config", str(scenario), "--config", str(user)]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["plant"]["name"] == "pendulum" and shown["twin"]["max_sensors"] == 4

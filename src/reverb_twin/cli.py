@@ -20,9 +20,12 @@ from reverb_twin.schemes import PAPER_SCHEMES, scheme_names
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
+        dest="configs",
+        action="append",
         type=Path,
-        default=None,
-        help="TOML config file (default: the paper's set-up, configs/paper.toml)",
+        default=[],
+        help="TOML config file, layered on the plant's default config; repeat it to layer a "
+        "scenario and then your own file (default: the paper's set-up)",
     )
     parser.add_argument(
         "--set",
@@ -35,7 +38,7 @@ def _config_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(args: argparse.Namespace) -> Config:
-    return load_config(args.config, dict(parse_override(o) for o in args.overrides))
+    return load_config(args.configs, dict(parse_override(o) for o in args.overrides))
 
 
 def _scheme(text: str) -> str:

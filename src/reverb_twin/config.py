@@ -699,24 +699,30 @@ def _layer(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def load_config(
-    path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+    path: str | Path | Sequence[str | Path] | None = None,
+    overrides: Mapping[str, Any] | None = None,
 ) -> Config:
-    """Load a config in layers: the plant's default config, then the file at ``path`` (which
-    need only say what differs), then the dotted ``overrides``.
+    """Load a config in layers: the plant's default config, then the file(s) at ``path`` in
+    order (a scenario, then your own: each need only say what differs), then the dotted
+    ``overrides``.
 
-    The plant is ``plant.name`` of the overrides, else of the file, else Mountain Car, whose
-    default config is the paper's set-up (``configs/paper.toml``).
+    The plant is ``plant.name`` of the overrides, else of the last file that names one, else
+    Mountain Car, whose default config is the paper's set-up (``configs/paper.toml``).
     """
-    user = _read_toml(Path(path)) if path is not None else {}
+    paths = [] if path is None else [path] if isinstance(path, str | Path) else list(path)
+    files = [_read_toml(Path(p)) for p in paths]
     plant = (overrides or {}).get("plant.name")
-    if plant is None:
-        section = user.get("plant", {})
-        plant = (
-            section.get("name", DEFAULT_PLANT) if isinstance(section, Mapping) else DEFAULT_PLANT
-        )
+    for data in reversed(files):
+        section = data.get("plant", {})
+        if plant is None and isinstance(section, Mapping) and "name" in section:
+            plant = section["name"]
+    plant = DEFAULT_PLANT if plant is None else plant
     if not isinstance(plant, str):
         raise ConfigError(f"plant.name must be a string, got {_show(plant)}")
-    config = config_from_dict(_layer(_read_toml(plant_config_path(plant)), user))
+    layered = _read_toml(plant_config_path(plant))
+    for data in files:
+        layered = _layer(layered, data)
+    config = config_from_dict(layered)
     return config.with_overrides(overrides) if overrides else config
 
 
