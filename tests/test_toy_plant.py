@@ -75,3 +75,13 @@ def test_reproduce_trains_runs_and_reports_every_feature(config, tmp_path):
 def test_the_mountain_car_heuristic_refuses_another_plant(config):
     with pytest.raises(ValueError, match="mountain_car"):
         EnergyPumpingController("reverb", config)
+
+
+def test_the_state_space_grid_bins_any_two_chosen_features(config):
+    from reverb_twin.agents.ppo import train
+    from reverb_twin.experiments.montecarlo import run_monte_carlo
+
+    policy = train("reverb", config, total_timesteps=128, progress=False)
+    result = run_monte_carlo("reverb", policy, config, 3, progress=False, state_space=(2, 0))
+    assert result.state_space.feature_names == ("push", "place")
+    assert result.state_space.count.sum() == result.columns["steps"].sum()

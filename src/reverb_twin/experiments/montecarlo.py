@@ -166,12 +166,14 @@ def run_monte_carlo(
     run_offset: int = 0,
     chunk_runs: int = CHUNK_RUNS,
     log: Callable[[str], None] | None = None,
+    state_space: tuple[int, int] = (0, 1),
 ) -> MonteCarloResult:
     """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``.
 
     The runs go in chunks of at most ``chunk_runs``; a run's numbers depend only on its index,
     so the result equals one batch of all runs. With ``log``, a job expected to take over a
-    minute says how long, after its first chunk.
+    minute says how long, after its first chunk. ``state_space`` names the two features (by
+    index) whose bins the grid of Fig. 3(d)-(f) sums over.
     """
     check_runs(runs)
     check_runs(chunk_runs)
@@ -179,7 +181,7 @@ def run_monte_carlo(
     engine = TwinEngine(config, scheme, n_episodes=min(runs, chunk_runs))
     grid = None
     if get_scheme(scheme).requests_accuracy and state_dim(engine.plant) >= 2:
-        grid = StateSpaceGrid.over(engine.plant)
+        grid = StateSpaceGrid.over(engine.plant, state_space)
     # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
     bar = tqdm(
         total=runs,
