@@ -53,11 +53,6 @@ def _color(scheme: str, index: int) -> str:
     return color or f"C{index % 10}"
 
 
-def feature_units(folder: str | os.PathLike[str]) -> dict[str, str]:
-    """Each feature's unit, from the plant the folder's results were run with ({} if unknown)."""
-    return ResultsFolder(folder).units
-
-
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)  # attach an Agg canvas: no display, no pyplot state
     buffer = io.BytesIO()

@@ -143,7 +143,7 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
     ]
 
     if results.is_paper_scenario:
-        lines += ["", *paper_sections(folder, summary, config)]
+        lines += ["", *paper_sections(folder, summary)]
     lines += ["", "## Figures", ""]
     for name, caption in FIGURE_CAPTIONS.items():
         if (folder / name).is_file():

@@ -16,6 +16,7 @@ from typing import Any
 
 from reverb_twin.experiments import figures
 from reverb_twin.experiments.markdown import ci, g, table
+from reverb_twin.experiments.results_folder import ResultsFolder
 from reverb_twin.schemes import display_name
 
 PAPER_PLANT = "mountain_car"
@@ -197,18 +198,10 @@ def episode_lengths(folder: Path) -> str:
     return ", ".join(parts)
 
 
-def xi2_by_feature(config: Mapping[str, Any]) -> dict[str, float]:
-    """The DT requirement xi^2 of each Mountain Car feature, from a results folder's config."""
-    requirement = config.get("twin", {}).get("dt_requirement") or []
-    return dict(zip(("position", "velocity"), (float(v) for v in requirement), strict=False))
-
-
-def paper_sections(
-    folder: Path, summary: Mapping[str, Any], config: Mapping[str, Any]
-) -> list[str]:
+def paper_sections(folder: Path, summary: Mapping[str, Any]) -> list[str]:
     """The report's sections on the paper: its checks and its numbers beside ours."""
     lines = ["## Checks", ""]
-    checks = evaluate_checks(summary, xi2_by_feature(config))
+    checks = evaluate_checks(summary, ResultsFolder(folder).xi2)
     lines += [c.line() for c in checks]
     failed = [c for c in checks if c.status == "FAIL"]
     skipped = [c for c in checks if c.status == "SKIPPED"]
