@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from reverb_twin.config import DISTANCE, Config, load_config, parse_override
+from reverb_twin.experiments.backends import WorkerLostError
 from reverb_twin.lock import folder_lock
 from reverb_twin.plugins import import_modules, load_entry_points
 from reverb_twin.schemes import PAPER_SCHEMES, scheme_names
@@ -35,6 +36,36 @@ def _config_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SECTION.FIELD=VALUE",
         help="override one config field, e.g. --set twin.max_sensors=5",
     )
+
+
+def _backend_arguments(parser: argparse.ArgumentParser) -> None:
+    from reverb_twin.experiments.backends import BACKENDS
+
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where the work runs: local processes, or a Dask cluster (default: local)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="worker processes (default: one per CPU; local with 1 runs in this process)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler, e.g. tcp://10.0.0.1:8786 (--backend dask; "
+        "default: start a LocalCluster)",
+    )
+
+
+def _backend(args: argparse.Namespace):  # -> Backend, imported lazily (Dask is optional)
+    from reverb_twin.experiments.backends import make_backend
+
+    return make_backend(args.backend, args.workers, args.scheduler, args.modules)
 
 
 def _load(args: argparse.Namespace) -> Config:
@@ -313,25 +344,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _import_plugins(argv: Sequence[str]) -> list[str]:
+def _import_plugins(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """Import the plugins before the real parse, which checks scheme names against the registry
-    they add to; returns argv without the ``--import`` options."""
+    they add to; returns argv without the ``--import`` options, and the modules imported (for
+    worker processes to import in turn)."""
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--import", dest="modules", action="append", default=[])
     known, rest = pre.parse_known_args(argv)
     load_entry_points()
     import_modules(known.modules)
-    return rest
+    return rest, known.modules
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        rest = _import_plugins(argv)
+        rest, modules = _import_plugins(argv)
     except ValueError as err:
         print(f"reverb-twin: error: {err}", file=sys.stderr)
         return 2
     args = build_parser().parse_args(rest)
+    args.modules = modules
     args.command_line = shlex.join(["reverb-twin", *argv])
 
     try:
@@ -346,6 +379,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as err:  # a path that cannot be read or written: name it
         where = f"{err.filename}: " if err.filename else ""
         print(f"reverb-twin: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
+    except WorkerLostError as err:
+        print(f"reverb-twin: error: {err}; rerun with --resume to continue", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(

@@ -40,7 +40,8 @@ _PREPARED: set[tuple[str, ...]] = set()
 
 
 def prepare_worker(imports: Sequence[str] = ()) -> None:
-    """Once per process: torch on one thread, then the plugin modules imported."""
+    """Once per process: torch on one thread, then the installed plugins and the modules named
+    by ``imports`` (``--import``) loaded, as the command line does."""
     key = tuple(imports)
     if key in _PREPARED:
         return
@@ -51,8 +52,9 @@ def prepare_worker(imports: Sequence[str] = ()) -> None:
         pass
     else:
         torch.set_num_threads(1)
-    from reverb_twin.plugins import import_modules
+    from reverb_twin.plugins import import_modules, load_entry_points
 
+    load_entry_points()
     import_modules(imports)
     _PREPARED.add(key)
 

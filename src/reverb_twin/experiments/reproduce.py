@@ -97,7 +97,7 @@ def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> list[Pa
         for key, value in trace.items()
     }
     files = [
-        storage.write_columns_csv(metrics.episodes_path(out, result.scheme), result.columns),
+        storage.write_episodes(metrics.episodes_path(out, result.scheme), result.columns),
         storage.atomic_save_npz(out / storage.TRAJECTORIES / f"{result.scheme}.npz", **arrays),
     ]
     if result.state_space is not None:

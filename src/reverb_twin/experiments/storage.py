@@ -136,6 +136,11 @@ def write_columns_csv(path: str | os.PathLike[str], columns: Mapping[str, np.nda
     return atomic_write(path, write)
 
 
+def write_episodes(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
+    """Write one scheme's episode table (one row per run) atomically; returns the path."""
+    return write_columns_csv(path, columns)
+
+
 def _typed(values: list[str]) -> np.ndarray:
     text = np.array(values)
     for dtype in (np.int64, np.float64):
