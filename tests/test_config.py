@@ -404,6 +404,56 @@ def test_the_noise_std_ends_keep_the_readings_information_finite():
         assert not np.all(np.isfinite(tiny.information))
 
 
+@pytest.mark.parametrize("end", BOTH)
+def test_the_noise_scale_ends_keep_the_scaled_stds_within_the_noise_std_range(end):
+    """network.noise_scale * network.noise_std_range must lie in NOISE_STD: with unit stds the
+    allowed scales are NOISE_STD itself; the end holds (finite information), beyond is refused."""
+    unit = {"network.noise_std_range": [[1.0, 1.0]] * 2}
+    limit = getattr(NOISE_STD, end)
+    network = network_from_config(
+        load_config().with_overrides(unit | {"network.noise_scale": limit})
+    )
+    np.testing.assert_allclose(np.sqrt(network.noise_cov[:, 0, 0]), limit, rtol=1e-15)
+    assert np.all(np.isfinite(network.information.sum(axis=0)))
+    beyond = math.nextafter(limit, -math.inf if end == "low" else math.inf)
+    with pytest.raises(
+        ConfigError, match=r"^network\.noise_scale = .* is out of range: allowed \[1e-50, 1e\+49\]"
+    ):
+        load_config().with_overrides(unit | {"network.noise_scale": beyond})
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        # The paper's stds span 0.001 to 0.1: the allowed scales are 1e-50 / 0.001 to 1e49 / 0.1.
+        ({"network.noise_scale": 0.0}, r"allowed \[1e-47, 1e\+50\] \(noise_scale \* network"),
+        ({"network.noise_scale": -2.0}, r"allowed \[1e-47, 1e\+50\]"),
+        ({"network.noise_scale": 1e51}, r"allowed \[1e-47, 1e\+50\]"),
+        ({"network.noise_scale": math.inf}, r"must be finite"),
+        # Listed SAs: noise_scale^2 * C_w needs eigenvalues >= 1e-100 and entries <= 1e100.
+        (
+            {
+                "network.sensors": [{"H": [[1.0, 0.0]], "noise_cov": [[1e-4]], "distance": 5}],
+                "network.noise_scale": 1.1e52,
+            },
+            r"allowed \[1e-48, 1e\+52\] \(noise_scale\^2 \* network\.sensors",
+        ),
+    ],
+)
+def test_a_bad_noise_scale_names_the_field_and_the_scales_this_network_allows(overrides, message):
+    with pytest.raises(ConfigError, match=rf"^network\.noise_scale .*{message}"):
+        load_config().with_overrides(overrides)
+
+
+def test_the_noise_scale_ends_for_listed_sensors_keep_the_information_finite():
+    sensors = [{"H": [[1.0, 0.0]], "noise_cov": [[1e-4]], "distance": 5}]
+    for scale in (1e-48, 1e52):
+        config = load_config().with_overrides(
+            {"network.sensors": sensors, "network.noise_scale": scale}
+        )
+        assert np.all(np.isfinite(network_from_config(config).information))
+
+
 def test_the_spectral_efficiency_limit_holds_at_40_bits_per_hz_and_not_beyond():
     channel = load_config().channel
     bits_at_limit = SPECTRAL_EFFICIENCY.high * channel.max_latency_s * channel.bandwidth_hz

@@ -139,3 +139,39 @@ def test_bad_network_arrays_are_rejected():
         SensorNetwork(H=H, noise_cov=np.array([[[0.01]], [[0.0]]]), distance=d)
     with pytest.raises(ConfigError, match=r"distance must be 2 values in \(0, inf\)"):
         SensorNetwork(H=H, noise_cov=cov, distance=np.array([1.0, -2.0]))
+
+
+def test_noise_scale_multiplies_every_drawn_std_and_changes_nothing_else(cfg, network):
+    # The reference: the layout drawn by hand, as random_network draws it without a scale.
+    rng = np.random.default_rng(cfg.network.layout_seed)
+    low, high = np.array(cfg.network.noise_std_range).T
+    features = np.repeat([0, 1], cfg.network.sensors_per_feature)
+    std = rng.uniform(low[features], high[features])
+    unit = random_network(cfg.with_overrides({"network.noise_scale": 1.0}))
+    np.testing.assert_array_equal(unit.noise_cov[:, 0, 0], std**2)  # bit-identical
+    for name in ("H", "noise_cov", "distance"):
+        np.testing.assert_array_equal(getattr(unit, name), getattr(network, name))
+    doubled = random_network(cfg.with_overrides({"network.noise_scale": 2.0}))
+    np.testing.assert_allclose(np.sqrt(doubled.noise_cov[:, 0, 0]), 2 * std, rtol=1e-15)
+    np.testing.assert_array_equal(doubled.distance, network.distance)
+    np.testing.assert_array_equal(doubled.H, network.H)
+
+
+def test_noise_scale_multiplies_listed_covariances_by_its_square():
+    specs = [
+        {
+            "H": [[1.0, 0.0], [0.0, 1.0]],
+            "noise_cov": [[0.01, 0.002], [0.002, 0.001]],
+            "distance": 5,
+        },
+        {"H": [[1.0, 1.0], [1.0, -1.0]], "noise_cov": [[0.02, 0.0], [0.0, 0.02]], "distance": 9},
+    ]
+    cfg = load_config().with_overrides({"network.sensors": specs})
+    listed = np.array([s["noise_cov"] for s in specs])
+    np.testing.assert_array_equal(network_from_config(cfg).noise_cov, listed)
+    doubled = network_from_config(cfg.with_overrides({"network.noise_scale": 2.0}))
+    np.testing.assert_array_equal(doubled.noise_cov, 4 * listed)
+    # Twice the std, whatever the correlation: every reading's error variance is 4x.
+    np.testing.assert_allclose(
+        doubled.feature_variance, 4 * network_from_config(cfg).feature_variance, rtol=1e-14
+    )

@@ -277,7 +277,13 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """The SA network. Either drawn at random (the default) or listed in ``sensors``."""
+    """The SA network. Either drawn at random (the default) or listed in ``sensors``.
+
+    ``noise_scale`` multiplies every SA's noise std, whichever the layout: a drawn SA's std
+    ~ U[low_k, high_k] becomes noise_scale * std, a listed SA's C_w_m becomes
+    noise_scale^2 * C_w_m. It sweeps the sensor quality with everything else fixed (the same
+    layout and draws); 1.0 leaves the network unchanged.
+    """
 
     sensors_per_feature: tuple[int, ...]
     noise_std_range: Matrix
@@ -285,6 +291,7 @@ class NetworkConfig:
     min_distance: float = 1.0
     layout_seed: int = 2024
     sensors: tuple[SensorSpec, ...] = ()
+    noise_scale: float = 1.0
 
     def __post_init__(self) -> None:
         counts = _integers("network.sensors_per_feature", self.sensors_per_feature, NON_NEGATIVE)
@@ -320,6 +327,25 @@ class NetworkConfig:
             raise ConfigError(
                 f"{source} gives M = {self.n_sensors} sensing agents: allowed M in {SENSOR_COUNT}"
             )
+        _number("network.noise_scale", self.noise_scale, self._noise_scale_range())
+
+    def _noise_scale_range(self) -> Range:
+        """The noise scales the model takes for this network: scaled, a drawn SA's std must
+        stay within :data:`NOISE_STD`, and a listed SA's covariance must keep eigenvalues of
+        at least, and entries of at most, the ends of :data:`VARIANCE` (as unscaled). 1.0 is
+        always allowed, since the unscaled noise is already checked."""
+        if self.sensors:
+            smallest = min(np.linalg.eigvalsh(s.noise_cov).min() for s in self.sensors)
+            largest = max(np.diagonal(s.noise_cov).max() for s in self.sensors)  # largest entry
+            low, high = np.sqrt([VARIANCE.low / smallest, VARIANCE.high / largest])
+            reason = "noise_scale^2 * network.sensors[*].noise_cov needs eigenvalues >= "
+            reason += f"{VARIANCE.low:g} and entries <= {VARIANCE.high:g}"
+        else:
+            stds = np.array(self.noise_std_range)
+            low, high = NOISE_STD.low / stds.min(), NOISE_STD.high / stds.max()
+            reason = f"noise_scale * network.noise_std_range must lie in {NOISE_STD.low:g} to "
+            reason += f"{NOISE_STD.high:g}"
+        return Range(float(low), float(high), reason=reason)
 
     @staticmethod
     def _spec(index: int, spec: Any) -> SensorSpec:

@@ -105,8 +105,9 @@ class SensorNetwork:
 
 def random_network(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
     """The paper's default network (DESIGN.md table): for each feature k, n_k scalar SAs with
-    H = e_k^T, noise std ~ U[low_k, high_k], placed uniformly over the disc of radius d_max
-    around the AP and at least d_min away. ``rng`` defaults to one seeded by network.layout_seed.
+    H = e_k^T, noise std network.noise_scale * U[low_k, high_k], placed uniformly over the disc
+    of radius d_max around the AP and at least d_min away. ``rng`` defaults to one seeded by
+    network.layout_seed; the scale comes after the draws, so it changes no other number.
     """
     net = config.network
     rng = rng if rng is not None else np.random.default_rng(net.layout_seed)
@@ -116,19 +117,20 @@ def random_network(config: Config, rng: np.random.Generator | None = None) -> Se
     H = np.zeros((m, 1, k))
     H[np.arange(m), 0, features] = 1.0
     low, high = np.array(net.noise_std_range).T
-    std = rng.uniform(low[features], high[features])
+    std = rng.uniform(low[features], high[features]) * net.noise_scale
     # Uniform over the annulus d_min <= d <= d_max: the squared radius is uniform.
     distance = np.sqrt(rng.uniform(net.min_distance**2, net.max_distance**2, m))
     return SensorNetwork(H=H, noise_cov=(std**2)[:, None, None], distance=distance)
 
 
 def network_from_config(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
-    """The explicit SAs of ``network.sensors`` when given, else :func:`random_network`."""
+    """The explicit SAs of ``network.sensors`` when given (each C_w_m times
+    network.noise_scale^2), else :func:`random_network`."""
     specs = config.network.sensors
     if not specs:
         return random_network(config, rng)
     return SensorNetwork(
         H=np.array([s.H for s in specs]),
-        noise_cov=np.array([s.noise_cov for s in specs]),
+        noise_cov=np.array([s.noise_cov for s in specs]) * config.network.noise_scale**2,
         distance=np.array([s.distance for s in specs]),
     )
