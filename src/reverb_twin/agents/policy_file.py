@@ -102,6 +102,12 @@ class TrainedPolicy:
         other spaces than the env's for this scheme and config, or other constructor settings.
         """
         path = Path(path)
+        atomic_write_bytes(path, self.to_bytes())
+        return path
+
+    def to_bytes(self) -> bytes:
+        """The bytes of the policy file :meth:`save` writes, to move a policy between processes
+        in its safe format (:func:`policy_from_bytes` reads them back)."""
         architecture = {
             "net_arch": self.actor_critic.net_arch,
             "use_sde": self.actor_critic.use_sde,
@@ -134,8 +140,7 @@ class TrainedPolicy:
             archive.writestr(
                 "normalization.npz", _npz_bytes({"mean": self.obs_mean, "var": self.obs_var})
             )
-        atomic_write_bytes(path, archive_bytes.getvalue())
-        return path
+        return archive_bytes.getvalue()
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
@@ -296,14 +301,12 @@ def _corrupted(name: str, err: Exception) -> PolicyError:
     return PolicyError(f"{name} is corrupted ({type(err).__name__}: {' '.join(str(err).split())})")
 
 
-def _read_archive(path: Path) -> tuple[set[str], dict[str, bytes]]:
+def _read_archive(data: bytes) -> tuple[set[str], dict[str, bytes]]:
     """A policy zip's member names, and the bytes of those of :data:`MEMBERS` it holds."""
-    if path.stat().st_size > MAX_FILE_BYTES:
-        raise ValueError(f"it is larger than {MAX_FILE_BYTES} bytes")
-    with zipfile.ZipFile(path) as archive:
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
         members = _members(archive, "the policy zip")
-        data = {n: _read(archive, members[n], "the policy zip") for n in MEMBERS if n in members}
-    return set(members), data
+        found = {n: _read(archive, members[n], "the policy zip") for n in MEMBERS if n in members}
+    return set(members), found
 
 
 _ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, RuntimeError)
@@ -315,15 +318,34 @@ def load_policy(
     path: str | Path, config: Config | None = None, scheme: str | None = None
 ) -> TrainedPolicy:
     """Load a policy file; refuse it if its scheme or config does not match the ones given."""
-    import torch  # local: keeps `import reverb_twin` light
-
     path = Path(path)
     name = f"policy file {str(path)!r}"
     if not path.is_file():
         raise PolicyError(f"{name} does not exist")
     try:
-        names, data = _read_archive(path)
-        meta = json.loads(data["meta.json"]) if "meta.json" in data else None
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ValueError(f"it is larger than {MAX_FILE_BYTES} bytes")
+        data = path.read_bytes()
+    except _ERRORS as err:
+        raise _corrupted(name, err) from None
+    return policy_from_bytes(data, config, scheme, name)
+
+
+def policy_from_bytes(
+    data: bytes,
+    config: Config | None = None,
+    scheme: str | None = None,
+    name: str = "the policy bytes",
+) -> TrainedPolicy:
+    """:func:`load_policy` on the bytes of a policy file (:meth:`TrainedPolicy.to_bytes`), with
+    the same checks; ``name`` says in errors where the bytes came from."""
+    import torch  # local: keeps `import reverb_twin` light
+
+    try:
+        if len(data) > MAX_FILE_BYTES:
+            raise ValueError(f"it is larger than {MAX_FILE_BYTES} bytes")
+        names, members = _read_archive(data)
+        meta = json.loads(members["meta.json"]) if "meta.json" in members else None
     except _ERRORS as err:
         raise _corrupted(name, err) from None
     if not isinstance(meta, dict):
@@ -369,10 +391,10 @@ def load_policy(
         for key in ("clip_obs", "epsilon"):
             if not (_finite_number(meta.get(key)) and meta[key] > 0):
                 raise ValueError(f"meta.json's {key} {meta.get(key)!r} is not a positive number")
-        norm = _read_npz(data["normalization.npz"], {"mean", "var"}, "normalization.npz")
+        norm = _read_npz(members["normalization.npz"], {"mean", "var"}, "normalization.npz")
         actor_critic = build_actor_critic(meta["scheme"], trained_config, architecture)
         expected = actor_critic.state_dict()
-        weights = _read_npz(data["weights.npz"], set(expected), "weights.npz")
+        weights = _read_npz(members["weights.npz"], set(expected), "weights.npz")
     except _ERRORS as err:
         raise _corrupted(name, err) from None
     shape = actor_critic.observation_space.shape
