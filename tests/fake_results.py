@@ -1,6 +1,6 @@
 """A synthetic results folder in the runner's format, for tests of metrics, figures and report.
 
-``make_fake_results(tmp_path, rng)`` writes ``manifest.json``, ``episodes/<scheme>.csv``,
+``make_fake_results(tmp_path, rng)`` writes ``manifest.json``, ``episodes/<scheme>.parquet``,
 ``trajectories/<scheme>.npz`` and ``state_space.npz`` as the Monte Carlo runner does (see
 ``reverb_twin.experiments.storage``). The episode rows come from per-scheme profiles chosen so
 that the report's acceptance checks pass (``passing=True``) or fail (``passing=False``) with a
@@ -10,7 +10,7 @@ bang-bang controller and a scalar Kalman filter per feature, so the figures look
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +23,13 @@ from reverb_twin.experiments.storage import (
     TRAJECTORIES,
     atomic_save_npz,
     make_manifest,
+    read_manifest,
     record_scheme,
-    write_columns_csv,
+    sha256_file,
+    write_episodes,
     write_manifest,
 )
+from reverb_twin.experiments.tables import read_table, write_table
 from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 XI2 = np.array([0.01, 0.001])
@@ -186,7 +189,7 @@ def make_fake_results(
     for scheme in schemes:
         mine = [r for r in rows if r["scheme"] == scheme]
         columns = {c: np.array([r[c] for r in mine]) for c in EPISODE_COLUMNS}
-        files = [write_columns_csv(episodes_path(folder, scheme), columns)]
+        files = [write_episodes(episodes_path(folder, scheme), columns)]
         if trajectories:
             # the same initial state and seed for every scheme, as the runner does
             episode = _simulate(scheme, x0, np.random.default_rng(11))
@@ -197,3 +200,17 @@ def make_fake_results(
             files.append(atomic_save_npz(folder / STATE_SPACE, **_state_space(rng)))
         record_scheme(folder, scheme, files, (0, runs), f"fake policy for {scheme}")
     return folder
+
+
+Columns = dict[str, np.ndarray]
+
+
+def rewrite_episodes(folder: Path, scheme: str, edit: Callable[[Columns], Columns]) -> Path:
+    """Replace a scheme's episode table by ``edit`` of its columns, as a valid Parquet file, and
+    record its new checksum: a writer bug that the checksum alone cannot catch."""
+    path = episodes_path(folder, scheme)
+    write_table(path, edit(read_table(path)))
+    manifest = read_manifest(folder)
+    manifest["completed"][scheme]["files"][f"episodes/{scheme}.parquet"] = sha256_file(path)
+    write_manifest(folder, manifest)
+    return path

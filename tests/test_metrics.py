@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from fake_results import EPISODE_COLUMNS, make_fake_results
+from fake_results import EPISODE_COLUMNS, make_fake_results, rewrite_episodes
+from reverb_twin.experiments import storage
 from reverb_twin.experiments.metrics import (
     check_scheme_results,
     mean_ci,
@@ -27,9 +29,9 @@ from reverb_twin.experiments.storage import (
     read_csv,
     read_manifest,
     scheme_records,
-    sha256_file,
-    write_manifest,
+    write_episodes,
 )
+from reverb_twin.experiments.tables import read_table
 
 
 @pytest.mark.parametrize("n", [2, 5, 30, 1000])
@@ -161,29 +163,17 @@ def test_read_helpers_missing_files(tmp_path):
         read_summary(tmp_path)
 
 
-def _cut_mid_row(path):
-    text = path.read_bytes()
-    path.write_bytes(text[: len(text) // 2])
-
-
-def _keep_lines(count):
-    def damage(path):
-        path.write_text("".join(path.read_text().splitlines(keepends=True)[:count]))
-
-    return damage
-
-
 def _edit_one_value(path):
-    lines = path.read_text().splitlines(keepends=True)
-    lines[2] = lines[2].replace("0.", "1.", 1)  # a plausible value, the right shape
-    path.write_text("".join(lines))
+    columns = read_table(path)
+    columns["steps"] = columns["steps"] + np.eye(1, 6, 2, dtype=np.int64)[0]  # one plausible edit
+    write_episodes(path, columns)
 
 
 @pytest.mark.parametrize(
     "damage, message",
     [
-        (_cut_mid_row, "sha256 differs"),
-        (_keep_lines(4), "sha256 differs"),
+        (lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]), "sha256 differs"),
+        (lambda p: p.write_bytes(p.read_bytes()[:-9]), "sha256 differs"),
         (_edit_one_value, "sha256 differs"),
         (lambda p: p.write_bytes(b""), "sha256 differs"),
         (lambda p: p.write_bytes(b"\xff\xfe garbage"), "sha256 differs"),
@@ -192,42 +182,55 @@ def _edit_one_value(path):
 )
 def test_damaged_episodes_are_refused_by_name(tmp_path, damage, message):
     folder = make_fake_results(tmp_path, np.random.default_rng(11), runs=6)
-    path = folder / "episodes" / "error.csv"
+    path = folder / "episodes" / "error.parquet"
     damage(path)
     with pytest.raises(ResultsDamagedError, match=message) as raised:
         read_episodes(folder)
     assert str(path) in str(raised.value) and "--resume" in str(raised.value)
 
 
-def test_rows_must_match_the_recorded_runs_even_with_a_matching_checksum(tmp_path):
-    """A writer bug (too few rows, recorded with their checksum) is caught by the row check."""
+def _rows_of(columns, rows):
+    return {k: v[rows] for k, v in columns.items()}
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda c: _rows_of(c, slice(0, 4)), r"holds 4 rows, not one per run 0\.\.5"),
+        (lambda c: _rows_of(c, [0, 1, 2, 3, 4, 5, 5]), r"not hold one row per run 0\.\.5"),
+        (lambda c: _rows_of(c, [1, 0, 2, 3, 4, 5]), r"in order \(from row 0 on\)"),
+        (lambda c: dict(c, run=c["run"] + 1), r"not hold one row per run 0\.\.5"),
+        (lambda c: dict(c, scheme=np.full(6, "error")), "rows of another scheme"),
+        (lambda c: {k: v for k, v in c.items() if k != "energy_j"}, "has columns"),
+        (lambda c: dict(c, extra=c["run"]), "has columns"),
+        (lambda c: dict(c, steps=c["steps"].astype(str)), "'steps': not all values"),
+    ],
+)
+def test_rows_must_match_the_recorded_runs_even_with_a_matching_checksum(tmp_path, edit, message):
+    """A writer bug (wrong rows or columns, recorded with their checksum) is caught."""
     folder = make_fake_results(tmp_path, np.random.default_rng(12), runs=6)
-    path = folder / "episodes" / "cost.csv"
-    _keep_lines(5)(path)  # header and 4 of 6 runs
-    manifest = read_manifest(folder)
-    manifest["completed"]["cost"]["files"]["episodes/cost.csv"] = sha256_file(path)
-    write_manifest(folder, manifest)
-    with pytest.raises(ResultsDamagedError, match=r"holds 4 rows, not one per run 0\.\.5"):
+    path = rewrite_episodes(folder, "cost", edit)
+    with pytest.raises(ResultsDamagedError, match=message) as raised:
         read_episodes(folder)
-    record = scheme_records(read_manifest(folder))["cost"]
-    assert "4 rows" in check_scheme_results(folder, "cost", record)
-    assert (
-        check_scheme_results(folder, "error", scheme_records(read_manifest(folder))["error"])
-        is None
-    )
+    assert str(path) in str(raised.value)
+    records = scheme_records(read_manifest(folder))
+    assert re.search(message, check_scheme_results(folder, "cost", records["cost"]))
+    assert check_scheme_results(folder, "error", records["error"]) is None
+
+
+def test_a_table_cut_between_row_groups_is_refused(tmp_path, monkeypatch):
+    """Rows missing at the end of a table streamed in several row groups."""
+    monkeypatch.setattr(storage, "EPISODE_ROW_GROUP", 4)
+    folder = make_fake_results(tmp_path, np.random.default_rng(12), runs=10, schemes=("cost",))
+    rewrite_episodes(folder, "cost", lambda c: _rows_of(c, slice(0, 8)))
+    with pytest.raises(ResultsDamagedError, match=r"holds 8 rows, not one per run 0\.\.9"):
+        read_episodes(folder)
 
 
 def test_non_finite_episode_values_are_refused(tmp_path):
     folder = make_fake_results(tmp_path, np.random.default_rng(13), runs=4, schemes=("reverb",))
-    path = folder / "episodes" / "reverb.csv"
-    lines = path.read_text().splitlines(keepends=True)
-    cells = lines[1].split(",")
-    cells[EPISODE_COLUMNS.index("power_sum_w")] = "nan"
-    lines[1] = ",".join(cells)
-    path.write_text("".join(lines))
-    manifest = read_manifest(folder)
-    manifest["completed"]["reverb"]["files"]["episodes/reverb.csv"] = sha256_file(path)
-    write_manifest(folder, manifest)
+    power = np.array([1.0, np.nan, 2.0, 3.0])
+    rewrite_episodes(folder, "reverb", lambda c: dict(c, power_sum_w=power))
     with pytest.raises(ResultsDamagedError, match=r"power_sum_w.*finite"):
         read_episodes(folder)
 

@@ -1,4 +1,4 @@
-"""Atomic writes, CSV round trips, the manifest and the compatibility check."""
+"""Atomic writes, episode tables, CSV round trips, the manifest and the compatibility check."""
 
 from __future__ import annotations
 
@@ -20,18 +20,19 @@ from reverb_twin.experiments.storage import (
     atomic_write_bytes,
     atomic_write_text,
     check_compatible,
+    episode_writer,
     git_revision,
     make_manifest,
-    read_columns_csv,
     read_csv,
     read_manifest,
     record_scheme,
     scheme_records,
     verify_files,
-    write_columns_csv,
     write_csv,
+    write_episodes,
     write_manifest,
 )
+from reverb_twin.experiments.tables import iter_row_groups, read_table
 
 
 def _leftovers(folder):
@@ -124,11 +125,11 @@ def test_manifest_round_trip_and_records(tmp_path):
     assert back == json.loads(json.dumps(manifest))
     assert back["config_fingerprint"] == load_config().fingerprint()
     assert scheme_records(back) == {}
-    data = atomic_write_text(tmp_path / "episodes" / "reverb.csv", "run\n0\n1\n")
+    data = atomic_write_text(tmp_path / "episodes" / "reverb.parquet", "run\n0\n1\n")
     record_scheme(tmp_path, "reverb", [data], (0, 2), "PPO", "reverb-twin reproduce")
     record_scheme(tmp_path, "reverb", [data], (0, 2), "PPO", "reverb-twin reproduce")  # once
     (record,) = scheme_records(read_manifest(tmp_path)).values()
-    assert record.files == {"episodes/reverb.csv": hashlib.sha256(b"run\n0\n1\n").hexdigest()}
+    assert record.files == {"episodes/reverb.parquet": hashlib.sha256(b"run\n0\n1\n").hexdigest()}
     assert record.rows == 2 and record.run_range == (0, 2) and record.controller == "PPO"
     assert verify_files(tmp_path, record) == []
     data.write_text("run\n0\n")
@@ -152,7 +153,9 @@ def test_write_manifest_rejects_incomplete(tmp_path):
         ("[1, 2]", "holds a list, not an object"),
         ("{}", "format version None"),
         ('{"format_version": 1, "completed": ["reverb"]}', "format version 1.*0.1.0"),
-        ('{"format_version": 2}', "field 'config' is missing"),
+        ('{"format_version": 2}', "format version 2.*CSV.*rerun reproduce"),
+        ('{"format_version": 9}', "format version 9.*does not read it"),
+        ('{"format_version": 3}', "field 'config' is missing"),
     ],
 )
 def test_read_manifest_errors_are_clear(tmp_path, text, message):
@@ -205,25 +208,47 @@ def test_check_compatible(tmp_path):
     assert len(differences) == 4
 
 
-def test_column_csv_round_trip_and_damage(tmp_path):
-    columns = {
-        "scheme": np.array(["a", "a", "a"]),
-        "run": np.arange(3),
-        "x": np.array([0.1, 1e-300, -2.5]),
+def _episode_table(n):
+    return {
+        "scheme": np.full(n, "reverb"),
+        "run": np.arange(n),
+        "x": np.random.default_rng(n).normal(size=n) * 1e-300,
     }
-    path = write_columns_csv(tmp_path / "t.csv", columns)
-    assert path.read_text().splitlines()[1] == "a,0,0.1"
-    back = read_columns_csv(path, block=2)  # several blocks
-    assert back["run"].dtype == np.int64 and np.array_equal(back["run"], columns["run"])
-    assert back["x"].tolist() == columns["x"].tolist()  # floats round-trip exactly
-    path.write_text(path.read_text()[:-7])  # cut mid-row: "a,2,-2.5" becomes "a,"
-    with pytest.raises(ResultsDamagedError, match="line 4: 2 cells, expected 3"):
-        read_columns_csv(path)
-    path.write_text("")
-    with pytest.raises(ResultsDamagedError, match="is empty"):
-        read_columns_csv(path)
-    with pytest.raises(ValueError, match="unequal lengths"):
-        write_columns_csv(tmp_path / "u.csv", {"a": np.arange(2), "b": np.arange(3)})
+
+
+def test_episodes_round_trip_exactly_in_row_groups(tmp_path, monkeypatch):
+    monkeypatch.setattr(storage, "EPISODE_ROW_GROUP", 4)
+    columns = _episode_table(10)
+    path = write_episodes(tmp_path / "episodes" / "reverb.parquet", columns)
+    assert [len(g["run"]) for g in iter_row_groups(path)] == [4, 4, 2]
+    back = read_table(path)
+    assert list(back) == list(columns)
+    assert back["run"].dtype == np.int64 and back["x"].tolist() == columns["x"].tolist()
+    assert back["scheme"].tolist() == columns["scheme"].tolist()
+    assert _leftovers(path.parent) == []
+    with pytest.raises(ValueError, match="differ in length"):
+        write_episodes(tmp_path / "u.parquet", {"a": np.arange(2), "b": np.arange(3)})
+    assert not (tmp_path / "u.parquet").exists()
+
+
+def test_episode_writer_streams_chunks_and_writes_nothing_on_failure(tmp_path):
+    path = tmp_path / "episodes" / "reverb.parquet"
+    columns = _episode_table(9)
+    with episode_writer(path) as writer:
+        for start in (0, 3, 6):
+            writer.write({k: v[start : start + 3] for k, v in columns.items()})
+            assert not path.exists()  # the file appears only when the block ends
+    assert [g["run"].tolist() for g in iter_row_groups(path, ["run"])] == [
+        [0, 1, 2],
+        [3, 4, 5],
+        [6, 7, 8],
+    ]
+    assert read_table(path)["x"].tolist() == columns["x"].tolist()
+    with pytest.raises(RuntimeError, match="killed"), episode_writer(path) as writer:
+        writer.write(_episode_table(2))
+        raise RuntimeError("killed")
+    assert read_table(path)["run"].tolist() == list(range(9))  # the old table, untouched
+    assert _leftovers(path.parent) == []
 
 
 def test_git_revision_format_and_never_fails(monkeypatch):

@@ -1,11 +1,16 @@
 """Per-episode metrics, their means and 95% confidence intervals (DESIGN.md, 'Metrics').
 
-The runner writes one row per run to ``episodes/<scheme>.csv``, with the columns of
+The runner writes one row per run to ``episodes/<scheme>.parquet``, with the columns of
 :func:`reverb_twin.experiments.accumulator.episode_columns`.
 :func:`summarize` turns those rows into, per scheme, the mean and a confidence interval of every
 metric: a Student t interval for the means, clipped to the metric's range (no negative
 watts), and a Wilson score interval for the success rate (the t interval of a 0/1 sample
 collapses to a point when every run succeeds).
+
+:class:`RunningSummary` computes the same summary chunk by chunk, merging each chunk's count,
+mean and sum of squared deviations (Chan, Golub and LeVeque's parallel algorithm), so memory
+does not grow with the number of runs; :func:`summarize_folder` streams a results folder's
+verified episode tables through it, one Parquet row group at a time.
 """
 
 from __future__ import annotations
@@ -13,7 +18,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,12 +32,12 @@ from reverb_twin.experiments.storage import (
     ResultsDamagedError,
     SchemeRecord,
     atomic_write_text,
-    read_columns_csv,
     read_manifest,
     scheme_records,
     verify_files,
     write_csv,
 )
+from reverb_twin.experiments.tables import iter_row_groups
 from reverb_twin.schemes import scheme_names
 
 
@@ -96,15 +102,25 @@ def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> tuple[fl
         raise ValueError("mean_ci needs at least one value, got none")
     if not np.all(np.isfinite(x)):
         raise ValueError(f"mean_ci needs finite values, got {x[~np.isfinite(x)][:5]}")
+    _check_confidence(confidence)
+    mean = x.mean()
+    return _t_interval(float(mean), float(((x - mean) ** 2).sum()), x.size, confidence)
+
+
+def _check_confidence(confidence: float) -> None:
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence = {confidence} is out of range: allowed (0, 1)")
-    mean = float(x.mean())
-    if x.size == 1:
+
+
+def _t_interval(mean: float, m2: float, n: int, confidence: float) -> tuple[float, float, float]:
+    """(mean, low, high) of the Student t interval of n values with this mean and sum of
+    squared deviations ``m2``: mean +- t_{n-1} * sqrt(m2 / (n - 1) / n)."""
+    if n == 1:
         return mean, mean, mean
-    sem = float(x.std(ddof=1)) / math.sqrt(x.size)
+    sem = math.sqrt(m2 / (n - 1)) / math.sqrt(n)
     if sem == 0.0:
         return mean, mean, mean
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, df=x.size - 1)) * sem
+    half = float(stats.t.ppf(0.5 + confidence / 2.0, df=n - 1)) * sem
     return mean, mean - half, mean + half
 
 
@@ -119,8 +135,7 @@ def proportion_ci(
         raise ValueError(f"n = {n!r} is out of range: allowed integers >= 1")
     if int(successes) != successes or not 0 <= successes <= n:
         raise ValueError(f"successes = {successes!r} is out of range: allowed [0, n = {n}]")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence = {confidence} is out of range: allowed (0, 1)")
+    _check_confidence(confidence)
     p = successes / n
     z = float(stats.norm.ppf(0.5 + confidence / 2.0))
     denom = 1.0 + z * z / n
@@ -169,43 +184,141 @@ def summarize_columns(
 
     A (scheme, run) pair that appears twice is an error: it would weigh that run double.
     """
-    metrics = summary_metrics(features_of(columns))
-    needed = ["scheme", "run", *metrics.values()]
-    missing = [c for c in needed if c not in columns]
-    if missing:
-        raise ValueError(f"episode rows lack the columns {missing}")
-    scheme_of = np.asarray(columns["scheme"]).astype(str)
-    if scheme_of.size == 0:
-        raise ValueError("summarize needs at least one episode row, got none")
-    summary: dict[str, dict[str, Any]] = {}
-    for scheme in _scheme_order(dict.fromkeys(scheme_of.tolist())):
-        mine = scheme_of == scheme
+    summary = RunningSummary(confidence)
+    summary.add(columns)
+    return summary.result()
+
+
+@dataclass
+class _Moments:
+    """One scheme's running tallies: run count, successes, and per averaged metric the mean
+    and the sum of squared deviations from it (M2); ``last_run`` is the highest run seen."""
+
+    n: int
+    successes: int
+    mean: np.ndarray
+    m2: np.ndarray
+    last_run: int
+
+    def merge(self, other: _Moments) -> None:
+        """Absorb ``other`` (Chan et al.): with d = mean_b - mean_a and n = n_a + n_b,
+        mean = mean_a + d n_b / n and M2 = M2_a + M2_b + d^2 n_a n_b / n."""
+        n = self.n + other.n
+        delta = other.mean - self.mean
+        self.mean = self.mean + delta * (other.n / n)
+        self.m2 = self.m2 + other.m2 + delta**2 * (self.n * other.n / n)
+        self.n, self.successes = n, self.successes + other.successes
+        self.last_run = other.last_run
+
+
+class RunningSummary:
+    """:func:`summarize_columns` over chunks of episode columns, in memory independent of the
+    number of runs.
+
+    >>> summary = RunningSummary()  # doctest: +SKIP
+    >>> for chunk in chunks:  # one or more schemes each, every scheme in run order
+    ...     summary.add(chunk)
+    >>> summary.result()  # the structure of summarize_columns
+
+    Instead of holding every run id to catch duplicates, each scheme's runs must come in
+    increasing order across chunks (any order, each run once, within a chunk).
+    """
+
+    def __init__(self, confidence: float = CONFIDENCE) -> None:
+        _check_confidence(confidence)
+        self.confidence = confidence
+        self._metrics: dict[str, str] | None = None
+        self._schemes: dict[str, _Moments] = {}
+
+    def add(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Tally one chunk of episode columns (the columns of the first chunk, every time)."""
+        metrics = summary_metrics(features_of(columns))
+        if self._metrics is None:
+            self._metrics = metrics
+        elif metrics != self._metrics:
+            raise ValueError(
+                f"a chunk's metrics {list(metrics)} differ from the first chunk's "
+                f"{list(self._metrics)}"
+            )
+        missing = [c for c in ["scheme", "run", *metrics.values()] if c not in columns]
+        if missing:
+            raise ValueError(f"episode rows lack the columns {missing}")
+        scheme_of = np.asarray(columns["scheme"]).astype(str)
+        for scheme in dict.fromkeys(scheme_of.tolist()):
+            moments = self._moments(scheme, columns, scheme_of == scheme)
+            if scheme in self._schemes:
+                self._schemes[scheme].merge(moments)
+            else:
+                self._schemes[scheme] = moments
+
+    def _moments(
+        self, scheme: str, columns: Mapping[str, np.ndarray], mine: np.ndarray
+    ) -> _Moments:
+        """The chunk's tallies of one scheme, checked: runs in order, finite numbers."""
         runs = np.asarray(columns["run"])[mine].astype(np.int64)
         unique, counts = np.unique(runs, return_counts=True)
         if (counts > 1).any():
             raise ValueError(
                 f"episode rows hold scheme {scheme!r} run {int(unique[counts > 1][0])} twice"
             )
-        entry: dict[str, Any] = {"n_runs": int(mine.sum())}
-        for metric, column in metrics.items():
-            try:
-                values = np.asarray(columns[column])[mine].astype(np.float64)
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"scheme {scheme!r}, column {column!r}: {err}") from None
-            if metric == "success_rate":
-                if not np.isin(values, (0.0, 1.0)).all():
-                    raise ValueError(f"scheme {scheme!r}: success must be 0 or 1")
-                p, low, high = proportion_ci(int(values.sum()), values.size, confidence)
-            else:
-                try:
-                    p, low, high = mean_ci(values, confidence)
-                except ValueError as err:
-                    raise ValueError(f"scheme {scheme!r}, column {column!r}: {err}") from None
-                lo, hi = metric_range(metric)
-                low, high = max(low, lo), min(high, hi)
-            entry[metric] = {"mean": p, "low": low, "high": high}
-        summary[scheme] = entry
-    return summary
+        before = self._schemes.get(scheme)
+        if before is not None and unique[0] <= before.last_run:
+            raise ValueError(
+                f"scheme {scheme!r}: a chunk starts at run {int(unique[0])}, not after run "
+                f"{before.last_run}: each scheme's chunks must come in increasing run order"
+            )
+        averaged = self._averaged()
+        values = np.empty((runs.size, len(averaged)))
+        for k, column in enumerate(averaged.values()):
+            values[:, k] = _floats(scheme, column, np.asarray(columns[column])[mine])
+            if not np.isfinite(values[:, k]).all():
+                raise ValueError(f"scheme {scheme!r}, column {column!r}: needs finite values")
+        success = _floats(scheme, "success", np.asarray(columns["success"])[mine])
+        if not np.isin(success, (0.0, 1.0)).all():
+            raise ValueError(f"scheme {scheme!r}: success must be 0 or 1")
+        mean = values.mean(axis=0)
+        return _Moments(
+            n=runs.size,
+            successes=int(success.sum()),
+            mean=mean,
+            m2=((values - mean) ** 2).sum(axis=0),
+            last_run=int(unique[-1]),
+        )
+
+    def _averaged(self) -> dict[str, str]:
+        """The metrics with a t interval (all but the success rate) -> their columns."""
+        assert self._metrics is not None
+        return {m: c for m, c in self._metrics.items() if m != "success_rate"}
+
+    def result(self) -> dict[str, dict[str, Any]]:
+        """Per scheme (the registry's order): ``n_runs`` and per metric mean/low/high."""
+        if not self._schemes or self._metrics is None:
+            raise ValueError("summarize needs at least one episode row, got none")
+        index = {metric: k for k, metric in enumerate(self._averaged())}
+        summary: dict[str, dict[str, Any]] = {}
+        for scheme in _scheme_order(self._schemes):
+            tally = self._schemes[scheme]
+            entry: dict[str, Any] = {"n_runs": tally.n}
+            for metric in self._metrics:
+                if metric == "success_rate":
+                    p, low, high = proportion_ci(tally.successes, tally.n, self.confidence)
+                else:
+                    k = index[metric]
+                    p, low, high = _t_interval(
+                        float(tally.mean[k]), float(tally.m2[k]), tally.n, self.confidence
+                    )
+                    lo, hi = metric_range(metric)
+                    low, high = max(low, lo), min(high, hi)
+                entry[metric] = {"mean": p, "low": low, "high": high}
+            summary[scheme] = entry
+        return summary
+
+
+def _floats(scheme: str, column: str, values: np.ndarray) -> np.ndarray:
+    try:
+        return values.astype(np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"scheme {scheme!r}, column {column!r}: {err}") from None
 
 
 def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -221,18 +334,20 @@ def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any
 
 
 def episodes_path(folder: str | os.PathLike[str], scheme: str) -> Path:
-    """Where a scheme's episode table lives: ``episodes/<scheme>.csv``."""
-    return Path(folder) / EPISODES / f"{scheme}.csv"
+    """Where a scheme's episode table lives: ``episodes/<scheme>.parquet``."""
+    return Path(folder) / EPISODES / f"{scheme}.parquet"
 
 
-def load_scheme_episodes(
+def scheme_chunks(
     folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
-) -> dict[str, np.ndarray]:
-    """A finished scheme's episode columns, once they are proven complete.
+) -> Iterator[dict[str, np.ndarray]]:
+    """A finished scheme's episode columns, row group by row group in run order, each chunk
+    verified before it is yielded (memory: one row group).
 
     Its files must be those written (sha256), and its episode table must hold one row per run
-    of ``record.run_range``, with the expected columns and finite numbers. Anything else is a
-    :class:`ResultsDamagedError` naming the file and what is wrong.
+    of ``record.run_range``, in order, with the expected columns and finite numbers. Anything
+    else is a :class:`ResultsDamagedError` naming the file and what is wrong, raised at the
+    first chunk that shows it (so a consumer must not act on the chunks before the end).
     """
     path = episodes_path(folder, scheme)
     if path.relative_to(Path(folder)).as_posix() not in record.files:
@@ -240,56 +355,93 @@ def load_scheme_episodes(
     problems = verify_files(folder, record)
     if problems:
         raise ResultsDamagedError(problems[0])
-    columns = read_columns_csv(path)
-    expected = episode_columns(features_of(columns))
-    if list(columns) != expected:
-        raise ResultsDamagedError(f"{path} has columns {list(columns)}, expected {expected}")
     first, stop = record.run_range
-    runs = columns["run"]
-    if runs.dtype.kind != "i" or not np.array_equal(runs, np.arange(first, stop)):
-        raise ResultsDamagedError(
-            f"{path} holds {runs.size} rows, not one per run {first}..{stop - 1}"
-        )
-    if not (columns["scheme"].astype(str) == scheme).all():
-        raise ResultsDamagedError(f"{path} holds rows of another scheme than {scheme!r}")
-    for column in expected[3:]:
-        values = columns[column]
-        if values.dtype.kind not in "if" or not np.isfinite(values).all():
+    done = first  # the next run expected
+    for chunk in iter_row_groups(path):
+        expected = episode_columns(features_of(chunk))
+        if list(chunk) != expected:
+            raise ResultsDamagedError(f"{path} has columns {list(chunk)}, expected {expected}")
+        runs = chunk["run"]
+        want = np.arange(done, min(done + runs.size, stop))
+        if runs.dtype.kind != "i" or not np.array_equal(runs, want):
             raise ResultsDamagedError(
-                f"{path}, column {column!r}: not all values are finite numbers"
+                f"{path} does not hold one row per run {first}..{stop - 1} in order (from "
+                f"row {done - first} on)"
             )
-    return columns
+        if not (chunk["scheme"] == scheme).all():
+            raise ResultsDamagedError(f"{path} holds rows of another scheme than {scheme!r}")
+        for column in expected[3:]:
+            values = chunk[column]
+            if values.dtype.kind not in "if" or not np.isfinite(values).all():
+                raise ResultsDamagedError(
+                    f"{path}, column {column!r}: not all values are finite numbers"
+                )
+        done += runs.size
+        yield chunk
+    if done != stop:
+        raise ResultsDamagedError(
+            f"{path} holds {done - first} rows, not one per run {first}..{stop - 1}"
+        )
+
+
+def load_scheme_episodes(
+    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
+) -> dict[str, np.ndarray]:
+    """A finished scheme's episode columns, once they are proven complete
+    (:func:`scheme_chunks` says how)."""
+    parts = list(scheme_chunks(folder, scheme, record))
+    return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
 
 
 def check_scheme_results(
     folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
 ) -> str | None:
-    """What is wrong with a finished scheme's results, or None when they are proven complete."""
+    """What is wrong with a finished scheme's results, or None when they are proven complete.
+
+    Streams the table (memory: one row group), keeping nothing."""
     try:
-        load_scheme_episodes(folder, scheme, record)
+        for _ in scheme_chunks(folder, scheme, record):
+            pass
     except ResultsDamagedError as err:
         return str(err)
     return None
 
 
-def read_episodes(folder: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """The episode columns of every finished scheme, verified, in the order they finished.
+def folder_chunks(folder: str | os.PathLike[str]) -> Iterator[dict[str, np.ndarray]]:
+    """The verified episode chunks of every finished scheme, in the order they finished.
 
-    Raises :class:`ResultsDamagedError` naming the file and what is wrong when a scheme's
-    results are not proven complete (see :func:`load_scheme_episodes`).
+    :class:`ResultsDamagedError` naming the file and what is wrong (and that ``--resume``
+    reruns the scheme) when a scheme's results are not proven complete; FileNotFoundError when
+    no scheme has finished.
     """
     records = scheme_records(read_manifest(folder))
     if not records:
         raise FileNotFoundError(f"{folder}: no scheme has finished, so no episodes are recorded")
-    parts = []
     for scheme, record in records.items():
         try:
-            parts.append(load_scheme_episodes(folder, scheme, record))
+            yield from scheme_chunks(folder, scheme, record)
         except ResultsDamagedError as err:
             raise ResultsDamagedError(
                 f"{err}; `reverb-twin reproduce --resume` reruns {scheme!r}"
             ) from None
+
+
+def read_episodes(folder: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """The episode columns of every finished scheme, verified, in the order they finished
+    (all in memory: for large folders stream :func:`folder_chunks` instead)."""
+    parts = list(folder_chunks(folder))
     return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+
+
+def summarize_folder(
+    folder: str | os.PathLike[str], confidence: float = CONFIDENCE
+) -> dict[str, dict[str, Any]]:
+    """:func:`summarize_columns` of a folder's verified episodes, streamed row group by row
+    group through :class:`RunningSummary`: memory does not grow with the number of runs."""
+    summary = RunningSummary(confidence)
+    for chunk in folder_chunks(folder):
+        summary.add(chunk)
+    return summary.result()
 
 
 def write_summary(
@@ -297,12 +449,14 @@ def write_summary(
     columns: Mapping[str, np.ndarray] | None = None,
     confidence: float = CONFIDENCE,
 ) -> dict[str, dict[str, Any]]:
-    """Summarize the episode ``columns`` (default: the folder's verified episodes) into
-    ``summary.csv`` and ``summary.json``, both written atomically; returns the summary."""
+    """Summarize the episode ``columns`` (default: the folder's verified episodes, streamed by
+    :func:`summarize_folder`) into ``summary.csv`` and ``summary.json``, both written
+    atomically; returns the summary."""
     folder = Path(folder)
     if columns is None:
-        columns = read_episodes(folder)
-    summary = summarize_columns(columns, confidence)
+        summary = summarize_folder(folder, confidence)
+    else:
+        summary = summarize_columns(columns, confidence)
     metrics = [m for m in next(iter(summary.values())) if m != "n_runs"]
     write_csv(folder / SUMMARY_CSV, summary_rows(summary), summary_columns(metrics))
     document = {

@@ -185,8 +185,7 @@ def write_outputs(folder: str | os.PathLike[str], log: Callable[[str], None] = p
             f"{folder}: {', '.join(results.unfinished)} did not finish; "
             f"`reverb-twin reproduce --resume --out {folder}` completes the run"
         )
-    columns = results.episodes()
-    write_summary(folder, columns)
+    write_summary(folder)  # streamed from the verified episode tables, row group by row group
     notes: list[str] = []
     drawn = figures.draw_all(folder, notes)
     for note in notes:

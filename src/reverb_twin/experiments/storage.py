@@ -4,9 +4,9 @@ Every file is written atomically (:mod:`reverb_twin.atomic`): a crash or a full 
 either the old file or the new one, never half of one (DESIGN.md, 'Conventions').
 
 A results folder holds ``manifest.json`` (what was run: config, fingerprint, runs, seed,
-controller, schemes), ``episodes/<scheme>.csv`` (one row per run), ``trajectories/<scheme>.npz``
-and ``state_space.npz``; :mod:`reverb_twin.experiments.metrics`, ``figures`` and ``report`` add
-the summary, the figures and ``report.md``.
+controller, schemes), ``episodes/<scheme>.parquet`` (one row per run, in run order),
+``trajectories/<scheme>.npz`` and ``state_space.npz``; :mod:`reverb_twin.experiments.metrics`,
+``figures`` and ``report`` add the summary, the figures and ``report.md``.
 
 Completeness is proven by the data, not by a flag: for each finished scheme the manifest records
 its row count, its run indices and the sha256 of every file it wrote (:class:`SchemeRecord`).
@@ -25,7 +25,7 @@ import subprocess
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,10 +33,17 @@ from reverb_twin.atomic import atomic_write
 from reverb_twin.atomic import atomic_write_bytes as atomic_write_bytes  # re-exported
 from reverb_twin.atomic import atomic_write_text as atomic_write_text  # re-exported
 
+if TYPE_CHECKING:
+    from reverb_twin.experiments.tables import TableWriter
+
 MANIFEST = "manifest.json"
-MANIFEST_VERSION = 2
+MANIFEST_VERSION = 3
+"""3: episode tables in Parquet; 2: in CSV; 1 (reverb-twin 0.1.0): no checksums."""
 EPISODES = "episodes"
-"""Folder of ``<scheme>.csv`` episode tables, one per finished scheme."""
+"""Folder of ``<scheme>.parquet`` episode tables, one per finished scheme."""
+EPISODE_ROW_GROUP = 65536
+"""Rows per Parquet row group of an episode table written at once, so that a reader streaming
+it row group by row group holds at most this many rows."""
 TRAJECTORIES = "trajectories"
 STATE_SPACE = "state_space.npz"
 STATE_SPACE_ARRAYS = (
@@ -71,8 +78,34 @@ def atomic_save_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
 
 
 # --------------------------------------------------------------------------------------------
-# CSV
+# Episode tables (Parquet) and the CSV summary for people
 # --------------------------------------------------------------------------------------------
+def episode_writer(path: str | os.PathLike[str]) -> TableWriter:
+    """A writer of one scheme's episode table, chunk by chunk (one Parquet row group each):
+
+    >>> with episode_writer(episodes_path(folder, scheme)) as writer:  # doctest: +SKIP
+    ...     for chunk in chunks_in_run_order:
+    ...         writer.write(chunk)
+
+    Memory holds one chunk; the file appears, atomically, only when the block ends without
+    error. Chunks must come in run order: readers verify ``run`` against the recorded range.
+    """
+    # Imported here: tables imports this module's ResultsDamagedError.
+    from reverb_twin.experiments.tables import TableWriter
+
+    return TableWriter(path)
+
+
+def write_episodes(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
+    """Write one scheme's episode table (one row per run, in run order) atomically, in row
+    groups of :data:`EPISODE_ROW_GROUP` rows; returns the path."""
+    n = len(next(iter(columns.values()), ()))
+    with episode_writer(path) as writer:
+        for start in range(0, n, EPISODE_ROW_GROUP):
+            writer.write({k: v[start : start + EPISODE_ROW_GROUP] for k, v in columns.items()})
+    return Path(path)
+
+
 def _cell(value: Any) -> Any:
     # numpy scalars print as 'np.float64(...)' under repr and booleans as 'True'; the CSV
     # holds plain numbers, 0/1 for flags, and floats at full (round-trip) precision.
@@ -116,79 +149,6 @@ def write_csv(
     return atomic_write_text(path, buffer.getvalue())
 
 
-def write_columns_csv(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
-    """Write equal-length columns as a CSV, atomically, streaming row by row (no big string)."""
-    names = list(columns)
-    lengths = {len(columns[n]) for n in names}
-    if len(lengths) != 1:
-        raise ValueError(f"write_columns_csv: columns of unequal lengths {sorted(lengths)}")
-    lists = [np.asarray(columns[n]).tolist() for n in names]
-
-    def write(handle: IO[bytes]) -> None:
-        text = io.TextIOWrapper(handle, encoding="utf-8", newline="", write_through=True)
-        writer = csv.writer(text, lineterminator="\n")
-        writer.writerow(names)
-        for row in zip(*lists, strict=True):
-            writer.writerow([_cell(v) for v in row])
-        text.flush()
-        text.detach()  # leave the binary handle open for atomic_write's fsync
-
-    return atomic_write(path, write)
-
-
-def write_episodes(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
-    """Write one scheme's episode table (one row per run) atomically; returns the path."""
-    return write_columns_csv(path, columns)
-
-
-def _typed(values: list[str]) -> np.ndarray:
-    text = np.array(values)
-    for dtype in (np.int64, np.float64):
-        try:
-            return text.astype(dtype)
-        except ValueError:
-            continue
-    return text
-
-
-def read_columns_csv(path: str | os.PathLike[str], block: int = 65536) -> dict[str, np.ndarray]:
-    """Read a CSV with a header into typed columns (int64, float64 or str), block by block.
-
-    A row with the wrong number of cells (a file cut mid-row) is a :class:`ResultsDamagedError`
-    naming the file and line.
-    """
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as handle:
-            reader = csv.reader(handle)
-            header = next(reader, None)
-            if not header:
-                raise ResultsDamagedError(f"{path} is empty: it has no header row")
-            parts: list[list[np.ndarray]] = [[] for _ in header]
-            pending: list[list[str]] = []
-            for line, row in enumerate(reader, start=2):
-                if len(row) != len(header):
-                    raise ResultsDamagedError(
-                        f"{path}, line {line}: {len(row)} cells, expected {len(header)}"
-                    )
-                pending.append(row)
-                if len(pending) == block:
-                    _flush(pending, parts)
-            _flush(pending, parts)
-    except (UnicodeDecodeError, csv.Error) as err:
-        raise ResultsDamagedError(f"{path} is not a readable CSV: {err}") from None
-    return {
-        name: (np.concatenate(p) if p else np.array([], dtype=np.float64))
-        for name, p in zip(header, parts, strict=True)
-    }
-
-
-def _flush(pending: list[list[str]], parts: list[list[np.ndarray]]) -> None:
-    for i, column in enumerate(zip(*pending, strict=True)):
-        parts[i].append(_typed(list(column)))
-    pending.clear()
-
-
 def _number(text: str) -> Any:
     try:
         return int(text)
@@ -219,7 +179,7 @@ class SchemeRecord:
     """What a finished scheme wrote: the proof that its results are complete.
 
     ``files`` maps each data file (relative to the folder) to its sha256; ``rows`` and
-    ``run_range`` (first, stop) say which episode rows ``episodes/<scheme>.csv`` must hold.
+    ``run_range`` (first, stop) say which episode rows ``episodes/<scheme>.parquet`` must hold.
     """
 
     rows: int
@@ -297,6 +257,14 @@ def make_manifest(
     }
 
 
+OLD_FORMATS: dict[Any, str] = {
+    1: "it was written without checksums (reverb-twin 0.1.0), so its completeness cannot be "
+    "verified",
+    2: "its episode tables are CSV files, which this version no longer reads (they are Parquet "
+    "now)",
+}
+"""Why a manifest of an older format is refused."""
+
 _MANIFEST_FIELDS: dict[str, type | tuple[type, ...]] = {
     "format_version": int,
     "config": dict,
@@ -321,8 +289,8 @@ def write_manifest(folder: str | os.PathLike[str], manifest: Mapping[str, Any]) 
 def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
     """Read and check ``manifest.json``; :class:`ResultsDamagedError` naming what is wrong.
 
-    A manifest of an older format (reverb-twin 0.1.0 kept no checksums) is refused too: its
-    completeness cannot be proven.
+    A manifest of an older format is refused too (:data:`OLD_FORMATS` says why): its results
+    cannot be read or proven complete here; ``reproduce --resume`` reruns every scheme.
     """
     path = Path(folder) / MANIFEST
     if not path.is_file():
@@ -333,11 +301,12 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
         raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
     if not isinstance(manifest, dict):
         raise ResultsDamagedError(f"{path} holds a {type(manifest).__name__}, not an object")
-    if manifest.get("format_version") != MANIFEST_VERSION:
+    version = manifest.get("format_version")
+    if version != MANIFEST_VERSION:
+        why = OLD_FORMATS.get(version, "this version of reverb-twin does not read it")
         raise ResultsDamagedError(
-            f"{path} has format version {manifest.get('format_version')!r}, not "
-            f"{MANIFEST_VERSION}: it was written without checksums (reverb-twin 0.1.0), so "
-            "its completeness cannot be verified; rerun reproduce into a new folder"
+            f"{path} has format version {version!r}, not {MANIFEST_VERSION}: {why}; rerun "
+            "reproduce (with --resume into this folder, or into a new folder)"
         )
     for name, kind in _MANIFEST_FIELDS.items():
         value = manifest.get(name)
