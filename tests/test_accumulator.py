@@ -11,6 +11,7 @@ from reverb_twin.config import load_config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.accumulator import EpisodeAccumulator, episode_columns
 from reverb_twin.experiments.montecarlo import run_generator
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants import MountainCar
 from reverb_twin.plants.pendulum import Pendulum
 
@@ -19,13 +20,13 @@ def test_columns_equal_a_literal_loop_over_a_real_run():
     config, n = load_config(), 6
     engine = TwinEngine(config, "reverb", n)
     controller = EnergyPumpingController("reverb", config)
-    rngs = [run_generator(4, r) for r in range(n)]
+    rngs = EpisodeStreams([run_generator(4, r) for r in range(n)])
     obs = engine.reset(np.arange(n), rngs)
     tally = EpisodeAccumulator(n, engine.plant, config.channel.max_latency_s)
     log = {i: [] for i in range(n)}
     active = np.arange(n)
     while active.size:
-        out = engine.step(controller.act(obs[active]), [rngs[i] for i in active], active)
+        out = engine.step(controller.act(obs[active]), rngs[active], active)
         obs[active] = out.observation
         tally.add(active, out.info, out.reward, out.env_reward)
         for pos, i in enumerate(active):

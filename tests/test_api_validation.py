@@ -19,6 +19,7 @@ from reverb_twin.envs import (
     TwinVecEnv,
     TwinVectorEnv,
 )
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants import MountainCar, noisy_step
 from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.sensors import SensorNetwork
@@ -216,7 +217,7 @@ def test_a_non_finite_reading_or_eta_is_refused(value):
 
 def test_the_engine_refuses_a_non_finite_true_state():
     engine = TwinEngine(load_config(), "reverb", n_episodes=2)
-    rngs = [np.random.default_rng(i) for i in range(2)]
+    rngs = EpisodeStreams([np.random.default_rng(i) for i in range(2)])
     engine.reset(np.arange(2), rngs)
     engine.true_state[1, 1] = np.nan
     with pytest.raises(NonFiniteError, match=r"^non-finite true_state in episode 1 at QI 1$"):
@@ -296,15 +297,15 @@ def test_an_infinite_power_names_the_episode_of_the_index():
 @POISONED
 def test_the_engine_names_its_episode_and_that_episodes_qi(monkeypatch):
     engine = TwinEngine(load_config(), "cost", n_episodes=4)
-    rngs = [np.random.default_rng(i) for i in range(4)]
+    rngs = EpisodeStreams([np.random.default_rng(i) for i in range(4)])
     engine.reset(np.arange(4), rngs)
     for _ in range(4):
         engine.step(np.ones((4, 1)), rngs)
-    engine.reset([1], [rngs[1]])  # episode 1 starts over: its next QI is its first
+    engine.reset([1], rngs[[1]])  # episode 1 starts over: its next QI is its first
     monkeypatch.setattr(SensorNetwork, "observe", _nth_call_poisons(SensorNetwork.observe, 1, 1))
     true_state = engine.true_state.copy()
     with pytest.raises(NonFiniteError, match=r"^non-finite observations in episode 1 at QI 1$"):
-        engine.step(np.ones((2, 1)), [rngs[3], rngs[1]], index=[3, 1])
+        engine.step(np.ones((2, 1)), rngs[[3, 1]], index=[3, 1])
     np.testing.assert_array_equal(engine.steps, [4, 0, 4, 4])  # the failed QI was not counted
     np.testing.assert_array_equal(engine.true_state, true_state)
 
@@ -315,10 +316,10 @@ def test_a_clean_run_never_raises(scheme):
     cfg, n = load_config(), 16
     engine = TwinEngine(cfg, scheme, n_episodes=n)
     controller = EnergyPumpingController(scheme, cfg)
-    rngs = [np.random.default_rng(100 + i) for i in range(n)]
+    rngs = EpisodeStreams([np.random.default_rng(100 + i) for i in range(n)])
     obs, active = engine.reset(np.arange(n), rngs), np.arange(n)
     while active.size:
-        out = engine.step(controller.act(obs[active]), [rngs[i] for i in active], active)
+        out = engine.step(controller.act(obs[active]), rngs[active], active)
         obs[active] = out.observation
         active = active[~(out.terminated | out.truncated)]
     assert engine.twin.qi.min() > 0 and np.isfinite(engine.twin.mean).all()
@@ -372,7 +373,7 @@ def test_engine_and_vector_env_sizes_must_be_integers_of_at_least_one(n):
 
 def test_engine_checks_actions_and_indices():
     engine = TwinEngine(load_config(), "reverb", n_episodes=3)
-    rngs = [np.random.default_rng(i) for i in range(3)]
+    rngs = EpisodeStreams([np.random.default_rng(i) for i in range(3)])
     engine.reset(np.arange(3), rngs)
     with pytest.raises(ValueError, match=r"^action must have shape \(N, action_dim\) = \(3, 3\)"):
         engine.step(np.zeros((3, 1)), rngs)

@@ -18,6 +18,7 @@ from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import Config, ConfigError, load_config
 from reverb_twin.envs import ENV_ID, TwinEngine, TwinEnv
 from reverb_twin.envs.render import SCHEDULED, FrameRenderer
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants import PLANTS, MountainCar
 from reverb_twin.plants.base import Feature
 from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
@@ -332,9 +333,9 @@ def test_an_angle_is_observed_as_cos_and_sin_in_its_place(angle_car, scheme):
     k_log = 2 if scheme in ("reverb", "cost", "error") else 0
     assert engine.observation_space.shape == (3 + k_log,)  # cos x, sin x, v (, 2 log-std)
     mc = TwinEngine(load_config(), scheme, n_episodes=3)
-    rngs = [np.random.default_rng(i) for i in range(3)]
+    rngs = EpisodeStreams([np.random.default_rng(i) for i in range(3)])
     engine.reset(np.arange(3), rngs)
-    mc.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
+    mc.reset(np.arange(3), EpisodeStreams([np.random.default_rng(i) for i in range(3)]))
     engine.twin.mean[:] = mc.twin.mean[:] = [[np.pi - 1e-9, 0.01], [-np.pi, 0.01], [0.3, -0.02]]
     obs, ref = engine.observation(), mc.observation()
     x = engine.twin.mean[:, 0]
@@ -404,13 +405,13 @@ def test_rgb_array_frames_through_gymnasiums_render_collection(scheme):
 def test_frame_names_every_feature_with_its_unit_and_calls_the_plants_hook(angle_car):
     renderer = FrameRenderer()
     plain = TwinEngine(load_config(), "cost", n_episodes=2)
-    plain.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
+    plain.reset(np.arange(2), EpisodeStreams([np.random.default_rng(i) for i in range(2)]))
     frame = renderer.draw(plain, episode=1, selected=None)
     titles = [ax.get_title(loc="left") for ax in renderer.figure.axes]
     assert titles[:2] == ["position [m]", "velocity [m/QI]"]
     assert "scheduled SAs: 0 of 20" in renderer.figure.axes[2].get_title()
     engine = TwinEngine(angle_car, "cost", n_episodes=2)
-    engine.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
+    engine.reset(np.arange(2), EpisodeStreams([np.random.default_rng(i) for i in range(2)]))
     selected = np.zeros(engine.twin.network.n_sensors, dtype=bool)
     selected[:3] = True
     hooked = renderer.draw(engine, episode=1, selected=selected)

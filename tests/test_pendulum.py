@@ -14,6 +14,7 @@ from gymnasium.envs.classic_control.pendulum import angle_normalize
 from scipy import stats
 
 from reverb_twin.config import Config
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants import PLANTS, Pendulum, Plant, make_plant, noisy_step
 from reverb_twin.plants.base import action_dim, periodic, state_dim, wrap_residual
 
@@ -130,7 +131,7 @@ def test_initial_state_draws_gymnasiums_numbers_for_the_same_generator():
     env = _gym_env()
     plant = Pendulum()
     # One Generator per episode: episode s is Gymnasium's reset(seed=s), bit for bit.
-    ours = plant.initial_state(20, [np.random.default_rng(s) for s in range(20)])
+    ours = plant.initial_state(20, EpisodeStreams([np.random.default_rng(s) for s in range(20)]))
     for s in range(20):
         env.reset(seed=s)
         np.testing.assert_array_equal(ours[s], env.state)
@@ -147,11 +148,15 @@ def test_initial_state_is_reproducible_per_generator():
     a = plant.initial_state(50, np.random.default_rng(25))
     np.testing.assert_array_equal(a, plant.initial_state(50, np.random.default_rng(25)))
     assert not np.array_equal(a, plant.initial_state(50, np.random.default_rng(26)))
-    batch = plant.initial_state(4, [np.random.default_rng(100 + s) for s in range(4)])
-    alone = [plant.initial_state(1, [np.random.default_rng(100 + s)]) for s in range(4)]
+    batch = plant.initial_state(
+        4, EpisodeStreams([np.random.default_rng(100 + s) for s in range(4)])
+    )
+    alone = [
+        plant.initial_state(1, EpisodeStreams([np.random.default_rng(100 + s)])) for s in range(4)
+    ]
     np.testing.assert_array_equal(batch, np.concatenate(alone))
     with pytest.raises(ValueError, match="3 random streams for a batch of 4"):
-        plant.initial_state(4, [np.random.default_rng(s) for s in range(3)])
+        plant.initial_state(4, EpisodeStreams([np.random.default_rng(s) for s in range(3)]))
 
 
 def test_at_goal_is_upright_within_0_3_rad():

@@ -11,6 +11,7 @@ from reverb_twin.agents import load_policy, shipped_policy_path
 from reverb_twin.config import Config, load_config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.evaluation import evaluate
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 EPISODES = 20  # of Pendulum-v1's 200 QIs each
@@ -43,7 +44,7 @@ def test_shipped_pendulum_policies_load_and_act(scheme, pendulum):
     assert policy.scheme == scheme
     assert policy.config.plant.name == "pendulum"
     engine = TwinEngine(pendulum, scheme, n_episodes=6)
-    rngs = [np.random.default_rng(i) for i in range(6)]
+    rngs = EpisodeStreams([np.random.default_rng(i) for i in range(6)])
     obs = engine.reset(np.arange(6), rngs)
     assert policy.actor_critic.observation_space.shape == obs.shape[1:]
     action = policy.act(obs)

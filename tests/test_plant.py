@@ -6,7 +6,7 @@ import gymnasium
 import numpy as np
 import pytest
 
-from reverb_twin.gaussian import psd_factor
+from reverb_twin.gaussian import EpisodeStreams, psd_factor
 from reverb_twin.plants import MountainCar, make_plant, noisy_step
 
 N = 10_000
@@ -136,13 +136,15 @@ def test_noisy_step_noise_has_covariance_c_u():
 
 def test_per_episode_streams_match_running_each_episode_alone():
     car = MountainCar()
-    state = car.initial_state(4, [np.random.default_rng(s) for s in range(4)])
-    alone = [car.initial_state(1, [np.random.default_rng(s)]) for s in range(4)]
+    state = car.initial_state(4, EpisodeStreams([np.random.default_rng(s) for s in range(4)]))
+    alone = [car.initial_state(1, EpisodeStreams([np.random.default_rng(s)])) for s in range(4)]
     np.testing.assert_array_equal(state, np.concatenate(alone))
-    streams = [np.random.default_rng(100 + s) for s in range(4)]
+    streams = EpisodeStreams([np.random.default_rng(100 + s) for s in range(4)])
     batch = noisy_step(car, state, np.zeros(4), streams)
     for s in range(4):
-        one = noisy_step(car, state[s : s + 1], np.zeros(1), [np.random.default_rng(100 + s)])
+        one = noisy_step(
+            car, state[s : s + 1], np.zeros(1), EpisodeStreams([np.random.default_rng(100 + s)])
+        )
         np.testing.assert_array_equal(batch[s], one[0])
     with pytest.raises(ValueError, match="3 random streams for a batch of 4"):
         noisy_step(car, state, np.zeros(4), streams[:3])

@@ -11,6 +11,7 @@ from scipy import linalg, stats
 from conftest import correlated_network
 from reverb_twin import scheduling
 from reverb_twin.config import load_config
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.scheduling import voi_schedule
 from reverb_twin.schemes import SCHEME_REGISTRY, get_scheme
 from reverb_twin.sensors import SensorNetwork, random_network
@@ -276,11 +277,15 @@ def test_traditional_picks_one_sa_per_feature_uniformly(network):
 
 def test_traditional_per_episode_streams_match_each_episode_alone(network, episodes):
     prior, xi2_bar = episodes
-    streams = [np.random.default_rng(s) for s in range(5)]
+    streams = EpisodeStreams([np.random.default_rng(s) for s in range(5)])
     batch = scheduling.traditional_schedule(prior[:5], network, xi2_bar[:5], 10, streams)
     for s in range(5):
         alone = scheduling.traditional_schedule(
-            prior[s : s + 1], network, xi2_bar[s : s + 1], 10, [np.random.default_rng(s)]
+            prior[s : s + 1],
+            network,
+            xi2_bar[s : s + 1],
+            10,
+            EpisodeStreams([np.random.default_rng(s)]),
         )
         np.testing.assert_array_equal(batch.order[s], alone.order[0])
 

@@ -8,6 +8,7 @@ from scipy import stats
 
 from conftest import correlated_network
 from reverb_twin.config import ConfigError, load_config
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.sensors import SensorNetwork, network_from_config, random_network
 
 
@@ -74,9 +75,13 @@ def test_observe_is_nan_where_unscheduled_and_draws_the_same_noise_under_any_mas
 def test_observe_with_per_episode_streams_matches_each_episode_alone(network):
     state = np.array([[-0.5, 0.0], [0.1, 0.03], [0.4, -0.01]])
     mask = np.ones((3, network.n_sensors), dtype=bool)
-    batch = network.observe(state, mask, [np.random.default_rng(s) for s in (1, 2, 3)])
+    batch = network.observe(
+        state, mask, EpisodeStreams([np.random.default_rng(s) for s in (1, 2, 3)])
+    )
     for i, s in enumerate((1, 2, 3)):
-        alone = network.observe(state[i : i + 1], mask[:1], [np.random.default_rng(s)])
+        alone = network.observe(
+            state[i : i + 1], mask[:1], EpisodeStreams([np.random.default_rng(s)])
+        )
         np.testing.assert_array_equal(batch[i], alone[0])
 
 

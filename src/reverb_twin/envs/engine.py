@@ -8,19 +8,20 @@ One step of the engine, for every episode at once (paper Sec. III, DESIGN.md cyc
     reward          r_t - kappa * mean_k eta_{t,k}             (eq. reward_shaping, as a cost)
 
 The single env, the native vector env and the SB3 adapter all drive this class, so they cannot
-drift apart. Each episode draws from its own Generator. The engine checks its batch size,
-indices and actions (shape and finiteness) as the twin does (:mod:`reverb_twin.twin`).
+drift apart. Each episode draws from its own stream (:class:`reverb_twin.gaussian.EpisodeStreams`).
+The engine checks its batch size, indices and actions (shape and finiteness) as the twin does
+(:mod:`reverb_twin.twin`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from gymnasium import spaces
 
 from reverb_twin.config import Config
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants.base import periodic, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.twin import DigitalTwin, check_count, check_finite, check_index, check_shape
@@ -62,7 +63,7 @@ class EngineStep:
 
 
 class TwinEngine:
-    """N episodes of one scheme. ``rngs`` is a list of N Generators, one per episode."""
+    """N episodes of one scheme; each draws from its own random stream."""
 
     def __init__(self, config: Config, scheme: str, n_episodes: int) -> None:
         self.config = config
@@ -143,11 +144,11 @@ class TwinEngine:
             parts.append((np.log10(ratio) + 1.5) / 1.5)  # std from xi/1000 to xi -> [-1, 1]
         return np.clip(np.concatenate(parts, axis=1), -5.0, 5.0).astype(np.float32)
 
-    def reset(self, index: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
-        """Start episodes ``index`` (indices or a boolean mask (N,)) afresh and return their
-        first observations."""
+    def reset(self, index: np.ndarray, streams: EpisodeStreams) -> np.ndarray:
+        """Start episodes ``index`` (indices or a boolean mask (N,)) afresh, drawing from
+        ``streams`` (theirs, in ``index`` order), and return their first observations."""
         index = check_index(index, self.n)
-        self.true_state[index] = self.plant.initial_state(len(index), list(rngs))
+        self.true_state[index] = self.plant.initial_state(len(index), streams)
         self.steps[index] = 0
         self.twin.reset(index, self.true_state[index])
         return self.observation(index)
@@ -155,12 +156,12 @@ class TwinEngine:
     def step(
         self,
         action: np.ndarray,
-        rngs: Sequence[np.random.Generator],
+        streams: EpisodeStreams,
         index: np.ndarray | None = None,
     ) -> EngineStep:
         """Advance episodes ``index`` (all by default) one QI under ``action`` (n, action_dim).
 
-        ``rngs`` are those episodes' Generators; the others neither change nor draw.
+        ``streams`` are those episodes' random streams; the others neither change nor draw.
         Every returned array holds just the stepped episodes, in ``index`` order. Finite actions
         outside [-1, 1] are clipped; a non-finite one raises
         :class:`~reverb_twin.twin.NonFiniteError`, as does a non-finite result of the twin.
@@ -173,12 +174,11 @@ class TwinEngine:
         check_finite({"action": np.isfinite(action)}, index, self.steps[index] + 1)
         plant_action = self.plant_action(action)
         eta = self.eta_from_action(action)
-        rngs = list(rngs)
         previous = self.true_state[index]
-        true_state = self.world.advance(previous, plant_action, rngs)
+        true_state = self.world.advance(previous, plant_action, streams)
         check_finite({"true_state": np.isfinite(true_state)}, index, self.steps[index] + 1)
-        observe = self.world.observer(true_state, rngs)
-        out = self.twin.step(plant_action, eta, observe, rngs, index=index)
+        observe = self.world.observer(true_state, streams)
+        out = self.twin.step(plant_action, eta, observe, streams, index=index)
         self.true_state[index] = true_state
         self.steps[index] += 1
         env_reward = self.plant.reward(true_state, plant_action, previous)

@@ -63,7 +63,7 @@ class TwinVecEnv(VecEnv):
         if done.any():
             restart = np.flatnonzero(done)
             obs = obs.copy()
-            obs[restart] = self.engine.reset(restart, [self._rngs[i] for i in restart])
+            obs[restart] = self.engine.reset(restart, self._rngs[restart])
             self._returns[restart] = 0.0
         return obs, out.reward.astype(np.float32), done, infos
 

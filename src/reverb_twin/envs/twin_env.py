@@ -21,6 +21,7 @@ from gymnasium.envs.registration import EnvSpec
 from reverb_twin.config import Config
 from reverb_twin.envs.defaults import resolve_config
 from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.twin import check_shape
 
 
@@ -93,13 +94,13 @@ class TwinEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        obs = self.engine.reset(np.array([0]), [self.np_random])
+        obs = self.engine.reset(np.array([0]), self._streams())
         self._selected = None
         return obs[0], {"true_state": self.engine.true_state[0].copy()}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         action = check_shape(action, "action", self.action_space.shape, "(action_dim,)")
-        out = self.engine.step(action[None], [self.np_random])
+        out = self.engine.step(action[None], self._streams())
         info = {key: value[0] for key, value in out.info.items()}
         info["env_reward"] = float(out.env_reward[0])
         self._selected = info["mask"]
@@ -110,6 +111,15 @@ class TwinEnv(gym.Env):
             bool(out.truncated[0]),
             info,
         )
+
+    def _streams(self) -> EpisodeStreams:
+        """The episode's stream over ``self.np_random``, rebuilt when that Generator changes
+        (a seeded reset, or a user setting it), so that this env draws what sub-env 0 of a
+        vector env seeded alike draws."""
+        if getattr(self, "_stream_source", None) is not self.np_random:
+            self._stream_source = self.np_random
+            self._stream = EpisodeStreams([self.np_random])
+        return self._stream
 
     def render(self) -> np.ndarray | None:
         """An (H, W, 3) uint8 frame for ``render_mode="rgb_array"``; None (and Gymnasium's

@@ -20,18 +20,20 @@ from gymnasium.vector.utils import batch_space
 from reverb_twin.config import Config
 from reverb_twin.envs.defaults import resolve_config
 from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.twin import check_count, check_shape
 
 
-def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> list[np.random.Generator]:
-    """One Generator per episode, as Gymnasium seeds sub-envs: seed + i, or the i-th of a list."""
+def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> EpisodeStreams:
+    """One stream per episode, its Generator seeded as Gymnasium seeds sub-envs: seed + i, or
+    the i-th of a list."""
     if seed is None or isinstance(seed, int | np.integer):
         seeds = [None if seed is None else int(seed) + i for i in range(n)]
     else:
         seeds = list(seed)
     if len(seeds) != n:
         raise ValueError(f"got {len(seeds)} seeds for {n} environments")
-    return [seeding.np_random(s)[0] for s in seeds]
+    return EpisodeStreams([seeding.np_random(s)[0] for s in seeds])
 
 
 def make_engine(
@@ -107,7 +109,7 @@ class TwinVectorEnv(VectorEnv):
         truncated = np.zeros(n, dtype=bool)
         info: dict[str, Any] = {}
         if live.size:
-            out = self.engine.step(actions[live], [self._rngs[i] for i in live], live)
+            out = self.engine.step(actions[live], self._rngs[live], live)
             obs[live], reward[live] = out.observation, out.reward
             terminated[live], truncated[live] = out.terminated, out.truncated
             for key, value in dict(out.info, env_reward=out.env_reward).items():
@@ -115,7 +117,7 @@ class TwinVectorEnv(VectorEnv):
                 info[key][live] = value
                 info[f"_{key}"] = live_mask.copy()
         if restart.size:
-            obs[restart] = self.engine.reset(restart, [self._rngs[i] for i in restart])
+            obs[restart] = self.engine.reset(restart, self._rngs[restart])
             # As Gymnasium's vector envs do, a restarted episode reports its reset info.
             if "true_state" not in info:
                 info["true_state"] = np.zeros_like(self.engine.true_state)
