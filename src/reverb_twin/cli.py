@@ -1,4 +1,5 @@
-"""The ``reverb-twin`` command line: reproduce | plot | train | evaluate | power | config."""
+"""The ``reverb-twin`` command line: reproduce | sweep | plot | train | evaluate | power |
+config."""
 
 from __future__ import annotations
 
@@ -150,13 +151,52 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from reverb_twin.experiments.sweep import run_sweep
+    from reverb_twin.experiments.sweep.results import EPISODES_FILE, SUMMARY_FILE
+
+    out = run_sweep(
+        args.spec,
+        args.out,
+        backend=args.backend,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        force=args.force,
+        progress=not args.quiet,
+        command=args.command_line,
+        imports=args.modules,
+    )
+    print(f"summary: {out / SUMMARY_FILE} (a row per point, scheme and metric)")
+    print(f"episodes: {out / EPISODES_FILE} (a row per point, scheme, seed and run)")
+    print(f"read them with pandas: pd.read_parquet({str(out / SUMMARY_FILE)!r})")
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from reverb_twin.experiments import report, storage
+    from reverb_twin.experiments.sweep import manifest as sweep_manifest
 
+    if (args.results / sweep_manifest.MANIFEST).is_file():
+        return _plot_sweep(args)
     storage.read_manifest(args.results)  # a clear error for a folder that holds no results
     with folder_lock(args.results, args.command_line):
         for path in report.write_outputs(args.results, log=print):
             print(f"wrote {path}")
+    return 0
+
+
+def _plot_sweep(args: argparse.Namespace) -> int:
+    from reverb_twin.experiments.sweep.figures import draw_sweep_figures
+    from reverb_twin.experiments.sweep.manifest import read_manifest
+
+    read_manifest(args.results)  # a clear error for a damaged sweep.json
+    notes: list[str] = []
+    with folder_lock(args.results, args.command_line):
+        for path in draw_sweep_figures(args.results, notes):
+            print(f"wrote {path}")
+    for note in notes:
+        print(note)
     return 0
 
 
@@ -291,8 +331,32 @@ def build_parser() -> argparse.ArgumentParser:
     _config_arguments(p)
     p.set_defaults(func=cmd_reproduce)
 
+    p = sub.add_parser(
+        "sweep", help="run a scenario sweep: each point's schemes trained once, then evaluated"
+    )
+    p.add_argument(
+        "spec",
+        type=Path,
+        help="the sweep's spec (TOML): base, schemes, seeds, runs, eval_seed, controller, "
+        "imports, [set], [grid], [[points]]",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the points verified complete and the cached policies, run the rest",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="overwrite a folder that holds another sweep"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_arguments(p)
+    p.set_defaults(func=cmd_sweep)
+
     p = sub.add_parser("plot", help="redraw the figures and report from saved results")
-    p.add_argument("results", type=Path, help="a results folder written by reproduce")
+    p.add_argument(
+        "results", type=Path, help="a results folder written by reproduce, or a sweep folder"
+    )
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("train", help="train the PPO agent of one scheme")
