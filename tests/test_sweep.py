@@ -349,3 +349,35 @@ def test_plot_draws_a_sweep_folders_figures(reference, tmp_path, capsys):
     assert main(["plot", str(out)]) == 0
     assert f"wrote {out / 'figures' / 'pareto.png'}" in capsys.readouterr().out
     assert (out / "figures" / "pareto.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("controller", ["shipped", "heuristic"])
+def test_controllers_without_training_equal_evaluate(controller, tmp_path, monkeypatch):
+    from reverb_twin.agents import EnergyPumpingController, ppo, shipped_policy_path
+
+    monkeypatch.setattr(ppo, "train", lambda *a, **k: pytest.fail("nothing is to be trained"))
+    # The shipped policies were trained with the paper's plant: its step limit stays.
+    steps = {} if controller == "shipped" else {"plant.max_episode_steps": 30}
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        f'schemes = ["reverb", "error"]\nseeds = [4, 5]\nruns = 20\ncontroller = "{controller}"\n'
+        + "[set]\n"
+        + "".join(f'"{k}" = {v}\n' for k, v in steps.items())
+        + '[grid]\n"channel.path_loss_exponent" = [2.0, 3.0]\n',
+        encoding="utf-8",
+    )
+    run_sweep(spec, tmp_path / "out", workers=1, progress=False, log=quiet)
+    episodes = pd.read_parquet(tmp_path / "out" / "episodes.parquet")
+    assert len(episodes) == 2 * 2 * 20 and (episodes.seed == 0).all()
+    summary = pd.read_parquet(tmp_path / "out" / "summary.parquet")
+    config = load_config(overrides={**steps, "channel.path_loss_exponent": 3.0})
+    for scheme in ("reverb", "error"):
+        if controller == "shipped":
+            agent = load_policy(shipped_policy_path(scheme), config, scheme)
+        else:
+            agent = EnergyPumpingController(scheme, config)
+        want = evaluate(scheme, agent, config, 20, 1000, False)
+        rows = summary[(summary.point == 1) & (summary.scheme == scheme)].set_index("metric")
+        assert rows["mean"].to_dict() == pytest.approx(
+            {m: want[m]["mean"] for m in rows.index}, rel=1e-12, abs=1e-15
+        )

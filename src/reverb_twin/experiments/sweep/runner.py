@@ -115,10 +115,13 @@ def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], bytes]:
                     path = shipped_policy_path(scheme, plant)
                     if not path.is_file():
                         raise PolicyError(f"no policy for {scheme!r} on {plant} is shipped")
-                    data = policies.setdefault((scheme, plant), path.read_bytes())
+                    if (scheme, plant) not in policies:
+                        policies[scheme, plant] = path.read_bytes()
+                    # Loading checks the policy against the config; once per config it sees.
                     key = (scheme, point.config.fingerprint(COMPATIBLE_SECTIONS))
                     if key not in checked:
-                        policy_from_bytes(data, point.config, scheme, f"policy file {str(path)!r}")
+                        name = f"policy file {str(path)!r}"
+                        policy_from_bytes(policies[scheme, plant], point.config, scheme, name)
                         checked.add(key)
             except ValueError as err:
                 raise SpecError(
