@@ -13,6 +13,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, Protocol
 
@@ -160,8 +161,13 @@ class DaskBackend:
     ) -> Iterator[tuple[int, Any]]:
         from dask.distributed import as_completed
 
+        # Keys unique to this call: a key reused from an earlier call would name that call's
+        # futures, which its clean-up cancels.
+        batch = uuid.uuid4().hex
         futures = [
-            self._client.submit(_call, fn, self.imports, t, pure=False, key=f"reverb-twin-{i}")
+            self._client.submit(
+                _call, fn, self.imports, t, pure=False, key=f"reverb-twin-{batch}-{i}"
+            )
             for i, t in enumerate(tasks)
         ]
         index = {f.key: i for i, f in enumerate(futures)}
