@@ -283,6 +283,8 @@ def test_probes_given_from_python(texts, message):
 
 # --- every field checks its type -------------------------------------------------------------
 def _expected_type(default) -> str:
+    if default is None:  # an optional number: channel.max_power_w, None for no limit
+        return "number"
     for kind, word in ((bool, "boolean"), (int, "integer"), (float, "number"), (str, "string")):
         if isinstance(default, kind):
             return word

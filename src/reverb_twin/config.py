@@ -104,6 +104,21 @@ OUTAGE_PROBABILITY = Range(
 )
 SYSTEM_GAIN = Range(1e-10, 1e10, reason="antenna and processing gains of -100 to 100 dB")
 PATH_LOSS_EXPONENT = Range(1.0, 8.0, reason="free space is 2, dense urban and indoor about 6")
+MAX_POWER = Range(
+    0,
+    math.inf,
+    low_open=True,
+    reason="watts; inf (or leaving it out) is no limit, as in the paper",
+)
+DEFAULT_ENERGY_WEIGHT = 0.2
+"""The `energy` scheme's alpha unless the config says otherwise (examples/energy_aware_voi.py's
+value, at which it spent 0.31 W per episode against REVERB's 2.39 W at the same position RMSE)."""
+ENERGY_WEIGHT = Range(
+    0,
+    1,
+    reason="the paper's alpha in eq. scheduling_problema: 0 weighs accuracy alone, 1 power alone "
+    "(not the path-loss exponent, also called alpha)",
+)
 SPECTRAL_EFFICIENCY = Range(
     0,
     40,
@@ -388,6 +403,9 @@ class ChannelConfig:
     system_gain: float = 1.0
     path_loss_exponent: float = 2.5
     power_method: str = "exact"
+    # The most power an SA can transmit [W]. An SA whose Lemma 1 power exceeds it cannot meet
+    # the latency target and is never scheduled. None (inf in a file): no limit, as in the paper.
+    max_power_w: float | None = None
 
     def __post_init__(self) -> None:
         w = _number("channel.bandwidth_hz", self.bandwidth_hz, BANDWIDTH)
@@ -399,6 +417,10 @@ class ChannelConfig:
         _number("channel.system_gain", self.system_gain, SYSTEM_GAIN)
         _number("channel.path_loss_exponent", self.path_loss_exponent, PATH_LOSS_EXPONENT)
         _choice("channel.power_method", self.power_method, ("exact", "azari"))
+        if self.max_power_w == math.inf:  # one spelling of "no limit", so configs compare equal
+            object.__setattr__(self, "max_power_w", None)
+        if self.max_power_w is not None:
+            _number("channel.max_power_w", self.max_power_w, MAX_POWER)
         if bits / (tau * w) not in SPECTRAL_EFFICIENCY:
             raise _out_of_range(
                 "the spectral efficiency channel.packet_bits / (channel.max_latency_s * "
@@ -427,10 +449,13 @@ class TwinConfig:
     max_sensors: int = 10
     initial_mean: tuple[float, ...]
     initial_variance: tuple[float, ...]
+    # alpha of eq. scheduling_problema, for the `energy` scheme only (reverb_twin.energy).
+    energy_weight: float = DEFAULT_ENERGY_WEIGHT
 
     def __post_init__(self) -> None:
         _vector("twin.dt_requirement", self.dt_requirement, allowed=VARIANCE)
         _integer("twin.max_sensors (C)", self.max_sensors, COUNT)
+        _number("twin.energy_weight", self.energy_weight, ENERGY_WEIGHT)
         _vector("twin.initial_mean", self.initial_mean)
         _vector("twin.initial_variance", self.initial_variance, allowed=VARIANCE_OR_ZERO)
 

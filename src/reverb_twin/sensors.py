@@ -1,7 +1,8 @@
 """The sensing agents (SAs): o_{t,m} = H_m s_t + w_{t,m}, w_{t,m} ~ N(0, C_w_m) (paper Sec. II-A).
 
 A :class:`SensorNetwork` holds M SAs, each with its observation matrix H_m (D x K), its noise
-covariance C_w_m (D x D, not necessarily diagonal) and its distance d_m to the access point.
+covariance C_w_m (D x D, not necessarily diagonal), its distance d_m to the access point and,
+once a channel is known, its Lemma 1 transmit power p_m (what the energy-aware schedulers weigh).
 """
 
 from __future__ import annotations
@@ -11,17 +12,21 @@ from functools import cached_property
 
 import numpy as np
 
+from reverb_twin.channel import required_power
 from reverb_twin.config import Config, ConfigError, check_covariance
 from reverb_twin.gaussian import RandomSource, psd_factor, standard_normal
 
 
 @dataclass(frozen=True)
 class SensorNetwork:
-    """M sensing agents. H (M, D, K), noise_cov (M, D, D), distance (M,), all float64."""
+    """M sensing agents. H (M, D, K), noise_cov (M, D, D), distance (M,), all float64; power_w
+    (M,), each SA's Lemma 1 transmit power [W] under a channel, or None where none is known (the
+    networks of a config have it; the twin sets it from its own channel)."""
 
     H: np.ndarray
     noise_cov: np.ndarray
     distance: np.ndarray
+    power_w: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         H = np.asarray(self.H, dtype=np.float64)
@@ -42,9 +47,26 @@ class SensorNetwork:
                 raise ConfigError(f"SensorNetwork.noise_cov[{i}] must be positive definite")
         if dist.shape != (m,) or not np.all(dist > 0):
             raise ConfigError(f"SensorNetwork.distance must be {m} values in (0, inf), got {dist}")
-        for name, value in (("H", H), ("noise_cov", cov), ("distance", dist)):
+        arrays = {"H": H, "noise_cov": cov, "distance": dist}
+        if self.power_w is not None:
+            power = np.asarray(self.power_w, dtype=np.float64)
+            if power.shape != (m,) or not np.all(np.isfinite(power) & (power > 0)):
+                raise ConfigError(
+                    f"SensorNetwork.power_w must be {m} finite values in (0, inf) W, got {power}"
+                )
+            arrays["power_w"] = power
+        for name, value in arrays.items():
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+
+    def with_power(self, power_w: np.ndarray) -> SensorNetwork:
+        """The same SAs, transmitting at ``power_w`` (M,) [W]."""
+        return SensorNetwork(self.H, self.noise_cov, self.distance, power_w)
+
+    def subset(self, index: np.ndarray) -> SensorNetwork:
+        """The network of SAs ``index`` only (their readings, noise, distances and powers)."""
+        power = None if self.power_w is None else self.power_w[index]
+        return SensorNetwork(self.H[index], self.noise_cov[index], self.distance[index], power)
 
     @property
     def n_sensors(self) -> int:
@@ -120,17 +142,25 @@ def random_network(config: Config, rng: np.random.Generator | None = None) -> Se
     std = rng.uniform(low[features], high[features]) * net.noise_scale
     # Uniform over the annulus d_min <= d <= d_max: the squared radius is uniform.
     distance = np.sqrt(rng.uniform(net.min_distance**2, net.max_distance**2, m))
-    return SensorNetwork(H=H, noise_cov=(std**2)[:, None, None], distance=distance)
+    return SensorNetwork(
+        H=H,
+        noise_cov=(std**2)[:, None, None],
+        distance=distance,
+        power_w=required_power(distance, config.channel),
+    )
 
 
 def network_from_config(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
     """The explicit SAs of ``network.sensors`` when given (each C_w_m times
-    network.noise_scale^2), else :func:`random_network`."""
+    network.noise_scale^2), else :func:`random_network`; with the Lemma 1 powers of
+    ``config.channel``."""
     specs = config.network.sensors
     if not specs:
         return random_network(config, rng)
+    distance = np.array([s.distance for s in specs])
     return SensorNetwork(
         H=np.array([s.H for s in specs]),
         noise_cov=np.array([s.noise_cov for s in specs]) * config.network.noise_scale**2,
-        distance=np.array([s.distance for s in specs]),
+        distance=distance,
+        power_w=required_power(distance, config.channel),
     )
