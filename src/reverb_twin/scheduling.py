@@ -46,13 +46,30 @@ class Schedule:
             )
         return self._posterior
 
+    def embedded(self, index: np.ndarray, network: SensorNetwork, max_sensors: int) -> Schedule:
+        """This schedule, chosen among the SAs ``index`` of ``network`` only, in that network's
+        SA indices: mask (B, M), order (B, max_sensors) -1 padded, the same posterior."""
+        mask = np.zeros((len(self.mask), network.n_sensors), dtype=bool)
+        mask[:, index] = self.mask
+        order = np.full((len(self.mask), max_sensors), -1, dtype=np.int64)
+        chosen = self.order[:, :max_sensors]
+        order[:, : chosen.shape[1]] = np.where(chosen >= 0, index[chosen], -1)
+        return Schedule(mask, order, self._posterior, self._prior_cov, network)
+
 
 Scheduler = Callable[..., Schedule]
 
 
-def _check_inputs(
+def meets_requirement(cov: np.ndarray, xi2_bar: np.ndarray) -> np.ndarray:
+    """(B,) bool: [Psi]_kk <= xi_bar_k^2 for every feature k (eq. glob_qos), for covariances
+    (B, K, K) and requirements (B, K)."""
+    return np.all(np.diagonal(cov, axis1=1, axis2=2) <= xi2_bar, axis=1)
+
+
+def check_inputs(
     prior_cov: np.ndarray, network: SensorNetwork, xi2_bar: np.ndarray, max_sensors: int
 ) -> None:
+    """Raise ValueError for inputs a scheduler cannot take, naming the argument."""
     b, k = xi2_bar.shape
     if prior_cov.shape != (b, k, k):
         raise ValueError(f"prior_cov must have shape {(b, k, k)}, got {prior_cov.shape}")
@@ -104,7 +121,7 @@ def voi_schedule(
     every feature is satisfied, or no available SA measures any feature (eq. checking3_conditions).
     ``rng`` is unused: the algorithm is deterministic.
     """
-    _check_inputs(prior_cov, network, xi2_bar, max_sensors)
+    check_inputs(prior_cov, network, xi2_bar, max_sensors)
     b, m = len(prior_cov), network.n_sensors
     measures = network.measures.astype(np.int64)  # (M, K)
     variance_by_feature = network.feature_variance.T  # (K, M); inf where SA m misses feature k
@@ -169,7 +186,7 @@ def cost_schedule(
     rng: np.random.Generator | None = None,
 ) -> Schedule:
     """Cost-based greedy: the C SAs nearest the AP, every QI (|Q| = C)."""
-    _check_inputs(prior_cov, network, xi2_bar, max_sensors)
+    check_inputs(prior_cov, network, xi2_bar, max_sensors)
     score = np.broadcast_to(network.distance, (len(prior_cov), network.n_sensors))
     return _ranked_schedule(prior_cov, network, score, max_sensors)
 
@@ -184,7 +201,7 @@ def error_schedule(
     """Error-based greedy (ref. [10092861]): the C SAs of least error variance relative to the
     requirement of the feature they measure, min_k var_mk / xi_bar_k^2, every QI (|Q| = C).
     """
-    _check_inputs(prior_cov, network, xi2_bar, max_sensors)
+    check_inputs(prior_cov, network, xi2_bar, max_sensors)
     variance = network.feature_variance
     score = variance[None, :, 0] / xi2_bar[:, None, 0]  # min over k, one feature at a time:
     for j in range(1, network.state_dim):  # np.min(axis=2) over K = 2 is ~10x slower
@@ -200,7 +217,7 @@ def all_schedule(
     rng: np.random.Generator | None = None,
 ) -> Schedule:
     """Every SA, capped at C (the first C by index when M > C)."""
-    _check_inputs(prior_cov, network, xi2_bar, max_sensors)
+    check_inputs(prior_cov, network, xi2_bar, max_sensors)
     score = np.broadcast_to(np.arange(network.n_sensors), (len(prior_cov), network.n_sensors))
     return _ranked_schedule(prior_cov, network, score, max_sensors)
 
@@ -213,7 +230,7 @@ def perfect_schedule(
     rng: np.random.Generator | None = None,
 ) -> Schedule:
     """Perfect: nobody is queried (the DT is an oracle of the true state; power 0)."""
-    _check_inputs(prior_cov, network, xi2_bar, max_sensors)
+    check_inputs(prior_cov, network, xi2_bar, max_sensors)
     b, m = len(prior_cov), network.n_sensors
     return Schedule(
         mask=np.zeros((b, m), dtype=bool),
@@ -232,7 +249,7 @@ def traditional_schedule(
     """Traditional: for each feature, one SA drawn uniformly among those measuring it (the first
     C features when K > C). DESIGN.md reads the paper's 'one SA' / '2 SAs per QI' this way.
     """
-    _check_inputs(prior_cov, network, xi2_bar, max_sensors)
+    check_inputs(prior_cov, network, xi2_bar, max_sensors)
     if rng is None:
         raise ValueError("traditional_schedule draws its SAs at random: pass rng")
     b, m = len(prior_cov), network.n_sensors
