@@ -1,4 +1,5 @@
-"""The scheme registry: the paper's five plus `all`, and schemes a user registers."""
+"""The scheme registry: the paper's five, `all`, `optimal` and `energy`, and schemes a user
+registers."""
 
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ def registered():
 
 
 def test_the_paper_schemes_are_registered_with_their_belief():
-    assert set(SCHEMES) | {"all"} == set(schemes.SCHEME_REGISTRY)
+    assert set(SCHEMES) | {"all", "optimal", "energy"} == set(schemes.SCHEME_REGISTRY)
+    assert schemes.scheme_names()[: len(SCHEMES)] == SCHEMES  # the paper's first
     assert schemes.get_scheme("perfect").belief is OracleBelief
     assert schemes.get_scheme("traditional").belief is LeastSquaresBelief
     assert schemes.get_scheme("error").belief is KalmanBelief
@@ -71,3 +73,26 @@ def test_registration_refuses_bad_input(registered):
         schemes.register_scheme("other", "not a function")
     with pytest.raises(ValueError, match="scheme 'nope' is unknown"):
         schemes.get_scheme("nope")
+    with pytest.raises(TypeError, match="options must be callable"):
+        schemes.register_scheme("other", two_nearest, options={"weight": 0.5})
+
+
+@pytest.mark.parametrize("name", ["optimal", "energy"])
+def test_optimal_and_energy_run_in_the_env_and_the_runner(name):
+    """REVERB's interface (a KalmanBelief, the agent asks for accuracy) with another scheduler.
+    Under a controller whose requests the network can meet (eta = 1e3 near the goal), they spend
+    less power than REVERB on the same runs. (At eta = 1e5, which no C SAs can meet in about
+    40% of the QIs, `optimal` spends more: there it buys the least-ratio set.)"""
+    assert schemes.get_scheme(name).belief is KalmanBelief
+    assert schemes.get_scheme(name).requests_accuracy
+    config = load_config()
+    env = TwinEnv(name, config)
+    check_env(env, skip_render_check=True)
+    assert env.action_space.shape == (3,)  # force and one eta per feature
+    power = {}
+    for scheme in (name, "reverb"):
+        controller = EnergyPumpingController(scheme, config, eta_near_goal=1e3, near_goal=-0.3)
+        result = run_monte_carlo(scheme, controller, config, 6, progress=False)
+        assert all(row["success"] == 1 for row in result.rows)
+        power[scheme] = sum(row["power_sum_w"] for row in result.rows)
+    assert power[name] < power["reverb"], power

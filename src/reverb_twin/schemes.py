@@ -1,20 +1,31 @@
 """Schemes: who is queried each QI, what the DT believes, and whether the agent asks for accuracy.
 
-The paper's five (DESIGN.md, 'Schemes') and ``all`` are registered here, and this registry is
-the one list of scheme names: the config, policy files, the CLI, training, the runner, the
-figures and the report all look a scheme up here. An extension, such as an energy-aware VoI, is
-a new scheme beside them: :func:`register_scheme` makes it usable everywhere a scheme name is.
-A user's module registers its schemes when imported (``reverb-twin --import MODULE``, or the
-``reverb_twin.plugins`` entry-point group).
+The paper's five (DESIGN.md, 'Schemes'), ``all``, and two of ours are registered here: ``optimal``
+(REVERB with the exact minimum-power schedule in place of Algorithm 1, :mod:`reverb_twin.optimal`)
+and ``energy`` (the paper's alpha-weighted objective, :mod:`reverb_twin.energy`). This registry
+is the one list of scheme names: the config, policy files, the CLI, training, the runner, the
+figures and the report all look a scheme up here. An extension is a new scheme beside them:
+:func:`register_scheme` makes it usable everywhere a scheme name is. A user's module registers
+its schemes when imported (``reverb-twin --import MODULE``, or the ``reverb_twin.plugins``
+entry-point group).
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-from reverb_twin import scheduling
+from reverb_twin import energy, optimal, scheduling
 from reverb_twin.beliefs import Belief, KalmanBelief, LeastSquaresBelief, OracleBelief
 from reverb_twin.scheduling import Scheduler
+
+if TYPE_CHECKING:
+    from reverb_twin.config import Config
+
+Options = Callable[["Config"], Mapping[str, Any]]
+"""A scheduler's keyword options read from the config, e.g. the energy scheme's weight."""
 
 PAPER_SCHEMES = ("reverb", "perfect", "cost", "error", "traditional")
 """The five schemes of the paper's Section V, in its order: what ``reproduce`` runs."""
@@ -29,6 +40,18 @@ class Scheme:
     requests_accuracy: bool = False  # the agent's action carries eta (REVERB)
     display_name: str = ""
     color: str | None = None  # a matplotlib colour; None: the next of the default cycle
+    options: Options | None = None  # the scheduler's keyword options from the config
+
+    def scheduler_for(self, config: Config) -> Scheduler:
+        """The scheduler with its options from ``config`` bound (the twin calls this)."""
+        if self.options is None:
+            return self.scheduler
+        return functools.partial(self.scheduler, **self.options(config))
+
+
+def energy_options(config: Config) -> dict[str, float]:
+    """The energy scheme's alpha: ``twin.energy_weight``."""
+    return {"weight": config.twin.energy_weight}
 
 
 SCHEME_REGISTRY: dict[str, Scheme] = {
@@ -51,6 +74,17 @@ SCHEME_REGISTRY: dict[str, Scheme] = {
         color="tab:purple",
     ),
     "all": Scheme(scheduling.all_schedule, KalmanBelief, display_name="All SAs", color="tab:gray"),
+    "optimal": Scheme(
+        optimal.optimal_schedule, KalmanBelief, True, display_name="Optimal", color="tab:cyan"
+    ),
+    "energy": Scheme(
+        energy.energy_schedule,
+        KalmanBelief,
+        True,
+        display_name="Energy-weighted",
+        color="tab:olive",
+        options=energy_options,
+    ),
 }
 
 
@@ -82,9 +116,11 @@ def register_scheme(
     requests_accuracy: bool = False,
     display_name: str = "",
     color: str | None = None,
+    options: Options | None = None,
 ) -> Scheme:
     """Add a scheme. ``scheduler`` has the signature of :func:`scheduling.voi_schedule`;
-    ``belief`` is one of :data:`BELIEFS` (or a class of your own with their interface)."""
+    ``belief`` is one of :data:`BELIEFS` (or a class of your own with their interface);
+    ``options(config)`` gives keyword arguments for the scheduler read from the config."""
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"scheme name {name!r} must be a plain identifier, e.g. 'energy_voi'")
     if name in SCHEME_REGISTRY:
@@ -94,5 +130,9 @@ def register_scheme(
         raise ValueError(f"belief = {belief!r} is not a belief class: allowed {names}, or yours")
     if not callable(scheduler):
         raise TypeError(f"scheduler must be callable, got {type(scheduler).__name__}")
-    SCHEME_REGISTRY[name] = Scheme(scheduler, belief, requests_accuracy, display_name, color)
+    if options is not None and not callable(options):
+        raise TypeError(f"options must be callable, got {type(options).__name__}")
+    SCHEME_REGISTRY[name] = Scheme(
+        scheduler, belief, requests_accuracy, display_name, color, options
+    )
     return SCHEME_REGISTRY[name]

@@ -3,7 +3,8 @@
 Order of a QI, for every episode at once:
     1. predict   the EKF prior from the last belief and the applied action (eq. prior_error);
     2. require   xi_bar^2 = min(xi^2, 1 / eta_t) (eq. glob_qos);
-    3. schedule  a scheduler picks at most C SAs (Algorithm 1 for REVERB);
+    3. schedule  a scheduler picks at most C SAs (Algorithm 1 for REVERB) among the SAs whose
+                 Lemma 1 power is within channel.max_power_w (all of them without a limit);
     4. observe   the true world returns the scheduled SAs' readings (:mod:`reverb_twin.world`);
     5. update    the EKF posterior with those readings (eq. pos_update);
     6. power     each scheduled SA transmits at its Lemma 1 power (eq. power_require).
@@ -31,6 +32,7 @@ from reverb_twin.config import Config
 from reverb_twin.gaussian import RandomSource
 from reverb_twin.plants import Plant, make_plant
 from reverb_twin.plants.base import action_dim, periodic, state_dim
+from reverb_twin.scheduling import Schedule, meets_requirement
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import SensorNetwork, network_from_config
 from reverb_twin.world import Observer
@@ -128,6 +130,7 @@ class TwinStep:
     power: np.ndarray  # (B,) sum of the scheduled SAs' transmit powers [W]
     xi2_bar: np.ndarray  # (B, K) the requirement of this QI
     readings: np.ndarray  # (B, M, D) the SAs' readings, NaN where not scheduled
+    requirement_met: np.ndarray  # (B,) bool: the belief's variances are within xi2_bar
 
 
 class DigitalTwin:
@@ -149,22 +152,58 @@ class DigitalTwin:
         spec = get_scheme(scheme)
         self.config = config
         self.scheme = scheme
-        self.scheduler = spec.scheduler
+        self.scheduler = spec.scheduler_for(config)
         self.plant = plant or make_plant(config.plant.name, config.plant.process_noise_cov)
-        self.network = network or network_from_config(config)
-        if self.network.state_dim != state_dim(self.plant):
+        network = network or network_from_config(config)
+        if network.state_dim != state_dim(self.plant):
             raise ValueError(
-                f"the network measures K = {self.network.state_dim} features but "
+                f"the network measures K = {network.state_dim} features but "
                 f"the plant has K = {state_dim(self.plant)}"
             )
+        # The twin's channel decides each SA's power; schedulers read it from the network.
+        self.sensor_power = required_power(network.distance, config.channel)  # (M,) [W]
+        self.network = network.with_power(self.sensor_power)
         self.belief: Belief = spec.belief(self.network, periodic(self.plant))
         self.belief.check(self.network)
         self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)
         # C, capped at M: a scheduler sizes its (B, C) order by it, and C > M picks as C = M.
         self.max_sensors = min(config.twin.max_sensors, self.network.n_sensors)
-        self.sensor_power = required_power(self.network.distance, config.channel)  # (M,) [W]
+        self.schedulable = self._schedulable(config.channel.max_power_w)  # (M,) bool
         self.batch_size = check_count(batch_size, "batch_size")
         self.reset()
+
+    def _schedulable(self, limit: float | None) -> np.ndarray:
+        """(M,) bool: the SAs whose Lemma 1 power is within ``limit`` [W] (None: all), the only
+        ones any scheduler is shown. Refuses a limit that leaves the belief unable to work."""
+        allowed = np.ones(self.network.n_sensors, dtype=bool)
+        if limit is None:
+            return allowed
+        allowed = self.sensor_power <= limit
+        if not allowed.any():
+            raise ValueError(
+                f"channel.max_power_w = {limit:g} W is below every SA's Lemma 1 power (the "
+                f"least is {self.sensor_power.min():.4g} W): allowed "
+                f"[{self.sensor_power.min():.4g}, inf) W, so that some SA can report"
+            )
+        try:
+            self.belief.check(self.network.subset(np.flatnonzero(allowed)))
+        except ValueError as err:
+            raise ValueError(
+                f"channel.max_power_w = {limit:g} W leaves {int(allowed.sum())} of "
+                f"{len(allowed)} SAs schedulable, too few for scheme {self.scheme!r}: {err}"
+            ) from None
+        return allowed
+
+    def schedule(self, prior_cov: np.ndarray, xi2_bar: np.ndarray, rng: RandomSource) -> Schedule:
+        """The scheme's schedule for priors (B, K, K) and requirements (B, K), chosen among the
+        schedulable SAs only; SA indices and the order are the whole network's."""
+        if self.schedulable.all():
+            return self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
+        index = np.flatnonzero(self.schedulable)
+        reachable = self.network.subset(index)
+        c = min(self.max_sensors, len(index))
+        chosen = self.scheduler(prior_cov, reachable, xi2_bar, c, rng)
+        return chosen.embedded(index, self.network, self.max_sensors)
 
     # ---------------------------------------------------------------------------------------
     def initial_belief(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -246,7 +285,7 @@ class DigitalTwin:
         check_finite(finite, episodes, qi)
         prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
         xi2_bar = self.requirement(eta, batch)
-        schedule = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
+        schedule = self.schedule(prior_cov, xi2_bar, rng)
         seen = observe(schedule.mask, self.belief.starts_exact)
         m, d = self.network.n_sensors, self.network.H.shape[1]
         readings = check_shape(seen.values, "readings", (batch, m, d), f"({b}, M, D)")
@@ -275,4 +314,5 @@ class DigitalTwin:
             power=power,
             xi2_bar=xi2_bar,
             readings=readings,
+            requirement_met=meets_requirement(cov, xi2_bar),
         )
