@@ -40,7 +40,10 @@ def variances_with_each(cov: np.ndarray, network: SensorNetwork) -> np.ndarray:
     H, R = network.H, network.noise_cov  # (M, D, K), (M, D, D)
     PH = np.einsum("bkl,mdl->bmkd", cov, H)  # Psi H_m^T
     S = np.einsum("mdk,bmke->bmde", H, PH) + R  # H_m Psi H_m^T + C_w_m
-    gain = np.linalg.solve(S, PH.swapaxes(-1, -2))  # (B, M, D, K): S^-1 H_m Psi
+    if S.shape[-1] == 1:  # scalar readings: S^-1 is a division (solve costs 10x more)
+        gain = PH.swapaxes(-1, -2) / S  # (B, M, D, K): S^-1 H_m Psi
+    else:
+        gain = np.linalg.solve(S, PH.swapaxes(-1, -2))
     reduction = np.einsum("bmkd,bmdk->bmk", PH, gain)
     return np.diagonal(cov, axis1=1, axis2=2)[:, None, :] - reduction
 

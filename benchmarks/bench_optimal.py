@@ -1,0 +1,87 @@
+"""Benchmark: the exact minimum-power scheduler (`optimal`) against Algorithm 1 (REVERB) and the
+energy greedy, on the same B = 1000 scheduling problems (M = 20, C = 10, default config).
+
+    python benchmarks/bench_optimal.py [--qis 20] [--repeats 7]
+
+The problems are real: the priors and requirements of a REVERB twin's closed loop (a bang-bang
+controller pumping energy, eta log-uniform in [1, 1e6] per episode and QI), recorded after 50
+warm-up QIs. Each scheduler is timed over the ``--qis`` recorded QIs, posterior included (the
+twin needs it), ``--repeats`` times after a warm-up; the median counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import numpy as np
+
+from reverb_twin import ekf
+from reverb_twin.config import load_config
+from reverb_twin.energy import energy_schedule
+from reverb_twin.optimal import optimal_schedule
+from reverb_twin.plants import noisy_step
+from reverb_twin.scheduling import voi_schedule
+from reverb_twin.twin import DigitalTwin
+from reverb_twin.world import World
+
+B = 1000
+
+
+def record_problems(qis: int, seed: int = 0) -> tuple[DigitalTwin, list]:
+    """``qis`` QIs of (prior covariance, requirement) for B episodes of a REVERB closed loop."""
+    cfg = load_config()
+    rng = np.random.default_rng(seed)
+    twin = DigitalTwin(cfg, "reverb", batch_size=B)
+    state, force = twin.plant.initial_state(B, rng), np.zeros(B)
+    lo, hi = math.log(cfg.agent.eta_min), math.log(cfg.agent.eta_max)
+    problems = []
+    for t in range(50 + qis):
+        eta = np.exp(rng.uniform(lo, hi, (B, 2)))
+        if t >= 50:
+            _, prior = ekf.predict(twin.mean, twin.cov, twin.plant, force[:, None])
+            problems.append((prior, twin.requirement(eta)))
+        state = noisy_step(twin.plant, state, force, rng)
+        out = twin.step(force, eta, World(twin.plant, twin.network).observer(state, rng), rng)
+        force = np.where(out.mean[:, 1] >= 0, 1.0, -1.0)
+    return twin, problems
+
+
+def time_scheduler(scheduler, twin: DigitalTwin, problems: list, repeats: int) -> float:
+    """Median seconds per QI of B episodes, the posterior included."""
+
+    def run() -> None:
+        for prior, xi2_bar in problems:
+            _ = scheduler(prior, twin.network, xi2_bar, twin.max_sensors).posterior
+
+    run()  # warm-up (the optimal scheduler's per-network tables are built here)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append((time.perf_counter() - start) / len(problems))
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--qis", type=int, default=20)
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args()
+    twin, problems = record_problems(args.qis)
+    seconds = {
+        "Algorithm 1 (reverb)": time_scheduler(voi_schedule, twin, problems, args.repeats),
+        "optimal": time_scheduler(optimal_schedule, twin, problems, args.repeats),
+        "energy (alpha 0.2)": time_scheduler(energy_schedule, twin, problems, args.repeats),
+    }
+    base = seconds["Algorithm 1 (reverb)"]
+    m, c = twin.network.n_sensors, twin.max_sensors
+    print(f"one QI of B = {B}, M = {m}, C = {c} ({args.qis} QIs, median of {args.repeats} runs)")
+    for name, s in seconds.items():
+        print(f"  {name:<22} {s * 1e3:8.2f} ms   {s / base:5.2f}x Algorithm 1")
+
+
+if __name__ == "__main__":
+    main()
