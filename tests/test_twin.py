@@ -167,3 +167,30 @@ def test_perfect_belief_is_the_true_state():
 def test_bad_scheme_is_rejected():
     with pytest.raises(ValueError, match=r"scheme 'greedy' is unknown: allowed reverb, perfect, "):
         DigitalTwin(load_config(), "greedy")
+
+
+def test_another_scheduler_scored_on_the_same_qi():
+    """TwinStep.prior_cov is the problem the scheduler solved: the optimal twin's schedule of
+    it costs at most REVERB's wherever both meet the requirement (the gap at the same QI)."""
+    cfg = load_config()
+    reverb, optimal = DigitalTwin(cfg, "reverb", B), DigitalTwin(cfg, "optimal", B)
+    rng = np.random.default_rng(5)
+    state = reverb.plant.initial_state(B, rng)
+    reverb.reset(exact_state=state)
+    force, cheaper = np.zeros(B), 0
+    for _ in range(30):
+        mean0, cov0 = reverb.mean.copy(), reverb.cov.copy()
+        state = noisy_step(reverb.plant, state, force, rng)
+        out = qi(reverb, state, force, _eta(rng, B, cfg), rng)
+        np.testing.assert_array_equal(
+            out.prior_cov, ekf.predict(mean0, cov0, reverb.plant, force[:, None])[1]
+        )
+        best = optimal.schedule(out.prior_cov, out.xi2_bar, rng)
+        best_power = best.mask @ optimal.sensor_power
+        best_met = np.all(np.diagonal(best.posterior, axis1=1, axis2=2) <= out.xi2_bar, axis=1)
+        assert np.all(best_met[out.requirement_met])  # whatever REVERB meets, optimal meets
+        both = out.requirement_met
+        assert np.all(best_power[both] <= out.power[both] * (1 + 1e-12))
+        cheaper += int(np.sum(best_power[both] < 0.999 * out.power[both]))
+        force = np.where(out.mean[:, 1] >= 0, 1.0, -1.0)
+    assert cheaper > 0

@@ -131,6 +131,8 @@ class TwinStep:
     xi2_bar: np.ndarray  # (B, K) the requirement of this QI
     readings: np.ndarray  # (B, M, D) the SAs' readings, NaN where not scheduled
     requirement_met: np.ndarray  # (B,) bool: the belief's variances are within xi2_bar
+    prior_cov: np.ndarray  # (B, K, K) the EKF prior the scheduler planned with: another
+    # scheduler can be scored on the same problem (DigitalTwin.schedule of another scheme's twin)
 
 
 class DigitalTwin:
@@ -315,4 +317,5 @@ class DigitalTwin:
             xi2_bar=xi2_bar,
             readings=readings,
             requirement_met=meets_requirement(cov, xi2_bar),
+            prior_cov=prior_cov,
         )
