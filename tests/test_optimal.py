@@ -131,10 +131,10 @@ def test_the_general_search_equals_the_unit_row_search(monkeypatch):
         c = int(rng.integers(1, m + 1))
         fast = optimal_schedule(prior, net, xi2_bar, c)
         with monkeypatch.context() as patch:
-            patch.setattr(optimal, "_make_unit_plan", lambda network: None)
+            patch.setattr(optimal, "_make_unit_plan", lambda network, c: None)
             tree_net = SensorNetwork(net.H, net.noise_cov, net.distance, net.power_w)
             tree = optimal_schedule(prior, tree_net, xi2_bar, c)
-        assert optimal._plan(net).unit is not None and optimal._plan(tree_net).unit is None
+        assert optimal._make_unit_plan(net, c) is not None
         np.testing.assert_allclose(_power(tree, net), _power(fast, net), rtol=1e-9, atol=0)
 
 
@@ -176,3 +176,12 @@ def test_a_network_without_powers_is_refused():
     prior = np.diag([1.0, 1.0])[None]
     with pytest.raises(ValueError, match=r"network\.power_w"):
         optimal_schedule(prior, bare, np.array([[1e-3, 1e-5]]), 10)
+
+
+def test_a_search_too_large_says_what_to_do(monkeypatch):
+    rng = np.random.default_rng(4)
+    net = random_case_network(rng, 10, 2, "dense")
+    prior, xi2_bar = random_priors(rng, EPISODES, 2)
+    monkeypatch.setattr(optimal, "MAX_NODES", 3)
+    with pytest.raises(ValueError, match=r"passed 3 branch-and-bound nodes .* fewer SAs"):
+        optimal_schedule(prior, net, xi2_bar * 1e-3, 5)

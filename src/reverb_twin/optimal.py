@@ -34,9 +34,12 @@ available bounds what any extension of a set can reach.
   The least r uses the top-c_k SAs of each feature by information, over the counts c_k with
   sum c_k = min(C, M). All of it is vectorized over episodes and combinations.
 - **Otherwise**: a depth-first branch and bound over the SAs in increasing power, shared by the
-  episodes of the batch (each episode prunes its own branches): a branch ends when its set meets
-  the requirement (more SAs only cost more), when its power plus the next SA's reaches the best
-  found, or when even every remaining SA's information would not meet the requirement.
+  episodes of the batch (each episode prunes its own branches), from Algorithm 1's set as the
+  first incumbent: a branch ends when its set meets the requirement (more SAs only cost more),
+  when its power plus the next SA's reaches the best found, or when even every remaining SA's
+  information would not meet the requirement. It is exponential in the worst case (about 10 s
+  for 200 episodes of M = 20 SAs with dense H at C = 10, here) and stops with a ValueError
+  after :data:`MAX_NODES` nodes.
 
 ``order`` lists each episode's SAs by increasing power (ties to the lower index): the search
 has no order of choice. The posterior is left to the twin's EKF update of the chosen mask.
@@ -44,22 +47,27 @@ has no order of choice. The posterior is left to the twin's EKF update of the ch
 
 from __future__ import annotations
 
-import itertools
+import functools
 import weakref
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from reverb_twin import ekf
-from reverb_twin.scheduling import Schedule, check_inputs, meets_requirement
+from reverb_twin.scheduling import Schedule, check_inputs, meets_requirement, voi_schedule
 from reverb_twin.sensors import SensorNetwork
+
+T = TypeVar("T")
 
 TIE_RTOL = 1e-12
 """Ratios r within this relative distance of the least count as ties (rounding is ~1e-16)."""
-MAX_FEATURE_SAS = 16
-"""The unit-row search enumerates the 2^n subsets of each feature's n SAs: at most 2^16."""
 MAX_COMBINATIONS = 1 << 16
-"""At most this many frontier combinations (or count vectors) for the unit-row search."""
+"""The unit-row search holds at most this many Pareto subsets or combinations of them (and count
+vectors); a network that needs more takes the branch and bound."""
+MAX_NODES = 200_000
+"""The branch and bound gives up (ValueError) after this many nodes in one search (~20 s)."""
 BLOCK = 1 << 18
 """Episodes x combinations per vectorized block, which bounds its memory (~ 8 K^2 MB)."""
 
@@ -85,12 +93,14 @@ def optimal_schedule(
     b, m = len(prior_cov), network.n_sensors
     mask = np.zeros((b, m), dtype=bool)
     rows = np.flatnonzero(~meets_requirement(prior_cov, xi2_bar))  # the others need nobody
-    plan = _plan(network)
-    if plan.unit is not None:
-        for block in _blocks(rows, len(plan.unit.combo_count)):
-            mask[block] = _unit_search(plan.unit, prior_cov[block], xi2_bar[block], max_sensors)
+    unit = _cached(network, ("unit", max_sensors), lambda: _make_unit_plan(network, max_sensors))
+    if unit is not None:
+        for block in _blocks(rows, len(unit.combo_count)):
+            mask[block] = _unit_search(unit, prior_cov[block], xi2_bar[block], max_sensors)
     elif len(rows):
-        mask[rows] = _tree_search(plan, prior_cov[rows], xi2_bar[rows], max_sensors)
+        plan = _cached(network, "tree", lambda: _make_plan(network))
+        start = voi_schedule(prior_cov[rows], network, xi2_bar[rows], max_sensors)
+        mask[rows] = _tree_search(plan, prior_cov[rows], xi2_bar[rows], max_sensors, start)
     order = _by_power(mask, network.power_w, max_sensors)
     return Schedule(mask=mask, order=order, prior_cov=prior_cov, network=network)
 
@@ -120,17 +130,18 @@ def _blocks(rows: np.ndarray, width: int) -> list[np.ndarray]:
 class _UnitPlan:
     """The unit-row search's tables (module docstring)."""
 
-    top_info: tuple[np.ndarray, ...]  # per feature k: (n_k + 1,) info of its top-c SAs, c = 0..
+    top_info: tuple[np.ndarray, ...]  # per feature k: (n_k + 1,) info of its top-c SAs, c = 0..n_k
     top_sas: tuple[np.ndarray, ...]  # per feature k: its SAs by decreasing information
+    counts: np.ndarray  # (W, K): the counts c_k <= n_k with sum c_k = min(C, M)
     last: int  # L, the feature whose subsets are looked up rather than enumerated
     combo_count: np.ndarray  # (V,) SAs in each combination of the other features' subsets
     combo_power: np.ndarray  # (V,) their power [W]
     combo_info: np.ndarray  # (V, K) their information per feature (0 for L)
     combo_members: np.ndarray  # (V, M) bool
-    table_info: tuple[np.ndarray, ...]  # per budget b = 0..n_L: info of L's subsets of <= b SAs,
-    table_power: tuple[np.ndarray, ...]  # ascending; the least power with at least that info
-    table_subset: tuple[np.ndarray, ...]  # (len + 1) and which subset has it (a sentinel: none)
-    last_members: np.ndarray  # (2^n_L + 1, M) bool: L's subsets, then an empty one
+    table_info: tuple[np.ndarray, ...]  # per budget b = 0..min(C, n_L): info of L's subsets of
+    table_power: tuple[np.ndarray, ...]  # <= b SAs ascending; the least power with at least that
+    table_subset: tuple[np.ndarray, ...]  # info and which subset has it (past the end: none)
+    last_members: np.ndarray  # (N_L + 1, M) bool: L's Pareto subsets, then an empty one
 
 
 @dataclass(frozen=True)
@@ -142,21 +153,22 @@ class _Plan:
     H_t: np.ndarray  # (D, K, M') batch-last, for ekf.joseph_step
     R_t: np.ndarray  # (D, D, M')
     n_sensors: int
-    unit: _UnitPlan | None
 
 
-_PLANS: dict[int, tuple[weakref.ref, _Plan]] = {}
+_CACHE: dict[int, tuple[weakref.ref, dict]] = {}
 
 
-def _plan(network: SensorNetwork) -> _Plan:
-    """The plan of ``network``, cached while it lives (a network is immutable)."""
-    key = id(network)
-    hit = _PLANS.get(key)
-    if hit is not None and hit[0]() is network:
-        return hit[1]
-    plan = _make_plan(network)
-    _PLANS[key] = (weakref.ref(network, lambda _, key=key: _PLANS.pop(key, None)), plan)
-    return plan
+def _cached(network: SensorNetwork, key: object, build: Callable[[], T]) -> T:
+    """``build()``, computed once per network and ``key`` while the network lives (a network is
+    immutable)."""
+    entry = _CACHE.get(id(network))
+    if entry is None or entry[0]() is not network:
+        forget = functools.partial(_CACHE.pop, id(network), None)
+        entry = (weakref.ref(network, lambda _: forget()), {})
+        _CACHE[id(network)] = entry
+    if key not in entry[1]:
+        entry[1][key] = build()
+    return entry[1][key]
 
 
 def _make_plan(network: SensorNetwork) -> _Plan:
@@ -172,12 +184,12 @@ def _make_plan(network: SensorNetwork) -> _Plan:
         H_t=ekf.batch_last(network.H[sas]),
         R_t=ekf.batch_last(network.noise_cov[sas]),
         n_sensors=network.n_sensors,
-        unit=_make_unit_plan(network),
     )
 
 
-def _make_unit_plan(network: SensorNetwork) -> _UnitPlan | None:
-    """The unit-row tables, or None where the network has no unit rows or is too large."""
+def _make_unit_plan(network: SensorNetwork, c: int) -> _UnitPlan | None:
+    """The unit-row tables for capacity ``c``, or None where the network has no unit rows or
+    needs more than MAX_COMBINATIONS of anything."""
     info, power, (m, k) = network.information, network.power_w, network.measures.shape
     nonzero = info != 0
     if np.any(nonzero & ~np.eye(k, dtype=bool)) or np.any(nonzero.sum(axis=(1, 2)) > 1):
@@ -185,30 +197,35 @@ def _make_unit_plan(network: SensorNetwork) -> _UnitPlan | None:
     diag = np.diagonal(info, axis1=1, axis2=2)  # (M, K), one non-zero per row at most
     reads = [np.flatnonzero(diag[:, j] > 0) for j in range(k)]
     sizes = [len(r) for r in reads]
-    if max(sizes) > MAX_FEATURE_SAS or np.prod([s + 1 for s in sizes]) > MAX_COMBINATIONS:
+    counts = _count_vectors(sizes, min(c, sum(sizes)))
+    if counts is None:
         return None
     last = int(np.argmax(sizes))
     value = diag.max(axis=1)  # the information of each SA on the feature it reads
     top = [r[np.argsort(-value[r], kind="stable")] for r in reads]
+    frontiers = [_frontier(r, power, value, m, c) for r in reads]
+    if any(f is None for f in frontiers):
+        return None
     # The other features' Pareto subsets, crossed (count, power, info per feature, members).
     count, total, per_feature = np.zeros(1, np.int64), np.zeros(1), np.zeros((1, k))
     members = np.zeros((1, m), dtype=bool)
     for j in range(k):
         if j == last:
             continue
-        c, p, lam, mem = _subsets(reads[j], power, value, m)
-        keep = _pareto(c, p, lam)
-        c, p, lam, mem = c[keep], p[keep], lam[keep], mem[keep]
-        a, z = np.repeat(np.arange(len(count)), len(c)), np.tile(np.arange(len(c)), len(count))
-        count, total = count[a] + c[z], total[a] + p[z]
+        n, p, lam, mem = frontiers[j]
+        a, z = np.repeat(np.arange(len(count)), len(n)), np.tile(np.arange(len(n)), len(count))
+        fits = count[a] + n[z] <= c
+        a, z = a[fits], z[fits]
+        count, total = count[a] + n[z], total[a] + p[z]
         per_feature = per_feature[a]
         per_feature[:, j] = lam[z]
         members = members[a] | mem[z]
         if len(count) > MAX_COMBINATIONS:
             return None
-    c, p, lam, mem = _subsets(reads[last], power, value, m)
-    tables = [_cheapest_with_info(c <= budget, p, lam) for budget in range(sizes[last] + 1)]
+    n, p, lam, mem = frontiers[last]
+    tables = [_cheapest_with_info(n <= b, p, lam) for b in range(min(c, sizes[last]) + 1)]
     return _UnitPlan(
+        counts=counts,
         top_info=tuple(np.concatenate([[0.0], np.cumsum(value[t])]) for t in top),
         top_sas=tuple(top),
         last=last,
@@ -223,27 +240,47 @@ def _make_unit_plan(network: SensorNetwork) -> _UnitPlan | None:
     )
 
 
-def _subsets(sas: np.ndarray, power: np.ndarray, value: np.ndarray, m: int):
-    """Every subset of ``sas``: its size, power, information and members (2^n, M)."""
-    bits = ((np.arange(1 << len(sas))[:, None] >> np.arange(len(sas))) & 1).astype(bool)
+def _frontier(sas: np.ndarray, power: np.ndarray, value: np.ndarray, m: int, c: int):
+    """The Pareto subsets of ``sas`` of at most ``c`` SAs: size (N,), power, information and
+    members (N, M); None if there are more than MAX_COMBINATIONS.
+
+    Built one SA at a time, pruning as it goes: a subset beaten by another stays beaten when
+    the same SAs join both, so no pruned subset could have grown into a Pareto one.
+    """
+    count, total, info = np.zeros(1, np.int64), np.zeros(1), np.zeros(1)
+    bits = np.zeros((1, len(sas)), dtype=bool)
+    for i, sa in enumerate(sas):
+        grown = bits.copy()
+        grown[:, i] = True
+        fits = count < c
+        count = np.concatenate([count, count[fits] + 1])
+        total = np.concatenate([total, total[fits] + power[sa]])
+        info = np.concatenate([info, info[fits] + value[sa]])
+        bits = np.concatenate([bits, grown[fits]])
+        keep = _pareto(count, total, info)
+        count, total, info, bits = count[keep], total[keep], info[keep], bits[keep]
+        if len(count) > MAX_COMBINATIONS:
+            return None
     members = np.zeros((len(bits), m), dtype=bool)
     members[:, sas] = bits
-    return bits.sum(axis=1), bits @ power[sas], bits @ value[sas], members
+    return count, total, info, members
 
 
 def _pareto(count: np.ndarray, power: np.ndarray, info: np.ndarray) -> np.ndarray:
     """The subsets no other beats: none with at most the SAs, at most the power and at least the
     information (of equal ones, the first). Replacing a beaten subset by its better keeps a
     schedule within C, meeting the requirement, at no more power."""
-    keep = np.zeros(len(count), dtype=bool)
-    for c in range(int(count.max()) + 1):
-        pool = np.flatnonzero(count <= c)
-        # By power, then more information, then fewer SAs: all that precede a subset have at
-        # most its power, and it survives only with more information than every one of them.
-        pool = pool[np.lexsort((count[pool], -info[pool], power[pool]))]
-        before = np.maximum.accumulate(np.concatenate([[-np.inf], info[pool][:-1]]))
-        keep[pool[(count[pool] == c) & (info[pool] > before)]] = True
-    return np.flatnonzero(keep)
+    # By power, then more information, then fewer SAs: all that precede a subset have at most
+    # its power, and it survives only with more information than each of those with at most
+    # its SAs.
+    order = np.lexsort((count, -info, power))
+    count, info = count[order], info[order]
+    keep = np.zeros(len(order), dtype=bool)
+    for n in np.unique(count):
+        seen = np.where(count <= n, info, -np.inf)
+        before = np.maximum.accumulate(np.concatenate([[-np.inf], seen[:-1]]))
+        keep |= (count == n) & (info > before)
+    return np.sort(order[keep])
 
 
 def _cheapest_with_info(allowed: np.ndarray, power: np.ndarray, info: np.ndarray):
@@ -294,10 +331,21 @@ def _least_last_information(psi: np.ndarray, target: np.ndarray, last: int) -> n
     return need
 
 
-def _count_vectors(sizes: list[int], total: int) -> np.ndarray:
-    """(W, K): every c with 0 <= c_k <= sizes[k] and sum c = total."""
-    vectors = [c for c in itertools.product(*(range(s + 1) for s in sizes)) if sum(c) == total]
-    return np.array(vectors, dtype=np.int64).reshape(-1, len(sizes))
+def _count_vectors(sizes: list[int], total: int) -> np.ndarray | None:
+    """(W, K): every c with 0 <= c_k <= sizes[k] and sum c = total; None if W would exceed
+    MAX_COMBINATIONS."""
+    vectors = np.zeros((1, 0), dtype=np.int64)
+    for j, size in enumerate(sizes):
+        left = sum(sizes[j + 1 :])  # what the later features can still take
+        used = vectors.sum(axis=1)
+        low, high = np.maximum(total - used - left, 0), np.minimum(total - used, size)
+        reps = np.maximum(high - low + 1, 0)
+        if reps.sum() > MAX_COMBINATIONS:
+            return None
+        rows = np.repeat(np.arange(len(vectors)), reps)
+        first = np.repeat(np.cumsum(reps) - reps, reps)
+        vectors = np.column_stack([vectors[rows], low[rows] + np.arange(len(rows)) - first])
+    return vectors
 
 
 def _unit_search(plan: _UnitPlan, prior: np.ndarray, xi2: np.ndarray, c: int) -> np.ndarray:
@@ -305,7 +353,7 @@ def _unit_search(plan: _UnitPlan, prior: np.ndarray, xi2: np.ndarray, c: int) ->
     b, k = xi2.shape
     sizes = [len(t) for t in plan.top_sas]
     # The least ratio: the top-c_k SAs of each feature, the counts filling min(C, M) slots.
-    counts = _count_vectors(sizes, min(c, sum(sizes)))
+    counts = plan.counts
     lam = np.stack([plan.top_info[j][counts[:, j]] for j in range(k)], axis=1)
     psi = _with_information(prior, lam)
     ratio = np.max(
@@ -354,26 +402,47 @@ def _variances_with(cov: np.ndarray, info: np.ndarray) -> np.ndarray:
     return np.diagonal(post, axis1=1, axis2=2)
 
 
-def _tree_search(plan: _Plan, prior: np.ndarray, xi2: np.ndarray, c: int) -> np.ndarray:
+def _tree_search(
+    plan: _Plan, prior: np.ndarray, xi2: np.ndarray, c: int, start: Schedule
+) -> np.ndarray:
     """The optimal masks (B, M) by branch and bound: the least ratio first (which also says
-    whether the requirement can be met), then the least power within (1 + TIE_RTOL) of it."""
-    ratio, fallback = _least_ratio(plan, prior, xi2, c)
+    whether the requirement can be met), then the least power within (1 + TIE_RTOL) of it.
+
+    ``start`` (Algorithm 1's schedule) is the first incumbent of the ratio search, and the
+    least-ratio set the first of the power search (it meets that target): with a good set
+    known from the start, far more branches are pruned.
+    """
+    ratio = np.max(np.diagonal(start.posterior, axis1=1, axis2=2) / xi2, axis=1)
+    ratio, fallback = _least_ratio(plan, prior, xi2, c, ratio, start.mask[:, plan.sas])
     scale = np.where(ratio <= 1.0, 1.0, ratio * (1.0 + TIE_RTOL))
-    power, chosen = _least_power(plan, prior, xi2 * scale[:, None], c)
-    chosen = np.where(np.isfinite(power)[:, None], chosen, fallback)  # rounding: see _unit_search
+    chosen = _least_power(plan, prior, xi2 * scale[:, None], c, fallback)
     mask = np.zeros((len(prior), plan.n_sensors), dtype=bool)
     mask[:, plan.sas] = chosen
     return mask
 
 
-def _least_power(plan: _Plan, prior: np.ndarray, target: np.ndarray, c: int):
-    """Per episode, the least power of a set of at most c SAs meeting ``target`` (B, K) (inf if
-    none), and that set (B, M') over plan.sas."""
+def _node_budget(plan: _Plan, c: int) -> Iterator[int]:
+    """Count a search's nodes; past MAX_NODES, a ValueError saying what to do."""
+    yield from range(MAX_NODES)
+    raise ValueError(
+        f"optimal_schedule: the exact search over these {len(plan.sas)} SAs with C = {c} "
+        f"passed {MAX_NODES} branch-and-bound nodes (the fast search needs SAs that each read "
+        "one feature); use fewer SAs, a smaller twin.max_sensors, or another scheme"
+    )
+
+
+def _least_power(
+    plan: _Plan, prior: np.ndarray, target: np.ndarray, c: int, start: np.ndarray
+) -> np.ndarray:
+    """Per episode, the least-power set (B, M') over plan.sas of at most c SAs meeting
+    ``target`` (B, K), given sets ``start`` (B, M') that meet it."""
     b, m = len(prior), len(plan.sas)
-    best, chosen = np.full(b, np.inf), np.zeros((b, m), dtype=bool)
+    best, chosen = start @ plan.power, start.copy()
     # A node: the next SA to decide, the set so far, its power, posteriors, episodes still in.
     stack = [(0, (), 0.0, ekf.batch_last(prior), np.arange(b))]
-    while stack:
+    for _ in _node_budget(plan, c):
+        if not stack:
+            break
         i, path, power, cov, rows = stack.pop()
         met = np.all(np.diagonal(cov, axis1=0, axis2=1) <= target[rows], axis=1)
         won = met & (power < best[rows])
@@ -390,17 +459,22 @@ def _least_power(plan: _Plan, prior: np.ndarray, target: np.ndarray, c: int):
         cov, rows = cov[..., go], rows[go]
         stack.append((i + 1, path, power, cov, rows))  # without SA i, searched second
         stack.append((i + 1, (*path, i), power + plan.power[i], _add(plan, cov, i), rows))
-    return best, chosen
+    return chosen
 
 
-def _least_ratio(plan: _Plan, prior: np.ndarray, xi2: np.ndarray, c: int):
+def _least_ratio(
+    plan: _Plan, prior: np.ndarray, xi2: np.ndarray, c: int, ratio: np.ndarray, start: np.ndarray
+):
     """Per episode, the least r = max_k [Psi]_kk / xi2_k over sets of at most c SAs, and a set
-    with it (B, M'). An episode stops searching once some set meets the requirement (r <= 1):
-    then only the power search matters."""
+    with it (B, M'), starting from sets ``start`` (B, M') of ratio ``ratio`` (B,). An episode
+    stops searching once some set meets the requirement (r <= 1): then only the power search
+    matters."""
     b, m = len(prior), len(plan.sas)
-    best, chosen = np.full(b, np.inf), np.zeros((b, m), dtype=bool)
+    best, chosen = ratio.copy(), start.copy()
     stack = [(0, (), ekf.batch_last(prior), np.arange(b))]
-    while stack:
+    for _ in _node_budget(plan, c):
+        if not stack:
+            break
         i, path, cov, rows = stack.pop()
         ratio = np.max(np.diagonal(cov, axis1=0, axis2=1) / xi2[rows], axis=1)
         won = ratio < best[rows]
