@@ -185,3 +185,21 @@ def test_a_search_too_large_says_what_to_do(monkeypatch):
     monkeypatch.setattr(optimal, "MAX_NODES", 3)
     with pytest.raises(ValueError, match=r"passed 3 branch-and-bound nodes .* fewer SAs"):
         optimal_schedule(prior, net, xi2_bar * 1e-3, 5)
+
+
+def test_rounding_that_finds_no_set_keeps_the_least_ratio_set(monkeypatch):
+    """Should rounding put every set just outside the target, the unit-row search keeps the
+    least-ratio set: the top SAs of each feature by information."""
+    rng = np.random.default_rng(6)
+    net = random_case_network(rng, 8, 2, "unit")
+    prior, xi2_bar = random_priors(rng, EPISODES, 2)
+    xi2_bar *= 1e-6  # out of reach: the least-ratio set is the answer anyway
+    expected = optimal_schedule(prior, net, xi2_bar, 3)
+    monkeypatch.setattr(
+        optimal, "_least_last_information", lambda psi, target, last: np.full(psi.shape[2:], np.inf)
+    )
+    got = optimal_schedule(prior, net, xi2_bar, 3)
+    _, _, least = brute_force(prior, net, xi2_bar, 3)
+    ratio = np.max(np.diagonal(got.posterior, axis1=1, axis2=2) / xi2_bar, axis=1)
+    np.testing.assert_allclose(ratio, least, rtol=1e-9)
+    np.testing.assert_allclose(_power(got, net), _power(expected, net), rtol=1e-9)

@@ -98,7 +98,7 @@ def optimal_schedule(
         for block in _blocks(rows, len(unit.combo_count)):
             mask[block] = _unit_search(unit, prior_cov[block], xi2_bar[block], max_sensors)
     elif len(rows):
-        plan = _cached(network, "tree", lambda: _make_plan(network))
+        plan = _cached(network, "tree", lambda: _make_tree_plan(network))
         start = voi_schedule(prior_cov[rows], network, xi2_bar[rows], max_sensors)
         mask[rows] = _tree_search(plan, prior_cov[rows], xi2_bar[rows], max_sensors, start)
     order = _by_power(mask, network.power_w, max_sensors)
@@ -124,7 +124,7 @@ def _blocks(rows: np.ndarray, width: int) -> list[np.ndarray]:
 
 
 # --------------------------------------------------------------------------------------------
-# What the searches need of a network, computed once per network
+# What the searches need of a network, computed once per network (and C)
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class _UnitPlan:
@@ -145,10 +145,11 @@ class _UnitPlan:
 
 
 @dataclass(frozen=True)
-class _Plan:
+class _TreePlan:
+    """What the branch and bound needs of a network."""
+
     sas: np.ndarray  # (M',) the SAs with any information, by increasing power
     power: np.ndarray  # (M',) their power
-    info: np.ndarray  # (M', K, K) their J_m
     rest: np.ndarray  # (M' + 1, K, K): rest[i] = sum of J over sas[i:]
     H_t: np.ndarray  # (D, K, M') batch-last, for ekf.joseph_step
     R_t: np.ndarray  # (D, D, M')
@@ -171,15 +172,14 @@ def _cached(network: SensorNetwork, key: object, build: Callable[[], T]) -> T:
     return entry[1][key]
 
 
-def _make_plan(network: SensorNetwork) -> _Plan:
+def _make_tree_plan(network: SensorNetwork) -> _TreePlan:
     info = network.information
     useful = np.flatnonzero(np.any(info != 0, axis=(1, 2)))  # an SA that reads nothing never helps
     sas = useful[np.argsort(network.power_w[useful], kind="stable")]
     rest = np.concatenate([np.cumsum(info[sas][::-1], axis=0)[::-1], np.zeros_like(info[:1])])
-    return _Plan(
+    return _TreePlan(
         sas=sas,
         power=network.power_w[sas],
-        info=info[sas],
         rest=rest,
         H_t=ekf.batch_last(network.H[sas]),
         R_t=ekf.batch_last(network.noise_cov[sas]),
@@ -356,9 +356,8 @@ def _unit_search(plan: _UnitPlan, prior: np.ndarray, xi2: np.ndarray, c: int) ->
     counts = plan.counts
     lam = np.stack([plan.top_info[j][counts[:, j]] for j in range(k)], axis=1)
     psi = _with_information(prior, lam)
-    ratio = np.max(
-        [psi[j, j] / xi2[:, j, None] for j in range(k)], axis=0
-    )  # (B, W): r of each count vector
+    variance = np.stack([psi[j, j] for j in range(k)], axis=-1)  # (B, W, K)
+    ratio = np.max(variance / xi2[:, None, :], axis=-1)  # (B, W): r of each count vector
     best_counts = np.argmin(ratio, axis=1)
     least = ratio[np.arange(b), best_counts]
     scale = np.where(least <= 1.0, 1.0, least * (1.0 + TIE_RTOL))
@@ -379,18 +378,17 @@ def _unit_search(plan: _UnitPlan, prior: np.ndarray, xi2: np.ndarray, c: int) ->
     mask = plan.combo_members[best] | plan.last_members[subset[rows, best]]
     # Rounding could in principle leave no set within the target: keep the least-ratio set.
     lost = ~np.isfinite(power[rows, best])
-    if lost.any():
-        mask[lost] = False
+    for r in np.flatnonzero(lost):
+        mask[r] = False
         for j in range(k):
-            for r in np.flatnonzero(lost):
-                mask[r, plan.top_sas[j][: counts[best_counts[r], j]]] = True
+            mask[r, plan.top_sas[j][: counts[best_counts[r], j]]] = True
     return mask
 
 
 # --------------------------------------------------------------------------------------------
 # The general search: branch and bound
 # --------------------------------------------------------------------------------------------
-def _add(plan: _Plan, cov: np.ndarray, i: int) -> np.ndarray:
+def _add(plan: _TreePlan, cov: np.ndarray, i: int) -> np.ndarray:
     """Batch-last posteriors (K, K, n) with SA plan.sas[i] folded in (Joseph form)."""
     return ekf.joseph_step(None, cov, plan.H_t[..., i : i + 1], plan.R_t[..., i : i + 1], None)[1]
 
@@ -403,7 +401,7 @@ def _variances_with(cov: np.ndarray, info: np.ndarray) -> np.ndarray:
 
 
 def _tree_search(
-    plan: _Plan, prior: np.ndarray, xi2: np.ndarray, c: int, start: Schedule
+    plan: _TreePlan, prior: np.ndarray, xi2: np.ndarray, c: int, start: Schedule
 ) -> np.ndarray:
     """The optimal masks (B, M) by branch and bound: the least ratio first (which also says
     whether the requirement can be met), then the least power within (1 + TIE_RTOL) of it.
@@ -421,7 +419,7 @@ def _tree_search(
     return mask
 
 
-def _node_budget(plan: _Plan, c: int) -> Iterator[int]:
+def _node_budget(plan: _TreePlan, c: int) -> Iterator[int]:
     """Count a search's nodes; past MAX_NODES, a ValueError saying what to do."""
     yield from range(MAX_NODES)
     raise ValueError(
@@ -432,7 +430,7 @@ def _node_budget(plan: _Plan, c: int) -> Iterator[int]:
 
 
 def _least_power(
-    plan: _Plan, prior: np.ndarray, target: np.ndarray, c: int, start: np.ndarray
+    plan: _TreePlan, prior: np.ndarray, target: np.ndarray, c: int, start: np.ndarray
 ) -> np.ndarray:
     """Per episode, the least-power set (B, M') over plan.sas of at most c SAs meeting
     ``target`` (B, K), given sets ``start`` (B, M') that meet it."""
@@ -463,7 +461,12 @@ def _least_power(
 
 
 def _least_ratio(
-    plan: _Plan, prior: np.ndarray, xi2: np.ndarray, c: int, ratio: np.ndarray, start: np.ndarray
+    plan: _TreePlan,
+    prior: np.ndarray,
+    xi2: np.ndarray,
+    c: int,
+    ratio: np.ndarray,
+    start: np.ndarray,
 ):
     """Per episode, the least r = max_k [Psi]_kk / xi2_k over sets of at most c SAs, and a set
     with it (B, M'), starting from sets ``start`` (B, M') of ratio ``ratio`` (B,). An episode
