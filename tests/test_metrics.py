@@ -213,6 +213,8 @@ def test_rows_must_match_the_recorded_runs_even_with_a_matching_checksum(tmp_pat
     with pytest.raises(ResultsDamagedError, match=message) as raised:
         read_episodes(folder)
     assert str(path) in str(raised.value)
+    with pytest.raises(ResultsDamagedError, match=message):
+        read_episodes(folder, ["run"])  # a subset is read only from a table verified whole
     records = scheme_records(read_manifest(folder))
     assert re.search(message, check_scheme_results(folder, "cost", records["cost"]))
     assert check_scheme_results(folder, "error", records["error"]) is None

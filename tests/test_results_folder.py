@@ -21,6 +21,9 @@ def test_a_folder_reports_its_plant_requirement_capacity_and_schemes(tmp_path):
     assert results.max_sensors == 10
     assert list(results.records) == ["reverb", "error"] and results.unfinished == []
     assert len(results.episodes()["run"]) == 2 * 20
+    steps = results.episodes(["scheme", "steps"])
+    assert list(steps) == ["scheme", "steps"]
+    assert steps["steps"].tolist() == results.episodes()["steps"].tolist()
     np.testing.assert_array_equal(results.xi2_array(2), [0.01, 0.001])
     assert results.xi2_array(3) is None
 

@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fake_results import rewrite_episodes
 from reverb_twin import cli
 from reverb_twin.experiments import metrics, montecarlo
-from reverb_twin.experiments.storage import read_manifest, scheme_records
+from reverb_twin.experiments.storage import read_manifest, scheme_records, write_manifest
 from reverb_twin.lock import LOCK_FILE, folder_lock
 
 RUNS = 8
@@ -54,7 +55,7 @@ def _verified_rows(out: Path) -> dict[str, int]:
 
 
 def _same_results(a: Path, b: Path) -> bool:
-    names = [f"episodes/{s}.csv" for s in SCHEMES] + ["summary.csv", "summary.json"]
+    names = [f"episodes/{s}.parquet" for s in SCHEMES] + ["summary.csv", "summary.json"]
     return all((a / n).read_bytes() == (b / n).read_bytes() for n in names)
 
 
@@ -65,26 +66,38 @@ def _one_line_error(capsys) -> str:
 
 
 # --- damaged data: plot refuses by name, resume repairs ---------------------------------------
-def _keep_lines(n):
-    return lambda p: p.write_text("".join(p.read_text().splitlines(keepends=True)[:n]))
+def _cut_out_middle(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 3] + data[2 * len(data) // 3 :])
 
 
 DAMAGE = {
     "deleted": lambda p: p.unlink(),
-    "truncated": _keep_lines(4),
-    "header only": _keep_lines(1),
+    "truncated": lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
+    "cut in the middle": _cut_out_middle,
+    "last bytes cut": lambda p: p.write_bytes(p.read_bytes()[:-9]),
     "empty": lambda p: p.write_bytes(b""),
     "garbage": lambda p: p.write_bytes(os.urandom(300)),
-    "cut mid-row": lambda p: p.write_bytes(p.read_bytes()[:-9]),
 }
 
 
-@pytest.mark.parametrize("damage", DAMAGE.values(), ids=DAMAGE.keys())
-def test_damaged_episodes_are_refused_by_plot_and_repaired_by_resume(
-    folder, pristine, damage, capsys
-):
-    path = folder / "episodes" / "error.csv"
-    damage(path)
+def _rows(columns, rows):
+    return {k: v[rows] for k, v in columns.items()}
+
+
+# Valid Parquet tables, recorded with their checksum (a writer bug): the row checks catch them.
+WRONG_TABLES = {
+    "missing column": lambda c: {k: v for k, v in c.items() if k != "energy_j"},
+    "extra column": lambda c: dict(c, extra=c["run"]),
+    "columns reordered": lambda c: dict(reversed(c.items())),
+    "no rows": lambda c: _rows(c, slice(0, 0)),
+    "too few rows": lambda c: _rows(c, slice(0, RUNS - 3)),
+    "a run twice": lambda c: _rows(c, [*range(RUNS), RUNS - 1]),
+    "runs shifted": lambda c: dict(c, run=c["run"] + 1),
+}
+
+
+def _refused_then_repaired(folder, pristine, path, capsys) -> None:
     assert cli.main(["plot", str(folder)]) == 2
     assert str(path) in _one_line_error(capsys)
     assert _reproduce(folder, "--resume") == 0
@@ -93,13 +106,50 @@ def test_damaged_episodes_are_refused_by_plot_and_repaired_by_resume(
     assert _same_results(folder, pristine)
 
 
-def test_the_first_120_lines_of_a_results_folder_do_not_pass_as_complete(folder, pristine):
-    """0.1.0 kept one episodes.csv; here the tables are cut as keeping its first lines would
-    cut them: the first scheme whole, the second partly, the rest gone."""
-    _keep_lines(3)(folder / "episodes" / "error.csv")
-    (folder / "episodes" / "cost.csv").unlink()
+@pytest.mark.parametrize("damage", DAMAGE.values(), ids=DAMAGE.keys())
+def test_damaged_episodes_are_refused_by_plot_and_repaired_by_resume(
+    folder, pristine, damage, capsys
+):
+    path = folder / "episodes" / "error.parquet"
+    damage(path)
+    _refused_then_repaired(folder, pristine, path, capsys)
+
+
+@pytest.mark.parametrize("edit", WRONG_TABLES.values(), ids=WRONG_TABLES.keys())
+def test_wrong_tables_with_their_checksum_are_refused_and_repaired(folder, pristine, edit, capsys):
+    path = rewrite_episodes(folder, "error", edit)
+    _refused_then_repaired(folder, pristine, path, capsys)
+
+
+def test_the_first_bytes_of_a_results_folder_do_not_pass_as_complete(folder, pristine):
+    """The folder as a copy cut short would leave it: the first scheme whole, the second
+    partly, the rest gone."""
+    DAMAGE["truncated"](folder / "episodes" / "error.parquet")
+    (folder / "episodes" / "cost.parquet").unlink()
     assert _reproduce(folder, "--resume") == 0
     assert _verified_rows(folder) == dict.fromkeys(SCHEMES, RUNS)
+    assert _same_results(folder, pristine)
+
+
+def test_a_folder_with_csv_episodes_is_refused_by_plot_and_rerun_by_resume(
+    folder, pristine, capsys
+):
+    """Format 2 kept episodes/<scheme>.csv: plot says to rerun reproduce; --resume reruns
+    every scheme, saying why in one line, and leaves no CSV table behind."""
+    manifest = read_manifest(folder)
+    manifest["format_version"] = 2
+    for scheme, record in manifest["completed"].items():
+        record["files"] = {f"episodes/{scheme}.csv": "0" * 64}
+        (folder / "episodes" / f"{scheme}.parquet").rename(folder / "episodes" / f"{scheme}.csv")
+    write_manifest(folder, manifest)
+    assert cli.main(["plot", str(folder)]) == 2
+    err = _one_line_error(capsys)
+    assert str(folder / "manifest.json") in err and "format version 2" in err
+    assert "CSV" in err and "rerun reproduce" in err
+    assert _reproduce(folder, "--resume") == 0
+    (why,) = [line for line in capsys.readouterr().out.splitlines() if "rerunning" in line]
+    assert why.startswith("rerunning every scheme:") and "format version 2" in why
+    assert not list((folder / "episodes").glob("*.csv"))
     assert _same_results(folder, pristine)
 
 
@@ -127,11 +177,11 @@ def test_a_truncated_trajectory_file_reruns_only_its_scheme(folder, pristine, ca
     path.write_bytes(path.read_bytes()[:100])
     assert cli.main(["plot", str(folder)]) == 2
     assert str(path) in _one_line_error(capsys)
-    kept = (folder / "episodes" / "error.csv").stat().st_mtime_ns
+    kept = (folder / "episodes" / "error.parquet").stat().st_mtime_ns
     assert _reproduce(folder, "--resume") == 0
     out = capsys.readouterr().out
     assert "rerunning cost" in out and "rerunning error" not in out
-    assert (folder / "episodes" / "error.csv").stat().st_mtime_ns == kept
+    assert (folder / "episodes" / "error.parquet").stat().st_mtime_ns == kept
     assert _same_results(folder, pristine)
 
 
@@ -259,7 +309,7 @@ def test_non_finite_power_is_never_marked_complete(tmp_path, monkeypatch, capsys
     assert _reproduce(out, "--schemes", "error") == 2
     assert "power" in _one_line_error(capsys)
     assert read_manifest(out)["completed"] == {}
-    assert not (out / "episodes" / "error.csv").exists()
+    assert not (out / "episodes" / "error.parquet").exists()
 
 
 # --- paths that cannot be written -------------------------------------------------------------

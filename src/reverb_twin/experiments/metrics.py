@@ -339,10 +339,13 @@ def episodes_path(folder: str | os.PathLike[str], scheme: str) -> Path:
 
 
 def scheme_chunks(
-    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
+    folder: str | os.PathLike[str],
+    scheme: str,
+    record: SchemeRecord,
+    columns: Sequence[str] | None = None,
 ) -> Iterator[dict[str, np.ndarray]]:
-    """A finished scheme's episode columns, row group by row group in run order, each chunk
-    verified before it is yielded (memory: one row group).
+    """A finished scheme's episode columns (all, or only ``columns``), row group by row group
+    in run order, each chunk verified whole before it is yielded (memory: one row group).
 
     Its files must be those written (sha256), and its episode table must hold one row per run
     of ``record.run_range``, in order, with the expected columns and finite numbers. Anything
@@ -377,7 +380,7 @@ def scheme_chunks(
                     f"{path}, column {column!r}: not all values are finite numbers"
                 )
         done += runs.size
-        yield chunk
+        yield chunk if columns is None else {c: chunk[c] for c in columns}
     if done != stop:
         raise ResultsDamagedError(
             f"{path} holds {done - first} rows, not one per run {first}..{stop - 1}"
@@ -407,8 +410,11 @@ def check_scheme_results(
     return None
 
 
-def folder_chunks(folder: str | os.PathLike[str]) -> Iterator[dict[str, np.ndarray]]:
-    """The verified episode chunks of every finished scheme, in the order they finished.
+def folder_chunks(
+    folder: str | os.PathLike[str], columns: Sequence[str] | None = None
+) -> Iterator[dict[str, np.ndarray]]:
+    """The verified episode chunks (all columns, or only ``columns``) of every finished
+    scheme, in the order they finished.
 
     :class:`ResultsDamagedError` naming the file and what is wrong (and that ``--resume``
     reruns the scheme) when a scheme's results are not proven complete; FileNotFoundError when
@@ -419,17 +425,20 @@ def folder_chunks(folder: str | os.PathLike[str]) -> Iterator[dict[str, np.ndarr
         raise FileNotFoundError(f"{folder}: no scheme has finished, so no episodes are recorded")
     for scheme, record in records.items():
         try:
-            yield from scheme_chunks(folder, scheme, record)
+            yield from scheme_chunks(folder, scheme, record, columns)
         except ResultsDamagedError as err:
             raise ResultsDamagedError(
                 f"{err}; `reverb-twin reproduce --resume` reruns {scheme!r}"
             ) from None
 
 
-def read_episodes(folder: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """The episode columns of every finished scheme, verified, in the order they finished
-    (all in memory: for large folders stream :func:`folder_chunks` instead)."""
-    parts = list(folder_chunks(folder))
+def read_episodes(
+    folder: str | os.PathLike[str], columns: Sequence[str] | None = None
+) -> dict[str, np.ndarray]:
+    """The episode columns (all, or only ``columns``) of every finished scheme, verified, in
+    the order they finished. They are all in memory: stream :func:`folder_chunks` instead
+    where that matters."""
+    parts = list(folder_chunks(folder, columns))
     return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
 
 

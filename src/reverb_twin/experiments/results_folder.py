@@ -10,6 +10,7 @@ neutral defaults where it can.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -94,6 +95,6 @@ class ResultsFolder:
         """The planned schemes that have not finished."""
         return [s for s in self.manifest["schemes"] if s not in self.manifest["completed"]]
 
-    def episodes(self) -> dict[str, np.ndarray]:
-        """The verified episode columns of every finished scheme."""
-        return read_episodes(self.path)
+    def episodes(self, columns: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """The verified episode columns (all, or only ``columns``) of every finished scheme."""
+        return read_episodes(self.path, columns)
