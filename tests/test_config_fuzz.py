@@ -162,6 +162,8 @@ def _default(dotted: str):
     file writes 1024), else the paper config's value."""
     section, _, name = dotted.partition(".")
     (f,) = [f for f in dataclasses.fields(SECTIONS[section]) if f.name == name]
+    if f.default is None:  # an optional number: channel.max_power_w (None: no limit)
+        return 1.0
     return f.default if f.default is not dataclasses.MISSING else getattr(SECTIONS[section], name)
 
 
@@ -218,6 +220,8 @@ def _names_the_field(message: str, dotted: str) -> bool:
 
 def _same_type(value, default) -> bool:
     """A value of the default's type: bool is not int, an int is a float, tuples hold alike."""
+    if value is None:  # an optional field left out (channel.max_power_w: no limit)
+        return True
     if isinstance(default, bool) or isinstance(value, bool):
         return isinstance(value, bool) and isinstance(default, bool)
     if isinstance(default, float):
