@@ -15,6 +15,7 @@ from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
 from reverb_twin.envs import TwinEnv, TwinVectorEnv
 from reverb_twin.experiments.reproduce import reproduce
+from reverb_twin.experiments.tables import read_table
 from reverb_twin.twin import DigitalTwin
 
 FEATURES = ("place", "speed", "push")
@@ -59,7 +60,7 @@ def test_reproduce_trains_runs_and_reports_every_feature(config, tmp_path):
     assert list(summary) == ["reverb", "perfect", "error"]
     for feature in FEATURES:
         assert all(f"mrmse_{feature}" in entry for entry in summary.values())
-    header = (out / "episodes" / "reverb.csv").read_text().splitlines()[0].split(",")
+    header = list(read_table(out / "episodes" / "reverb.parquet"))
     assert [c for c in header if c.startswith("rmse_")] == [f"rmse_{f}" for f in FEATURES]
     report = (out / "report.md").read_text()
     for feature in FEATURES:

@@ -50,9 +50,13 @@ class SensorNetwork:
         arrays = {"H": H, "noise_cov": cov, "distance": dist}
         if self.power_w is not None:
             power = np.asarray(self.power_w, dtype=np.float64)
-            if power.shape != (m,) or not np.all(np.isfinite(power) & (power > 0)):
+            if power.shape != (m,):
+                raise ConfigError(f"SensorNetwork.power_w must hold {m} values, got {power.shape}")
+            bad = np.flatnonzero(~(np.isfinite(power) & (power > 0)))
+            if bad.size:
                 raise ConfigError(
-                    f"SensorNetwork.power_w must be {m} finite values in (0, inf) W, got {power}"
+                    f"SensorNetwork.power_w[{bad[0]}] = {power[bad[0]]} is out of range: allowed "
+                    "finite (0, inf) W (check the channel's values)"
                 )
             arrays["power_w"] = power
         for name, value in arrays.items():
