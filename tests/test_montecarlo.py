@@ -7,7 +7,13 @@ import pytest
 
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import Config, load_config
-from reverb_twin.experiments.montecarlo import run_generator, run_monte_carlo
+from reverb_twin.experiments.montecarlo import (
+    check_memory,
+    chunk_tasks,
+    in_run_order,
+    run_generator,
+    run_monte_carlo,
+)
 
 
 @pytest.fixture(scope="module")
@@ -128,3 +134,55 @@ def test_a_non_finite_state_names_the_run_and_the_qi(config, monkeypatch):
 def test_a_job_too_large_for_memory_is_refused_up_front(config):
     with pytest.raises(ValueError, match=r"runs = 1000000000 needs about [0-9.]+ GiB"):
         _run(config, runs=10**9)
+
+
+def test_streamed_chunks_come_in_run_order_and_equal_the_kept_columns(config):
+    whole = _run(config, runs=10, seed=6, chunk_runs=3)
+    streamed = []
+    result = _run(config, runs=10, seed=6, chunk_runs=3, on_chunk=streamed.append)
+    assert result.columns == {}  # streamed, not kept
+    assert [c["run"].tolist() for c in streamed] == [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9]]
+    for name, column in whole.columns.items():
+        assert np.array_equal(np.concatenate([c[name] for c in streamed]), column), name
+    np.testing.assert_array_equal(result.state_space.count, whole.state_space.count)
+    np.testing.assert_array_equal(result.state_space.sum_std_x, whole.state_space.sum_std_x)
+
+
+def test_in_run_order_reorders_any_arrival_order():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        order = rng.permutation(7)
+        assert list(in_run_order((int(i), f"chunk {i}") for i in order)) == [
+            f"chunk {i}" for i in range(7)
+        ]
+
+
+def test_chunk_tasks_cover_the_runs_and_hand_each_its_recorded_runs(config):
+    controller = EnergyPumpingController("reverb", config)
+    tasks = chunk_tasks(
+        "reverb",
+        controller,
+        config,
+        10,
+        record=(9, 0, 4, 12),
+        run_offset=2,
+        chunk_runs=4,
+        state_space=None,
+    )
+    assert [(t.first, t.runs) for t in tasks] == [(2, 4), (6, 4), (10, 2)]
+    assert [t.record for t in tasks] == [(4,), (9,), ()]
+
+
+def test_streaming_bounds_memory_by_the_chunk_not_the_runs(config):
+    kept = check_memory(10**6, config)
+    streamed = check_memory(10**6, config, keep_columns=False)
+    assert streamed == check_memory(10**9, config, keep_columns=False)
+    assert streamed * 10 < kept
+    assert check_memory(10**6, config, keep_columns=False, workers=2) > streamed
+
+
+def test_a_bad_state_space_feature_is_refused(config):
+    with pytest.raises(ValueError, match=r"state_space = \(0, 2\) is out of range"):
+        _run(config, runs=2, state_space=(0, 2))
+    with pytest.raises(ValueError, match=r"state_space = \(1, 1\) is out of range"):
+        _run(config, runs=2, state_space=(1, 1))

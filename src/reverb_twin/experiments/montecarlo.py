@@ -1,28 +1,40 @@
-"""Monte Carlo runs of one scheme and controller, as one vectorized batch (paper Sec. V).
+"""Monte Carlo runs of one scheme and controller, in chunks of runs (paper Sec. V).
 
-R episodes run side by side through the batched engine. Run r of base seed S draws from its own
-Generator, ``SeedSequence(S, spawn_key=(r,))``, so a run is reproducible by its index and every
-scheme starts run r from the same initial state. A run of a plant whose episodes end at the goal
-stops there (and stops being stepped); the others run to the step limit. Per-episode metrics
-follow DESIGN.md (:mod:`reverb_twin.experiments.accumulator`); chosen runs also keep their full
-trajectory, and for the schemes whose agent asks for accuracy (REVERB) the requested accuracy
-and the number of SAs are binned over two features (:class:`StateSpaceGrid`).
+R episodes run through the batched engine in chunks of at most ``chunk_runs`` side by side. Run
+r of base seed S draws from its own Generator, ``SeedSequence(S, spawn_key=(r,))``, so a run is
+reproducible by its index and every scheme starts run r from the same initial state. A run of a
+plant whose episodes end at the goal stops there (and stops being stepped); the others run to
+the step limit. Per-episode metrics follow DESIGN.md
+(:mod:`reverb_twin.experiments.accumulator`); chosen runs also keep their full trajectory, and
+for the schemes whose agent asks for accuracy (REVERB) the requested accuracy and the number of
+SAs are binned over two features (:class:`StateSpaceGrid`).
+
+A chunk is a picklable task (:class:`ChunkTask` -> :func:`run_chunk`), so the chunks of one job
+can run on any backend (:mod:`reverb_twin.experiments.backends`); a PPO policy travels as the
+bytes of its safe policy file (:class:`PolicyBytes`). The driver takes them as they
+finish but hands them on strictly in run order, so the result is the same, bit for bit, on every
+backend and worker count. A caller that streams the chunks (``on_chunk``) holds one chunk's
+columns at a time, whatever the number of runs.
 """
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from reverb_twin.agents.base import Controller
+from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
 from reverb_twin.experiments.accumulator import EpisodeAccumulator
+from reverb_twin.experiments.backends import Backend
 from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
+from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants.base import Plant, feature_names, state_dim
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import network_from_config
@@ -48,7 +60,8 @@ def run_generator(seed: int, run: int) -> np.random.Generator:
 @dataclass
 class StateSpaceGrid:
     """Sums over bins of two features (x, y) of the requested std of each and the SAs selected
-    per QI: the data of Fig. 3(d)-(f)."""
+    per QI: the data of Fig. 3(d)-(f). Sums are additive: the grid of a job is the sum of the
+    grids of its chunks (:meth:`merge`)."""
 
     features: tuple[int, int]
     feature_names: tuple[str, str]
@@ -61,11 +74,16 @@ class StateSpaceGrid:
 
     @classmethod
     def over(cls, plant: Plant, features: tuple[int, int] = (0, 1)) -> StateSpaceGrid:
-        """A grid over two of the plant's features, spanning their bounds."""
+        """A grid over two distinct features of the plant (by index), spanning their bounds."""
         names = feature_names(plant)
         i, j = features
+        if not (0 <= i < len(names) and 0 <= j < len(names)) or i == j:
+            raise ValueError(
+                f"state_space = {features!r} is out of range: allowed two distinct feature "
+                f"indices in [0, {len(names) - 1}]"
+            )
         return cls(
-            features,
+            (i, j),
             (names[i], names[j]),
             np.linspace(plant.low[i], plant.high[i], STATE_SPACE_BINS[0] + 1),
             np.linspace(plant.low[j], plant.high[j], STATE_SPACE_BINS[1] + 1),
@@ -73,7 +91,7 @@ class StateSpaceGrid:
 
     def __post_init__(self) -> None:
         shape = (len(self.x_edges) - 1, len(self.y_edges) - 1)
-        for name in ("count", "sum_std_x", "sum_std_y", "sum_sensors"):
+        for name in _GRID_SUMS:
             setattr(self, name, np.zeros(shape))
 
     def _bin(self, edges: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -87,10 +105,19 @@ class StateSpaceGrid:
         np.add.at(self.sum_std_y, cell, np.sqrt(xi2_bar[:, fy]))
         np.add.at(self.sum_sensors, cell, n_sensors)
 
+    def merge(self, other: StateSpaceGrid) -> None:
+        """Add the sums of another grid over the same bins (another chunk of runs)."""
+        for name in _GRID_SUMS:
+            mine = getattr(self, name)
+            np.add(mine, getattr(other, name), out=mine)
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays of ``state_space.npz``."""
         values = {name: getattr(self, name) for name in STATE_SPACE_ARRAYS[1:]}
         return {"feature_names": np.array(self.feature_names), **values}
+
+
+_GRID_SUMS = ("count", "sum_std_x", "sum_std_y", "sum_sensors")
 
 
 @dataclass
@@ -98,8 +125,8 @@ class MonteCarloResult:
     """Per-episode columns (``accumulator.episode_columns``), recorded trajectories, the
     state-space grid.
 
-    ``columns`` holds one array per metric with one entry per run; ``rows`` gives the same as
-    dicts, for small results.
+    ``columns`` holds one array per metric with one entry per run (empty when the columns were
+    streamed to ``on_chunk`` instead); ``rows`` gives the same as dicts, for small results.
     """
 
     scheme: str
@@ -112,6 +139,62 @@ class MonteCarloResult:
         names = list(self.columns)
         lists = [self.columns[n].tolist() for n in names]
         return [dict(zip(names, values, strict=True)) for values in zip(*lists, strict=True)]
+
+
+@dataclass(frozen=True)
+class PolicyBytes:
+    """A PPO policy on its way to a worker: the bytes of its safe policy file
+    (:meth:`TrainedPolicy.to_bytes`). A torch policy that has acted does not pickle (its gSDE
+    noise holds tensors that require grad), and these bytes are the format it is checked in."""
+
+    data: bytes
+    scheme: str
+
+    @classmethod
+    def of(cls, controller: Controller) -> Controller | PolicyBytes:
+        """What carries ``controller`` to a worker: a policy's bytes, any other as it is."""
+        if isinstance(controller, TrainedPolicy):
+            return cls(controller.to_bytes(), controller.scheme)
+        return controller
+
+    def load(self) -> TrainedPolicy:
+        """The policy, loaded once per worker process and reused by its later chunks."""
+        return _policy_from_bytes(self.data, self.scheme)
+
+
+@functools.lru_cache(maxsize=4)
+def _policy_from_bytes(data: bytes, scheme: str) -> TrainedPolicy:
+    return policy_from_bytes(data, scheme=scheme)
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """Runs ``first`` .. ``first + runs - 1`` of one scheme: everything a worker needs.
+
+    ``record`` holds the runs of this chunk whose trajectories are kept; ``state_space`` the two
+    features the grid bins over, or None for no grid.
+    """
+
+    scheme: str
+    controller: Controller | PolicyBytes
+    config: Config
+    seed: int
+    first: int
+    runs: int
+    record: tuple[int, ...]
+    state_space: tuple[int, int] | None
+
+
+@dataclass
+class ChunkResult:
+    """What one chunk returns: its episode columns (one entry per run, in run order), the
+    trajectories of its recorded runs (by run index) and its own state-space grid."""
+
+    first: int
+    runs: int
+    columns: dict[str, np.ndarray]
+    trajectories: dict[int, dict[str, np.ndarray]]
+    state_space: StateSpaceGrid | None
 
 
 _TRAJECTORY_KEYS = ("true_state", "mean", "variance", "xi2_bar", "action", "eta", "mask", "power")
@@ -135,24 +218,132 @@ def _available_memory() -> int | None:
     return None
 
 
-def check_memory(runs: int, config: Config, chunk_runs: int = CHUNK_RUNS) -> int:
+def check_memory(
+    runs: int,
+    config: Config,
+    chunk_runs: int = CHUNK_RUNS,
+    keep_columns: bool = True,
+    workers: int = 1,
+) -> int:
     """Refuse, before any work, a job whose arrays cannot fit in memory; returns its bytes.
 
-    The largest arrays are the results (a few columns per run) and one chunk's engine state
-    (per episode: belief, readings and the scheduler's (M, D) work arrays).
+    The largest arrays are one chunk's engine state per worker on this machine (per episode:
+    belief, readings and the scheduler's (M, D) work arrays) and the results: a few columns per
+    run when they are kept in memory (``keep_columns``), one chunk's when they are streamed.
     """
     m, d, k = network_from_config(config).H.shape
     per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
-    needed = runs * _COLUMN_BYTES + min(runs, chunk_runs) * per_episode
+    chunk = min(runs, chunk_runs)
+    engines = min(workers, -(-runs // chunk))
+    kept = runs if keep_columns else chunk
+    needed = kept * _COLUMN_BYTES + engines * chunk * per_episode
     available = _available_memory()
     if available is not None and needed > 0.8 * available:
         raise ValueError(
             f"runs = {runs} needs about {needed / 2**30:.1f} GiB, more than this machine has "
             f"free ({available / 2**30:.1f} GiB): allowed up to about "
-            f"{int(0.8 * available / _COLUMN_BYTES):,} runs per call; split a larger job "
-            "with run_offset"
+            f"{int(0.8 * available / _COLUMN_BYTES):,} runs per call kept in memory; stream "
+            "the chunks (on_chunk), or split a larger job with run_offset"
         )
     return needed
+
+
+def chunk_tasks(
+    scheme: str,
+    controller: Controller | PolicyBytes,
+    config: Config,
+    runs: int,
+    seed: int = 0,
+    record: Iterable[int] = (0,),
+    run_offset: int = 0,
+    chunk_runs: int = CHUNK_RUNS,
+    state_space: tuple[int, int] | None = (0, 1),
+) -> list[ChunkTask]:
+    """The chunks of runs run_offset .. run_offset + runs - 1, in run order."""
+    record = sorted(set(record))
+    stop = run_offset + runs
+    return [
+        ChunkTask(
+            scheme,
+            controller,
+            config,
+            seed,
+            first,
+            min(chunk_runs, stop - first),
+            tuple(r for r in record if first <= r < min(first + chunk_runs, stop)),
+            state_space,
+        )
+        for first in range(run_offset, stop, chunk_runs)
+    ]
+
+
+def run_chunk(task: ChunkTask) -> ChunkResult:
+    """Run one chunk to the end of its episodes, as one batch (a worker's task)."""
+    engine = TwinEngine(task.config, task.scheme, n_episodes=task.runs)
+    grid = None if task.state_space is None else StateSpaceGrid.over(engine.plant, task.state_space)
+    controller = task.controller
+    if isinstance(controller, PolicyBytes):
+        controller = controller.load()
+    columns, trajectories = _run_chunk(engine, controller, task.seed, task.first, task.record, grid)
+    return ChunkResult(task.first, task.runs, columns, trajectories, grid)
+
+
+def in_run_order(results: Iterable[tuple[int, ChunkResult]]) -> Iterator[ChunkResult]:
+    """``(task index, result)`` pairs in any order -> the results in task order.
+
+    A result that arrives before an earlier one waits until that one has arrived.
+    """
+    waiting: dict[int, ChunkResult] = {}
+    following = 0
+    for index, result in results:
+        waiting[index] = result
+        while following in waiting:
+            yield waiting.pop(following)
+            following += 1
+
+
+def monte_carlo_chunks(
+    tasks: Sequence[ChunkTask],
+    backend: Backend | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> Iterator[ChunkResult]:
+    """Run ``tasks`` on ``backend`` (None: one after another in this process) and yield their
+    results in run order, with a progress bar over runs as the chunks finish.
+
+    With ``log``, a job expected to take over a minute says how long, after its first chunk.
+    """
+    runs = sum(t.runs for t in tasks)
+    if backend is None:
+        results = ((i, run_chunk(t)) for i, t in enumerate(tasks))
+        workers = 1
+    else:
+        results = backend.run_unordered(run_chunk, tasks)
+        workers = backend.workers
+    # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
+    bar = tqdm(
+        total=runs,
+        desc=f"{tasks[0].scheme:>11}",
+        unit="run",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=1.0,
+    )
+    started = time.perf_counter()
+
+    def arrived(pairs: Iterable[tuple[int, ChunkResult]]) -> Iterator[tuple[int, ChunkResult]]:
+        for index, result in pairs:
+            if log is not None and bar.n == 0 and result.runs < runs:
+                # Every worker has about one chunk done by now.
+                done = min(runs, workers * result.runs)
+                left = (time.perf_counter() - started) * (runs - done) / done
+                if left > 60:
+                    log(f"{tasks[0].scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
+            bar.update(result.runs)
+            yield index, result
+
+    with bar:
+        yield from in_run_order(arrived(results))
 
 
 def run_monte_carlo(
@@ -164,49 +355,54 @@ def run_monte_carlo(
     record: Sequence[int] = (0,),
     progress: bool = True,
     run_offset: int = 0,
-    chunk_runs: int = CHUNK_RUNS,
+    chunk_runs: int | None = None,
     log: Callable[[str], None] | None = None,
     state_space: tuple[int, int] = (0, 1),
+    backend: Backend | None = None,
+    on_chunk: Callable[[dict[str, np.ndarray]], None] | None = None,
 ) -> MonteCarloResult:
     """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``.
 
-    The runs go in chunks of at most ``chunk_runs``; a run's numbers depend only on its index,
-    so the result equals one batch of all runs. With ``log``, a job expected to take over a
-    minute says how long, after its first chunk. ``state_space`` names the two features (by
-    index) whose bins the grid of Fig. 3(d)-(f) sums over.
+    The runs go in chunks of at most ``chunk_runs`` (default :data:`CHUNK_RUNS`), on
+    ``backend`` (None: in this process); a
+    run's numbers depend only on its index, so the result equals one batch of all runs, and the
+    chunks are merged in run order, so it is the same on every backend (whose workers need a
+    picklable controller: a PPO policy travels as its file's bytes). With ``on_chunk``, each
+    chunk's columns go to it in run order and are not kept (the result's ``columns`` stay
+    empty), so memory holds one chunk's whatever ``runs`` is. With ``log``, a job expected to
+    take over a minute says how long. ``state_space`` names the two features (by index) whose
+    bins the grid of Fig. 3(d)-(f) sums over.
     """
     check_runs(runs)
-    check_runs(chunk_runs)
-    check_memory(runs, config, chunk_runs)
-    engine = TwinEngine(config, scheme, n_episodes=min(runs, chunk_runs))
+    chunk_runs = check_runs(CHUNK_RUNS if chunk_runs is None else chunk_runs)
+    workers = 1 if backend is None else backend.workers
+    check_memory(runs, config, chunk_runs, keep_columns=on_chunk is None, workers=workers)
+    plant = TwinEngine(config, scheme, n_episodes=1).plant  # also refuses a bad scheme or config
     grid = None
-    if get_scheme(scheme).requests_accuracy and state_dim(engine.plant) >= 2:
-        grid = StateSpaceGrid.over(engine.plant, state_space)
-    # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
-    bar = tqdm(
-        total=runs,
-        desc=f"{scheme:>11}",
-        unit="run",
-        disable=not progress,
-        dynamic_ncols=True,
-        mininterval=1.0,
+    if get_scheme(scheme).requests_accuracy and state_dim(plant) >= 2:
+        grid = StateSpaceGrid.over(plant, state_space)
+    tasks = chunk_tasks(
+        scheme,
+        controller if backend is None else PolicyBytes.of(controller),
+        config,
+        runs,
+        seed,
+        record,
+        run_offset,
+        chunk_runs,
+        None if grid is None else grid.features,
     )
     parts: list[dict[str, np.ndarray]] = []
     trajectories: dict[int, dict[str, np.ndarray]] = {}
-    started = time.perf_counter()
-    with bar:
-        for first in range(run_offset, run_offset + runs, chunk_runs):
-            n = min(chunk_runs, run_offset + runs - first)
-            if n != engine.n:
-                engine = TwinEngine(config, scheme, n_episodes=n)
-            columns, traces = _run_chunk(engine, controller, seed, first, record, grid, bar)
-            parts.append(columns)
-            trajectories |= traces
-            if log is not None and first == run_offset and n < runs:
-                left = (time.perf_counter() - started) * (runs - n) / n
-                if left > 60:
-                    log(f"{scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
-    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    for chunk in monte_carlo_chunks(tasks, backend, progress, log):
+        if on_chunk is None:
+            parts.append(chunk.columns)
+        else:
+            on_chunk(chunk.columns)
+        trajectories |= chunk.trajectories
+        if grid is not None and chunk.state_space is not None:
+            grid.merge(chunk.state_space)
+    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]} if parts else {}
     return MonteCarloResult(scheme, columns, trajectories, grid)
 
 
@@ -217,12 +413,11 @@ def _run_chunk(
     run_offset: int,
     record: Sequence[int],
     grid: StateSpaceGrid | None,
-    bar: tqdm,
 ) -> tuple[dict[str, np.ndarray], dict[int, dict[str, np.ndarray]]]:
     """Run episodes run_offset .. run_offset + engine.n - 1 to their end, one batch."""
     runs = engine.n
     run_ids = np.arange(run_offset, run_offset + runs)
-    rngs = [run_generator(seed, int(r)) for r in run_ids]
+    rngs = EpisodeStreams([run_generator(seed, int(r)) for r in run_ids])
     obs = engine.reset(np.arange(runs), rngs)
     tally = EpisodeAccumulator(runs, engine.plant, engine.config.channel.max_latency_s)
     recorded = {int(r) - run_offset for r in record if run_offset <= r < run_offset + runs}
@@ -231,7 +426,7 @@ def _run_chunk(
     while active.size:
         action = controller.act(obs[active])
         try:
-            out = engine.step(action, [rngs[i] for i in active], active)
+            out = engine.step(action, rngs[active], active)
         except NonFiniteError as err:
             raise ValueError(
                 f"{engine.scheme}, run {run_offset + err.episode}, QI {err.qi}: the "
@@ -247,7 +442,6 @@ def _run_chunk(
             _record(traces[int(active[pos])], info, pos, engine.k)
         done = out.terminated | out.truncated
         active = active[~done]
-        bar.update(int(done.sum()))
     columns = tally.columns(engine.scheme, run_ids, seed)
     _check_finite(engine.scheme, columns)
     trajectories = {
