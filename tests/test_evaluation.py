@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from reverb_twin import cli
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
+from reverb_twin.experiments import montecarlo
 from reverb_twin.experiments.evaluation import compare_schemes, comparison_table, evaluate
 from reverb_twin.experiments.montecarlo import run_monte_carlo
 
@@ -34,3 +36,15 @@ def test_comparison_table_has_one_row_per_scheme_with_the_means():
     assert [line.split()[0] for line in lines[1:]] == ["reverb", "perfect"]
     steps = float(lines[1].split()[1])
     assert steps == pytest.approx(summaries["reverb"]["steps"]["mean"], abs=0.05)
+
+
+def test_cli_evaluate_on_two_workers_prints_what_one_prints(monkeypatch, capsys):
+    monkeypatch.setattr(montecarlo, "CHUNK_RUNS", 8)  # three chunks
+    args = ["evaluate", "--scheme", "cost", "--policy", "heuristic", "--episodes", "20"]
+    args += ["--quiet", "--set", "plant.max_episode_steps=60"]
+    printed = []
+    for workers in ("1", "2"):
+        assert cli.main([*args, "--workers", workers]) == 0
+        printed.append(capsys.readouterr().out)
+    assert printed[0] == printed[1]
+    assert "20 episodes" in printed[0] and "transmit power sum" in printed[0]

@@ -12,18 +12,14 @@ from reverb_twin import cli
 from reverb_twin.config import load_config
 from reverb_twin.experiments import montecarlo, reproduce
 from reverb_twin.experiments.metrics import read_summary
-from reverb_twin.experiments.storage import (
-    ResultsConflictError,
-    read_csv,
-    read_manifest,
-    scheme_records,
-)
+from reverb_twin.experiments.storage import ResultsConflictError, read_manifest, scheme_records
+from reverb_twin.experiments.tables import read_table
 from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 RUNS = 12
 FILES = [
     "manifest.json",
-    *[f"episodes/{s}.csv" for s in SCHEMES],
+    *[f"episodes/{s}.parquet" for s in SCHEMES],
     "summary.csv",
     "summary.json",
     "state_space.npz",
@@ -64,7 +60,7 @@ def test_every_file_is_written_and_recorded(results):
     records = scheme_records(read_manifest(results))
     assert list(records) == list(SCHEMES)
     assert records["reverb"].files.keys() == {
-        "episodes/reverb.csv",
+        "episodes/reverb.parquet",
         "trajectories/reverb.npz",
         "state_space.npz",
     }
@@ -74,25 +70,23 @@ def test_every_file_is_written_and_recorded(results):
 def test_summary_agrees_with_episodes(results):
     summary = read_summary(results)
     for scheme in SCHEMES:
-        mine = read_csv(results / "episodes" / f"{scheme}.csv")
-        assert len(mine) == RUNS == summary[scheme]["n_runs"]
+        mine = read_table(results / "episodes" / f"{scheme}.parquet")
+        assert len(mine["run"]) == RUNS == summary[scheme]["n_runs"]
         for metric, column in (
             ("steps", "steps"),
             ("power_sum_w", "power_sum_w"),
             ("mrmse_position", "rmse_position"),
         ):
             assert summary[scheme][metric]["mean"] == pytest.approx(
-                np.mean([r[column] for r in mine]), rel=1e-9, abs=1e-15
+                np.mean(mine[column]), rel=1e-9, abs=1e-15
             )
-        assert summary[scheme]["success_rate"]["mean"] == pytest.approx(
-            np.mean([r["success"] for r in mine])
-        )
+        assert summary[scheme]["success_rate"]["mean"] == pytest.approx(np.mean(mine["success"]))
 
 
 def test_same_seed_gives_identical_files(results, tmp_path):
     again = _reproduce(tmp_path / "again")
     for name in (
-        *[f"episodes/{s}.csv" for s in SCHEMES],
+        *[f"episodes/{s}.parquet" for s in SCHEMES],
         "summary.csv",
         "summary.json",
         "fig4_power_mrmse.png",
@@ -119,13 +113,13 @@ def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_
         _reproduce(out)
     done = list(read_manifest(out)["completed"])
     assert done == list(SCHEMES[:2])
-    kept = {s: (out / "episodes" / f"{s}.csv").read_bytes() for s in done}
+    kept = {s: (out / "episodes" / f"{s}.parquet").read_bytes() for s in done}
 
     monkeypatch.setattr(reproduce, "run_monte_carlo", real)
     calls.clear()
     _reproduce(out, resume=True)
     for scheme, data in kept.items():  # verified and kept, not rerun
-        assert (out / "episodes" / f"{scheme}.csv").read_bytes() == data
+        assert (out / "episodes" / f"{scheme}.parquet").read_bytes() == data
     for name in (*FILES[1:6], "summary.csv", "summary.json"):
         assert (out / name).read_bytes() == (results / name).read_bytes(), name
     assert _same_npz(out / "state_space.npz", results / "state_space.npz")
@@ -209,5 +203,36 @@ def test_resume_after_sigkill_loses_nothing(tmp_path):
     assert cli.main([*args, "--out", str(killed), "--resume"]) == 0
     whole = tmp_path / "whole"
     assert cli.main([*args, "--out", str(whole)]) == 0
-    for name in (*[f"episodes/{s}.csv" for s in schemes], "summary.csv", "summary.json"):
+    for name in (*[f"episodes/{s}.parquet" for s in schemes], "summary.csv", "summary.json"):
         assert (killed / name).read_bytes() == (whole / name).read_bytes(), name
+
+
+def test_two_workers_write_what_one_writes(tmp_path, monkeypatch):
+    monkeypatch.setattr(montecarlo, "CHUNK_RUNS", 5)  # three chunks per scheme, one short
+    schemes = ["reverb", "error"]
+    args = ["reproduce", "--runs", str(RUNS), "--seed", "5", "--heuristic", "--quiet"]
+    args += ["--schemes", *schemes]
+    for workers in ("1", "2"):
+        assert cli.main([*args, "--workers", workers, "--out", str(tmp_path / workers)]) == 0
+    one, two = tmp_path / "1", tmp_path / "2"
+    for name in (*[f"episodes/{s}.parquet" for s in schemes], "summary.csv", "summary.json"):
+        assert (one / name).read_bytes() == (two / name).read_bytes(), name
+    for name in ("state_space.npz", *[f"trajectories/{s}.npz" for s in schemes]):
+        assert _same_npz(one / name, two / name), name
+    assert len(read_table(one / "episodes" / "reverb.parquet")["run"]) == RUNS
+
+
+def test_episodes_too_large_for_the_disk_are_refused_before_anything_is_written(
+    tmp_path, monkeypatch
+):
+    two_schemes = 2 * RUNS * reproduce.EPISODE_BYTES
+    usage = reproduce.shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(
+        reproduce.shutil, "disk_usage", lambda _: usage._replace(free=two_schemes - 1)
+    )
+    out = tmp_path / "not" / "yet"
+    with pytest.raises(ValueError, match=rf"runs = {RUNS} needs about .* GiB of disk for 2"):
+        _reproduce(out, schemes=["perfect", "error"])
+    assert not out.exists()
+    _reproduce(out, schemes=["perfect"])  # one scheme fits
+    assert scheme_records(read_manifest(out)).keys() == {"perfect"}

@@ -4,16 +4,17 @@ config."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from reverb_twin.config import DISTANCE, Config, load_config, parse_override
-from reverb_twin.experiments.backends import WorkerLostError
+from reverb_twin.experiments.backends import Backend, WorkerLostError
 from reverb_twin.lock import folder_lock
 from reverb_twin.plugins import import_modules, load_entry_points
 from reverb_twin.schemes import PAPER_SCHEMES, scheme_names
@@ -67,6 +68,23 @@ def _backend(args: argparse.Namespace):  # -> Backend, imported lazily (Dask is 
     from reverb_twin.experiments.backends import make_backend
 
     return make_backend(args.backend, args.workers, args.scheduler, args.modules)
+
+
+@contextlib.contextmanager
+def _monte_carlo_backend(args: argparse.Namespace, runs: int) -> Iterator[Backend | None]:
+    """The backend of a Monte Carlo job of ``runs`` runs per scheme, closed at the end; None
+    (this process, torch settings untouched) for a local job of one worker or of one chunk, where
+    a pool would only add its start-up. The results are the same on every backend."""
+    from reverb_twin.experiments import montecarlo
+
+    if args.backend == "local" and (args.workers == 1 or runs <= montecarlo.CHUNK_RUNS):
+        yield None
+        return
+    backend = _backend(args)
+    try:
+        yield backend
+    finally:
+        backend.close()
 
 
 def _load(args: argparse.Namespace) -> Config:
@@ -134,19 +152,22 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from reverb_twin.experiments.reproduce import reproduce
 
     controller = "train" if args.train else ("heuristic" if args.heuristic else "shipped")
-    reproduce(
-        out=args.out,
-        runs=args.runs,
-        schemes=args.schemes,
-        seed=args.seed,
-        controller=controller,
-        resume=args.resume,
-        force=args.force,
-        config=_load(args),
-        progress=not args.quiet,
-        command=args.command_line,
-        policy_files=dict(args.policies),
-    )
+    config = _load(args)
+    with _monte_carlo_backend(args, args.runs) as backend:
+        reproduce(
+            out=args.out,
+            runs=args.runs,
+            schemes=args.schemes,
+            seed=args.seed,
+            controller=controller,
+            resume=args.resume,
+            force=args.force,
+            config=config,
+            progress=not args.quiet,
+            command=args.command_line,
+            policy_files=dict(args.policies),
+            backend=backend,
+        )
     print(f"report: {Path(args.out) / 'report.md'}")
     return 0
 
@@ -248,9 +269,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         path = args.policy or shipped_policy_path(args.scheme, config.plant.name)
         controller = load_policy(path, config, args.scheme)
-    print_evaluation(
-        args.scheme, controller, config, args.episodes, seed=args.seed, progress=not args.quiet
-    )
+    with _monte_carlo_backend(args, args.episodes) as backend:
+        print_evaluation(
+            args.scheme,
+            controller,
+            config,
+            args.episodes,
+            seed=args.seed,
+            progress=not args.quiet,
+            backend=backend,
+        )
     return 0
 
 
@@ -329,6 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _config_arguments(p)
+    _backend_arguments(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser(
@@ -395,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
+    _backend_arguments(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("power", help="print Lemma 1's transmit power, exact and Azari")

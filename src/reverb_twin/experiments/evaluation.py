@@ -1,5 +1,10 @@
 """Quick evaluations: one controller over Monte Carlo episodes, or several schemes side by side,
-as means with 95% CIs."""
+as means with 95% CIs.
+
+The episodes run in chunks on any backend, and their summary is tallied chunk by chunk
+(:class:`~reverb_twin.experiments.metrics.RunningSummary`), so memory does not grow with the
+number of episodes.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,8 @@ from collections.abc import Callable, Sequence
 
 from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config
-from reverb_twin.experiments.metrics import summarize
+from reverb_twin.experiments.backends import Backend
+from reverb_twin.experiments.metrics import RunningSummary
 from reverb_twin.experiments.montecarlo import run_monte_carlo
 
 METRICS = {
@@ -53,12 +59,26 @@ def evaluate(
     episodes: int,
     seed: int = 1000,
     progress: bool = True,
+    backend: Backend | None = None,
+    chunk_runs: int | None = None,
 ) -> dict:
-    """Run ``episodes`` episodes and return the scheme's summary (mean, low, high per metric)."""
-    result = run_monte_carlo(
-        scheme, controller, config, episodes, seed=seed, record=(), progress=progress
+    """Run ``episodes`` episodes in chunks of ``chunk_runs`` (default
+    :data:`~reverb_twin.experiments.montecarlo.CHUNK_RUNS`) on ``backend`` (None: in this
+    process) and return the scheme's summary (mean, low, high per metric)."""
+    summary = RunningSummary()
+    run_monte_carlo(
+        scheme,
+        controller,
+        config,
+        episodes,
+        seed=seed,
+        record=(),
+        progress=progress,
+        chunk_runs=chunk_runs,
+        backend=backend,
+        on_chunk=summary.add,
     )
-    return summarize(result.rows)[scheme]
+    return summary.result()[scheme]
 
 
 def print_evaluation(
@@ -68,9 +88,10 @@ def print_evaluation(
     episodes: int,
     seed: int = 1000,
     progress: bool = True,
+    backend: Backend | None = None,
 ) -> dict:
     """:func:`evaluate` and print its table."""
-    summary = evaluate(scheme, controller, config, episodes, seed, progress)
+    summary = evaluate(scheme, controller, config, episodes, seed, progress, backend)
     describe = getattr(controller, "describe", lambda: type(controller).__name__)()
     print(f"{scheme}: {episodes} episodes, seed {seed}, {describe}")
     for key in _expand(EVALUATION_METRICS, summary):
@@ -89,12 +110,13 @@ def compare_schemes(
     config: Config,
     runs: int,
     seed: int = 0,
+    backend: Backend | None = None,
 ) -> dict[str, dict]:
     """Every scheme on the same ``runs`` episodes: run r starts from the same state under each,
     and draws its noise from its own stream, so differences come from the scheme alone.
     ``controller_for(scheme)`` gives the controller of each scheme."""
     return {
-        scheme: evaluate(scheme, controller_for(scheme), config, runs, seed, progress=False)
+        scheme: evaluate(scheme, controller_for(scheme), config, runs, seed, False, backend)
         for scheme in schemes
     }
 

@@ -2,7 +2,9 @@
 a report (Section V). This is what ``reverb-twin reproduce`` runs.
 
 Results are written scheme by scheme, each file atomically, under the folder's lock (one writer
-per folder). For each finished scheme the manifest records its rows, run indices, controller
+per folder). A scheme's Monte Carlo chunks may run on any backend; its episodes stream into
+``episodes/<scheme>.parquet`` chunk by chunk in run order, so memory holds one chunk whatever the
+number of runs. For each finished scheme the manifest records its rows, run indices, controller
 and the sha256 of every file it wrote, so ``resume=True`` keeps exactly the schemes whose data
 prove them complete and reruns the rest, saying why. A folder that holds another experiment's
 results (config, runs, seed or controller) is refused unless ``force=True``.
@@ -22,6 +24,7 @@ from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config, load_config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.experiments import figures, metrics, report, storage
+from reverb_twin.experiments.backends import Backend
 from reverb_twin.experiments.montecarlo import (
     MonteCarloResult,
     check_memory,
@@ -35,6 +38,23 @@ from reverb_twin.schemes import PAPER_SCHEMES
 
 CONTROLLERS = ("shipped", "train", "heuristic")
 POLICIES = "policies"
+EPISODE_BYTES = 24
+"""Disk an episode row takes in Parquet at least: Mountain Car's take about 40 bytes (zstd)."""
+
+
+def check_disk(out: Path, runs: int, schemes: int) -> int:
+    """Refuse, before any work, episode tables that cannot fit on the disk of ``out``; returns
+    the bytes they need at least. (Memory does not grow with the runs: they are streamed.)"""
+    needed = runs * schemes * EPISODE_BYTES
+    where = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
+    free = shutil.disk_usage(where).free
+    if needed > free:
+        raise ValueError(
+            f"runs = {runs} needs about {needed / 2**30:.1f} GiB of disk for {schemes} "
+            f"schemes' episodes, more than {where} has free ({free / 2**30:.1f} GiB): allowed "
+            f"up to about {free // (schemes * EPISODE_BYTES):,} runs"
+        )
+    return needed
 
 
 def controller_id(how: str, policy_files: Mapping[str, Path]) -> str:
@@ -84,8 +104,37 @@ def _trained_controller(
     return policy
 
 
-def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> list[Path]:
-    """Write one finished scheme's episodes, trajectories and state-space grid; their paths."""
+def _run_scheme(
+    out: Path,
+    scheme: str,
+    agent: Controller,
+    config: Config,
+    runs: int,
+    seed: int,
+    backend: Backend | None,
+    progress: bool,
+    log: Callable[[str], None],
+) -> list[Path]:
+    """Run one scheme's Monte Carlo, its episodes streamed to their table in run order, then
+    write its trajectories and state-space grid; returns the paths of the files written."""
+    path = metrics.episodes_path(out, scheme)
+    with storage.episode_writer(path) as writer:
+        result = run_monte_carlo(
+            scheme,
+            agent,
+            config,
+            runs,
+            seed=seed,
+            progress=progress,
+            log=log,
+            backend=backend,
+            on_chunk=writer.write,
+        )
+    return [path, *_save_extras(out, result, config)]
+
+
+def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Path]:
+    """Write a finished scheme's trajectories and state-space grid; their paths."""
     plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     arrays = {
         "feature_names": np.array(feature_names(plant)),
@@ -96,10 +145,7 @@ def _save_scheme(out: Path, result: MonteCarloResult, config: Config) -> list[Pa
         for run, trace in result.trajectories.items()
         for key, value in trace.items()
     }
-    files = [
-        storage.write_episodes(metrics.episodes_path(out, result.scheme), result.columns),
-        storage.atomic_save_npz(out / storage.TRAJECTORIES / f"{result.scheme}.npz", **arrays),
-    ]
+    files = [storage.atomic_save_npz(out / storage.TRAJECTORIES / f"{result.scheme}.npz", **arrays)]
     if result.state_space is not None:
         files.append(
             storage.atomic_save_npz(out / storage.STATE_SPACE, **result.state_space.arrays())
@@ -153,12 +199,15 @@ def reproduce(
     log: Callable[[str], None] = print,
     command: str | None = None,
     policy_files: Mapping[str, str | Path] | None = None,
+    backend: Backend | None = None,
 ) -> Path:
     """Run every scheme, write its episodes, then the summary, the figures and report.md.
 
     ``controller`` is how every scheme acts (:data:`CONTROLLERS`); ``policy_files`` maps a
     scheme to a policy file that replaces it for that scheme. ``command`` is the command line
-    recorded in the manifest and shown in the report.
+    recorded in the manifest and shown in the report. The Monte Carlo chunks run on
+    ``backend`` (None: in this process; the results are the same on every backend); training,
+    if any, runs here.
     """
     config = config or load_config()
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
@@ -169,8 +218,9 @@ def reproduce(
     # controller unfit for the plant is refused before anything is written.
     ready = {s: _ready_controller(s, controller, config, policy_files) for s in schemes}
     check_runs(runs)
-    check_memory(runs, config)
+    check_memory(runs, config, keep_columns=False, workers=backend.workers if backend else 1)
     out = Path(out)
+    check_disk(out, runs, len(schemes))
     with folder_lock(out, command or "reproduce"):
         identity = controller_id(controller, policy_files)
         manifest = storage.make_manifest(config, runs, seed, schemes, identity, command=command)
@@ -192,10 +242,7 @@ def reproduce(
             agent = ready[scheme] or _trained_controller(
                 scheme, config, seed, out, trained, log, progress
             )
-            result = run_monte_carlo(
-                scheme, agent, config, runs, seed=seed, progress=progress, log=log
-            )
-            files = _save_scheme(out, result, config)
+            files = _run_scheme(out, scheme, agent, config, runs, seed, backend, progress, log)
             manifest = storage.record_scheme(
                 out, scheme, files, (0, runs), agent.describe(), command
             )
