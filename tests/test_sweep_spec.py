@@ -207,3 +207,18 @@ def test_the_command_line_exits_2_with_the_message(tmp_path, capsys):
         f"reverb-twin: error: {spec}: runs = -3 is out of range: allowed integers [1, inf)"
     )
     assert not (tmp_path / "out").exists()
+
+
+def test_policy_fingerprints_keep_what_the_agent_sees_of_the_channel():
+    from reverb_twin.experiments.sweep.cache import policy_fingerprint
+
+    base = load_config()
+    path_loss = load_config(overrides={"channel.path_loss_exponent": 3.5})
+    limited = load_config(overrides={"channel.max_power_w": 10.0})
+    for scheme in ("reverb", "error", "traditional"):  # the channel changes only the watts
+        assert policy_fingerprint(base, scheme, 0) == policy_fingerprint(path_loss, scheme, 0)
+        assert policy_fingerprint(base, scheme, 0) != policy_fingerprint(limited, scheme, 0)
+    for scheme in ("optimal", "energy"):  # these choose by the powers themselves
+        assert policy_fingerprint(base, scheme, 0) != policy_fingerprint(path_loss, scheme, 0)
+    assert policy_fingerprint(base, "reverb", 0) != policy_fingerprint(base, "reverb", 1)
+    assert policy_fingerprint(base, "reverb", 0) != policy_fingerprint(base, "optimal", 0)

@@ -41,6 +41,7 @@ class Scheme:
     display_name: str = ""
     color: str | None = None  # a matplotlib colour; None: the next of the default cycle
     options: Options | None = None  # the scheduler's keyword options from the config
+    chooses_by_power: bool = False  # its scheduler weighs the SAs' powers: the channel matters
 
     def scheduler_for(self, config: Config) -> Scheduler:
         """The scheduler with its options from ``config`` bound (the twin calls this)."""
@@ -75,7 +76,12 @@ SCHEME_REGISTRY: dict[str, Scheme] = {
     ),
     "all": Scheme(scheduling.all_schedule, KalmanBelief, display_name="All SAs", color="tab:gray"),
     "optimal": Scheme(
-        optimal.optimal_schedule, KalmanBelief, True, display_name="Optimal", color="tab:cyan"
+        optimal.optimal_schedule,
+        KalmanBelief,
+        True,
+        display_name="Optimal",
+        color="tab:cyan",
+        chooses_by_power=True,
     ),
     "energy": Scheme(
         energy.energy_schedule,
@@ -84,6 +90,7 @@ SCHEME_REGISTRY: dict[str, Scheme] = {
         display_name="Energy-weighted",
         color="tab:olive",
         options=energy_options,
+        chooses_by_power=True,
     ),
 }
 
@@ -117,10 +124,13 @@ def register_scheme(
     display_name: str = "",
     color: str | None = None,
     options: Options | None = None,
+    chooses_by_power: bool = False,
 ) -> Scheme:
     """Add a scheme. ``scheduler`` has the signature of :func:`scheduling.voi_schedule`;
     ``belief`` is one of :data:`BELIEFS` (or a class of your own with their interface);
-    ``options(config)`` gives keyword arguments for the scheduler read from the config."""
+    ``options(config)`` gives keyword arguments for the scheduler read from the config;
+    ``chooses_by_power`` says the scheduler weighs the SAs' powers (``network.power_w``), so a
+    sweep trains its policy anew for every channel."""
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"scheme name {name!r} must be a plain identifier, e.g. 'energy_voi'")
     if name in SCHEME_REGISTRY:
@@ -133,6 +143,6 @@ def register_scheme(
     if options is not None and not callable(options):
         raise TypeError(f"options must be callable, got {type(options).__name__}")
     SCHEME_REGISTRY[name] = Scheme(
-        scheduler, belief, requests_accuracy, display_name, color, options
+        scheduler, belief, requests_accuracy, display_name, color, options, chooses_by_power
     )
     return SCHEME_REGISTRY[name]

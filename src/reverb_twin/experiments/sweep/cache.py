@@ -3,8 +3,11 @@ every point whose agent sees and learns the same.
 
 A policy's fingerprint hashes what training depends on: the config sections ``plant``,
 ``network``, ``twin``, ``agent`` and ``ppo`` (:data:`TRAINING_SECTIONS`), the scheme and the
-training seed. The ``channel`` is left out: it changes only the watts, which the agent never
-sees, so points that differ only in the channel share their policies. The manifest records each
+training seed. The ``channel`` is left out: for most schemes it changes only the watts, which the
+agent never sees, so points that differ only in the channel share their policies. Two things of
+the channel do change what an agent sees, and are kept: the power limit ``channel.max_power_w``
+(which SAs may report, for every scheme), and the whole channel for a scheme whose scheduler
+chooses by the SAs' powers (``Scheme.chooses_by_power``: optimal, energy). The manifest records each
 cached file's sha256; a file that no longer matches is retrained, never trusted.
 """
 
@@ -17,6 +20,7 @@ from typing import Any
 
 from reverb_twin.atomic import atomic_write_bytes
 from reverb_twin.config import Config
+from reverb_twin.schemes import get_scheme
 
 POLICIES = "policies"
 TRAINING_SECTIONS = ("plant", "network", "twin", "agent", "ppo")
@@ -24,7 +28,11 @@ TRAINING_SECTIONS = ("plant", "network", "twin", "agent", "ppo")
 
 def policy_fingerprint(config: Config, scheme: str, seed: int) -> str:
     """sha256 of (the training sections' fingerprint, scheme, seed), 16 hex digits."""
-    text = f"{config.fingerprint(TRAINING_SECTIONS)}:{scheme}:{seed}"
+    if get_scheme(scheme).chooses_by_power:
+        seen = config.fingerprint((*TRAINING_SECTIONS, "channel"))
+    else:
+        seen = f"{config.fingerprint(TRAINING_SECTIONS)}:{config.channel.max_power_w}"
+    text = f"{seen}:{scheme}:{seed}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
