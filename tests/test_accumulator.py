@@ -1,5 +1,6 @@
 """The episode accumulator against a literal reference loop: every column, a plant with an
-angle (wrapped errors), and the success window of a plant whose episodes do not end at the goal."""
+angle (wrapped errors), the success window of a plant whose episodes do not end at the goal,
+and the tallies of shadow scheduling (the optimality gap's columns)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,14 @@ import pytest
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
 from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.experiments.accumulator import EpisodeAccumulator, episode_columns
+from reverb_twin.experiments.accumulator import (
+    EpisodeAccumulator,
+    ShadowAccumulator,
+    compared_schedulers,
+    episode_columns,
+    shadow_columns,
+    shadows_of,
+)
 from reverb_twin.experiments.montecarlo import run_generator
 from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants import MountainCar
@@ -83,3 +91,60 @@ def test_angle_errors_wrap_and_the_goal_window_counts_the_last_qis():
     assert columns["goal_share"].tolist() == [1.0, 0.4]
     assert columns["success"].tolist() == [1, 0]
     assert plant.success_window == 100
+
+
+def test_shadow_tallies_equal_a_literal_loop():
+    """Random QIs of 5 episodes that end at different QIs, with ties, QIs where optimal needs
+    nobody and QIs where either misses xi_bar: every shadow column against a plain loop."""
+    rng = np.random.default_rng(7)
+    n, shadow = 5, ("optimal", "energy")
+    lengths = [0, 1, 4, 9, 12]  # episode 0 never steps: empty maxima
+    tally = ShadowAccumulator(n, shadow)
+    qis = {i: [] for i in range(n)}
+    for t in range(max(lengths)):
+        rows = np.array([i for i in range(n) if t < lengths[i]])
+        best = rng.choice([0.0, 0.5, 1.0], len(rows))
+        power = {"optimal": best, "energy": best * rng.choice([1.0, 1.5], len(rows))}
+        own = best + rng.choice([0.0, 0.0, 0.25], len(rows))
+        met = {s: rng.random(len(rows)) < 0.8 for s in shadow}
+        own_met = rng.random(len(rows)) < 0.8
+        tally.add(rows, own, own_met, power, met)
+        for pos, i in enumerate(rows):
+            qis[int(i)].append(
+                {
+                    "own": (own[pos], own_met[pos]),
+                    **{s: (power[s][pos], met[s][pos]) for s in shadow},
+                }
+            )
+    columns = tally.columns()
+    assert list(columns) == shadow_columns(shadow)
+    for i, steps in qis.items():
+        for s in shadow:
+            assert columns[f"shadow_{s}_power_sum_w"][i] == pytest.approx(
+                sum(q[s][0] for q in steps)
+            )
+            assert columns[f"shadow_{s}_met_qis"][i] == sum(q[s][1] for q in steps)
+        for c in ("own", "energy"):
+            both = [q for q in steps if q[c][1] and q["optimal"][1]]
+            gaps = [q[c][0] - q["optimal"][0] for q in both]
+            ratios = [q[c][0] / q["optimal"][0] for q in both if q["optimal"][0] > 0]
+            assert columns[f"gap_{c}_both_met_qis"][i] == len(both)
+            assert columns[f"gap_{c}_equal_qis"][i] == sum(g == 0 for g in gaps)
+            assert columns[f"gap_{c}_power_w"][i] == pytest.approx(sum(q[c][0] for q in both))
+            assert columns[f"gap_{c}_optimal_power_w"][i] == pytest.approx(
+                sum(q["optimal"][0] for q in both)
+            )
+            assert columns[f"gap_{c}_max_w"][i] == max(gaps, default=0.0)
+            assert columns[f"gap_{c}_max_ratio"][i] == max(ratios, default=1.0)
+    assert columns["gap_own_max_w"].max() > 0 and columns["gap_own_equal_qis"].sum() > 0
+
+
+def test_shadow_columns_follow_the_run_columns_and_are_found_again():
+    features = ["position", "velocity"]
+    base = episode_columns(features)
+    full = episode_columns(features, ("optimal", "energy"))
+    assert full[: len(base)] == base
+    assert shadows_of(full) == ("optimal", "energy") and shadows_of(base) == ()
+    assert shadows_of(episode_columns(features, ("energy",))) == ("energy",)
+    assert compared_schedulers(("optimal",)) == ("own",)
+    assert compared_schedulers(("energy",)) == ()

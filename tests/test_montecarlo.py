@@ -7,6 +7,7 @@ import pytest
 
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import Config, load_config
+from reverb_twin.experiments.accumulator import SHADOW_SCHEMES
 from reverb_twin.experiments.montecarlo import (
     check_memory,
     chunk_tasks,
@@ -79,6 +80,10 @@ def test_recorded_trajectory_agrees_with_the_episode_row(config):
     error = trace["mean"] - trace["true_state"]
     assert np.sqrt(np.mean(error[:, 0] ** 2)) == pytest.approx(row["rmse_position"], rel=1e-9)
     assert np.all(np.isnan(trace["eta"]))  # Error-based has no eta action
+    # The choice per QI: the SAs in order of choice and the power of each.
+    assert np.array_equal((trace["order"] >= 0).sum(axis=1), trace["mask"].sum(axis=1))
+    np.testing.assert_allclose(np.nansum(trace["order_power"], axis=1), trace["power"], rtol=1e-12)
+    assert trace["requirement_met"].mean() == pytest.approx(row["requirement_share"])
 
 
 def test_state_space_grid_counts_every_reverb_qi(config):
@@ -97,8 +102,11 @@ def test_bad_run_count_is_refused(config):
 
 
 def test_chunks_give_the_result_of_one_batch(config):
-    whole = _run(config, scheme="reverb", runs=10, seed=6, record=(0, 7))
-    chunked = _run(config, scheme="reverb", runs=10, seed=6, record=(0, 7), chunk_runs=3)
+    # Scored against the shadows too: their columns and per-QI choices chunk alike.
+    shadowed = {"record": (0, 7), "shadow": SHADOW_SCHEMES}
+    whole = _run(config, scheme="reverb", runs=10, seed=6, **shadowed)
+    chunked = _run(config, scheme="reverb", runs=10, seed=6, chunk_runs=3, **shadowed)
+    assert "gap_own_max_w" in whole.columns
     for name, column in whole.columns.items():
         if column.dtype.kind == "f":
             np.testing.assert_allclose(chunked.columns[name], column, rtol=1e-12, atol=1e-15)
@@ -106,6 +114,7 @@ def test_chunks_give_the_result_of_one_batch(config):
             assert np.array_equal(chunked.columns[name], column), name
     assert whole.trajectories.keys() == chunked.trajectories.keys() == {0, 7}
     for run in (0, 7):
+        assert "shadow_optimal_order" in whole.trajectories[run]
         for key, value in whole.trajectories[run].items():
             np.testing.assert_allclose(chunked.trajectories[run][key], value, rtol=1e-12)
     np.testing.assert_array_equal(chunked.state_space.count, whole.state_space.count)

@@ -59,7 +59,8 @@ class EngineStep:
     env_reward: np.ndarray  # (N,) the plant's own reward
     terminated: np.ndarray  # (N,) bool, reached the goal
     truncated: np.ndarray  # (N,) bool, hit the step limit
-    info: dict[str, np.ndarray]  # per-episode arrays, see :meth:`TwinEngine.info`
+    info: dict[str, np.ndarray]  # per-episode arrays: the true state, the belief, the
+    # twin's schedule (mask, order, power), xi2_bar, requirement_met, prior_cov, the action
 
 
 class TwinEngine:
@@ -193,8 +194,11 @@ class TwinEngine:
             "belief_mean": out.mean,
             "belief_variance": np.diagonal(out.cov, axis1=1, axis2=2).copy(),
             "mask": out.mask,
+            "order": out.order,
             "power": out.power,
             "xi2_bar": out.xi2_bar,
+            "requirement_met": out.requirement_met,
+            "prior_cov": out.prior_cov,
             "action": np.clip(plant_action, self._action_low, self._action_high),
         }
         if eta is not None:

@@ -5,19 +5,85 @@ episode, the QIs, the transmit power and energy, the SAs scheduled, the squared 
 of each feature (an angle's error wrapped to [-pi, pi)), the QIs whose posterior met that QI's
 requirement, and the returns; and it keeps which of the last ``success_window`` QIs were at the
 plant's goal. The twin itself keeps none of this: it only ever sees readings.
+
+A run may also be scored against other schedulers on its own QIs (shadow scheduling,
+:class:`ShadowAccumulator`): each QI's problem (the run's prior, xi_bar^2, C and the
+schedulable SAs) is solved again by the exact minimum-power scheduler ``optimal`` and by
+``energy``, whose choices are never acted on. The episode table then gains the columns of
+:func:`shadow_columns`, after the others.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
 from reverb_twin.plants.base import Plant, feature_names, periodic, wrap_residual
 
+SHADOW_SCHEMES = ("optimal", "energy")
+"""The schedulers a run can be scored against on its own QIs: both deterministic (they draw
+nothing), so a shadow never touches the run's random streams."""
+GAP_REFERENCE = "optimal"
+"""The scheduler the gaps are measured against: the least power that meets xi_bar^2."""
+EQUAL_RTOL = 1e-9
+"""Two powers of one QI are equal within this relative tolerance (of the reference's)."""
 
-def episode_columns(features: Sequence[str]) -> list[str]:
-    """The columns of an episode table, in order, for a plant with these feature names."""
+_SHADOW_PARTS = ("power_sum_w", "met_qis")
+_GAP_PARTS = ("both_met_qis", "equal_qis", "power_w", "optimal_power_w", "max_w", "max_ratio")
+
+
+def compared_schedulers(shadow: Sequence[str]) -> tuple[str, ...]:
+    """Whose gap to :data:`GAP_REFERENCE` the table holds: the run's own scheduler (``own``)
+    and every other shadow; none without the reference among the shadows."""
+    if GAP_REFERENCE not in shadow:
+        return ()
+    return ("own", *[s for s in shadow if s != GAP_REFERENCE])
+
+
+def shadow_columns(shadow: Sequence[str]) -> list[str]:
+    """The columns a run scored against the ``shadow`` schedulers adds, in order.
+
+    Per shadow s (summed over the episode's QIs):
+
+    ``shadow_<s>_power_sum_w``
+        the power s would have spent on the run's own QIs [W];
+    ``shadow_<s>_met_qis``
+        the QIs where s's posterior meets xi_bar^2.
+
+    Per scheduler c of :func:`compared_schedulers` (``own`` is the run's scheduler, Algorithm 1
+    for REVERB), against optimal, over the QIs where both meet xi_bar^2 (equal constraint
+    satisfaction):
+
+    ``gap_<c>_both_met_qis``
+        those QIs;
+    ``gap_<c>_equal_qis``
+        those of them where c's power equals optimal's (to :data:`EQUAL_RTOL` relative);
+    ``gap_<c>_power_w``, ``gap_<c>_optimal_power_w``
+        c's power and optimal's, summed over them [W];
+    ``gap_<c>_max_w``
+        the largest c power - optimal power on one of them [W] (0 with none);
+    ``gap_<c>_max_ratio``
+        the largest c power / optimal power on one of them where optimal transmits (1 with
+        none; a QI where optimal needs nobody shows in ``max_w`` alone).
+    """
+    columns = [f"shadow_{s}_{part}" for s in shadow for part in _SHADOW_PARTS]
+    return columns + [f"gap_{c}_{part}" for c in compared_schedulers(shadow) for part in _GAP_PARTS]
+
+
+def shadows_of(columns: Iterable[str]) -> tuple[str, ...]:
+    """The shadow schedulers whose columns an episode table has (() for an unshadowed run)."""
+    present = set(columns)
+    return tuple(s for s in SHADOW_SCHEMES if f"shadow_{s}_power_sum_w" in present)
+
+
+def episode_columns(features: Sequence[str], shadow: Sequence[str] = ()) -> list[str]:
+    """The columns of an episode table, in order, for a plant with these feature names and a
+    run scored against the ``shadow`` schedulers (:func:`shadow_columns`, last)."""
+    return [*_run_columns(features), *shadow_columns(shadow)]
+
+
+def _run_columns(features: Sequence[str]) -> list[str]:
     return [
         "scheme",
         "run",
@@ -98,4 +164,67 @@ class EpisodeAccumulator:
             "env_return": self.env_return.copy(),
             "shaped_return": self.shaped_return.copy(),
         }
+        return columns
+
+
+class ShadowAccumulator:
+    """Running sums of n episodes scored against the ``shadow`` schedulers on their own QIs;
+    :meth:`columns` gives the columns of :func:`shadow_columns`."""
+
+    def __init__(self, n: int, shadow: Sequence[str]) -> None:
+        self.shadow = tuple(shadow)
+        self.compared = compared_schedulers(self.shadow)
+        self.power = {s: np.zeros(n) for s in self.shadow}
+        self.met = {s: np.zeros(n, np.int64) for s in self.shadow}
+        self.both = {c: np.zeros(n, np.int64) for c in self.compared}
+        self.equal = {c: np.zeros(n, np.int64) for c in self.compared}
+        self.power_both = {c: np.zeros(n) for c in self.compared}
+        self.reference_both = {c: np.zeros(n) for c in self.compared}
+        # -inf until a QI where both meet: an empty maximum, reported as no gap.
+        self.max_gap = {c: np.full(n, -np.inf) for c in self.compared}
+        self.max_ratio = {c: np.full(n, -np.inf) for c in self.compared}
+
+    def add(
+        self,
+        rows: np.ndarray,
+        own_power: np.ndarray,
+        own_met: np.ndarray,
+        power: Mapping[str, np.ndarray],
+        met: Mapping[str, np.ndarray],
+    ) -> None:
+        """Tally one QI of episodes ``rows``: the run's own power (n,) [W] and whether its
+        posterior met xi_bar^2 (n,), and each shadow's on the same problem."""
+        for s in self.shadow:
+            self.power[s][rows] += power[s]
+            self.met[s][rows] += met[s]
+        if not self.compared:
+            return
+        reference, reference_met = power[GAP_REFERENCE], met[GAP_REFERENCE]
+        transmits = reference > 0
+        for c in self.compared:
+            mine, mine_met = (own_power, own_met) if c == "own" else (power[c], met[c])
+            both = mine_met & reference_met
+            self.both[c][rows] += both
+            self.equal[c][rows] += both & np.isclose(mine, reference, rtol=EQUAL_RTOL, atol=0.0)
+            self.power_both[c][rows] += np.where(both, mine, 0.0)
+            self.reference_both[c][rows] += np.where(both, reference, 0.0)
+            gap = np.where(both, mine - reference, -np.inf)
+            self.max_gap[c][rows] = np.maximum(self.max_gap[c][rows], gap)
+            ratio = np.where(both & transmits, mine / np.where(transmits, reference, 1.0), -np.inf)
+            self.max_ratio[c][rows] = np.maximum(self.max_ratio[c][rows], ratio)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The columns of :func:`shadow_columns`, one entry per episode."""
+        columns: dict[str, np.ndarray] = {}
+        for s in self.shadow:
+            columns[f"shadow_{s}_power_sum_w"] = self.power[s].copy()
+            columns[f"shadow_{s}_met_qis"] = self.met[s].copy()
+        for c in self.compared:
+            columns[f"gap_{c}_both_met_qis"] = self.both[c].copy()
+            columns[f"gap_{c}_equal_qis"] = self.equal[c].copy()
+            columns[f"gap_{c}_power_w"] = self.power_both[c].copy()
+            columns[f"gap_{c}_optimal_power_w"] = self.reference_both[c].copy()
+            gap, ratio = self.max_gap[c], self.max_ratio[c]
+            columns[f"gap_{c}_max_w"] = np.where(np.isneginf(gap), 0.0, gap)
+            columns[f"gap_{c}_max_ratio"] = np.where(np.isneginf(ratio), 1.0, ratio)
         return columns

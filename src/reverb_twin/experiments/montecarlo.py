@@ -9,6 +9,11 @@ the step limit. Per-episode metrics follow DESIGN.md
 for the schemes whose agent asks for accuracy (REVERB) the requested accuracy and the number of
 SAs are binned over two features (:class:`StateSpaceGrid`).
 
+With ``shadow``, every QI's problem (the run's EKF prior, xi_bar^2, C and the schedulable SAs) is
+solved again by other schedulers (``optimal``, ``energy``) whose choice is never acted on, so the
+run is also scored against them under its own policy: the optimality gap of its scheduler
+(:func:`reverb_twin.experiments.accumulator.shadow_columns`).
+
 A chunk is a picklable task (:class:`ChunkTask` -> :func:`run_chunk`), so the chunks of one job
 can run on any backend (:mod:`reverb_twin.experiments.backends`); a PPO policy travels as the
 bytes of its safe policy file (:class:`PolicyBytes`). The driver takes them as they
@@ -29,16 +34,23 @@ from tqdm.auto import tqdm
 
 from reverb_twin.agents.base import Controller
 from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
+from reverb_twin.beliefs import KalmanBelief
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.experiments.accumulator import EpisodeAccumulator
+from reverb_twin.experiments.accumulator import (
+    SHADOW_SCHEMES,
+    EpisodeAccumulator,
+    ShadowAccumulator,
+    shadow_columns,
+)
 from reverb_twin.experiments.backends import Backend
 from reverb_twin.experiments.storage import STATE_SPACE_ARRAYS
 from reverb_twin.gaussian import EpisodeStreams
 from reverb_twin.plants.base import Plant, feature_names, state_dim
+from reverb_twin.scheduling import meets_requirement
 from reverb_twin.schemes import get_scheme
 from reverb_twin.sensors import network_from_config
-from reverb_twin.twin import NonFiniteError
+from reverb_twin.twin import DigitalTwin, NonFiniteError
 
 STATE_SPACE_BINS = (24, 24)
 """Bins of the two-feature aggregation of Fig. 3(d)-(f), kept for the schemes whose agent asks
@@ -50,6 +62,29 @@ def check_runs(runs: int) -> int:
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
     return runs
+
+
+def check_shadow(scheme: str, shadow: Iterable[str]) -> tuple[str, ...]:
+    """The shadow schedulers, in :data:`SHADOW_SCHEMES` order, each once; a clear error for an
+    unknown one, or for a scheme whose scheduler does not plan with an EKF prior."""
+    if isinstance(shadow, str):  # a name where a tuple of names belongs
+        shadow = (shadow,)
+    shadow = tuple(shadow)
+    unknown = [s for s in shadow if s not in SHADOW_SCHEMES]
+    if unknown:
+        raise ValueError(f"shadow = {shadow!r} is out of range: allowed any of {SHADOW_SCHEMES}")
+    if shadow and get_scheme(scheme).belief is not KalmanBelief:
+        raise ValueError(
+            f"shadow = {shadow!r} needs a scheme whose twin plans with the EKF prior; "
+            f"{scheme!r} does not: allowed () for it"
+        )
+    return tuple(s for s in SHADOW_SCHEMES if s in shadow)
+
+
+def default_shadow(scheme: str) -> tuple[str, ...]:
+    """The shadows ``reproduce`` scores a scheme against: optimal and energy for REVERB (the
+    optimality gap of Algorithm 1 under REVERB's own policy), none for the others."""
+    return SHADOW_SCHEMES if scheme == "reverb" else ()
 
 
 def run_generator(seed: int, run: int) -> np.random.Generator:
@@ -172,7 +207,8 @@ class ChunkTask:
     """Runs ``first`` .. ``first + runs - 1`` of one scheme: everything a worker needs.
 
     ``record`` holds the runs of this chunk whose trajectories are kept; ``state_space`` the two
-    features the grid bins over, or None for no grid.
+    features the grid bins over, or None for no grid; ``shadow`` the schedulers each QI is also
+    solved by (:func:`check_shadow`).
     """
 
     scheme: str
@@ -183,6 +219,7 @@ class ChunkTask:
     runs: int
     record: tuple[int, ...]
     state_space: tuple[int, int] | None
+    shadow: tuple[str, ...] = ()
 
 
 @dataclass
@@ -197,13 +234,12 @@ class ChunkResult:
     state_space: StateSpaceGrid | None
 
 
-_TRAJECTORY_KEYS = ("true_state", "mean", "variance", "xi2_bar", "action", "eta", "mask", "power")
-
 CHUNK_RUNS = 4096
 """Runs stepped side by side at most. Larger batches gain little speed and cost memory in
 proportion; chunks keep the peak memory of any ``runs`` at that of one chunk plus the results."""
 
-_COLUMN_BYTES = 8 * 14 * 3  # 13 metric columns of 8 bytes, the run ids, and copies when merging
+_COLUMN_BYTES = 8 * 3  # per column and run: 8 bytes, and copies when merging
+_COLUMNS = 14  # 13 metric columns and the run ids, before any shadow's
 
 
 def _available_memory() -> int | None:
@@ -224,25 +260,28 @@ def check_memory(
     chunk_runs: int = CHUNK_RUNS,
     keep_columns: bool = True,
     workers: int = 1,
+    shadow: Sequence[str] = (),
 ) -> int:
     """Refuse, before any work, a job whose arrays cannot fit in memory; returns its bytes.
 
     The largest arrays are one chunk's engine state per worker on this machine (per episode:
     belief, readings and the scheduler's (M, D) work arrays) and the results: a few columns per
-    run when they are kept in memory (``keep_columns``), one chunk's when they are streamed.
+    run (more with a ``shadow``) when they are kept in memory (``keep_columns``), one chunk's
+    when they are streamed.
     """
     m, d, k = network_from_config(config).H.shape
     per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
     chunk = min(runs, chunk_runs)
     engines = min(workers, -(-runs // chunk))
     kept = runs if keep_columns else chunk
-    needed = kept * _COLUMN_BYTES + engines * chunk * per_episode
+    per_run = _COLUMN_BYTES * (_COLUMNS + len(shadow_columns(shadow)))
+    needed = kept * per_run + engines * chunk * per_episode
     available = _available_memory()
     if available is not None and needed > 0.8 * available:
         raise ValueError(
             f"runs = {runs} needs about {needed / 2**30:.1f} GiB, more than this machine has "
             f"free ({available / 2**30:.1f} GiB): allowed up to about "
-            f"{int(0.8 * available / _COLUMN_BYTES):,} runs per call kept in memory; stream "
+            f"{int(0.8 * available / per_run):,} runs per call kept in memory; stream "
             "the chunks (on_chunk), or split a larger job with run_offset"
         )
     return needed
@@ -258,6 +297,7 @@ def chunk_tasks(
     run_offset: int = 0,
     chunk_runs: int = CHUNK_RUNS,
     state_space: tuple[int, int] | None = (0, 1),
+    shadow: tuple[str, ...] = (),
 ) -> list[ChunkTask]:
     """The chunks of runs run_offset .. run_offset + runs - 1, in run order."""
     record = sorted(set(record))
@@ -272,6 +312,7 @@ def chunk_tasks(
             min(chunk_runs, stop - first),
             tuple(r for r in record if first <= r < min(first + chunk_runs, stop)),
             state_space,
+            shadow,
         )
         for first in range(run_offset, stop, chunk_runs)
     ]
@@ -284,7 +325,9 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
     controller = task.controller
     if isinstance(controller, PolicyBytes):
         controller = controller.load()
-    columns, trajectories = _run_chunk(engine, controller, task.seed, task.first, task.record, grid)
+    columns, trajectories = _run_chunk(
+        engine, controller, task.seed, task.first, task.record, grid, task.shadow
+    )
     return ChunkResult(task.first, task.runs, columns, trajectories, grid)
 
 
@@ -360,6 +403,7 @@ def run_monte_carlo(
     state_space: tuple[int, int] = (0, 1),
     backend: Backend | None = None,
     on_chunk: Callable[[dict[str, np.ndarray]], None] | None = None,
+    shadow: Sequence[str] = (),
 ) -> MonteCarloResult:
     """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``.
 
@@ -371,12 +415,18 @@ def run_monte_carlo(
     chunk's columns go to it in run order and are not kept (the result's ``columns`` stay
     empty), so memory holds one chunk's whatever ``runs`` is. With ``log``, a job expected to
     take over a minute says how long. ``state_space`` names the two features (by index) whose
-    bins the grid of Fig. 3(d)-(f) sums over.
+    bins the grid of Fig. 3(d)-(f) sums over. ``shadow`` names the schedulers that solve each QI's
+    problem again without acting on it (:func:`check_shadow`; e.g. ``("optimal", "energy")``):
+    the columns of :func:`~reverb_twin.experiments.accumulator.shadow_columns` follow the others,
+    and the recorded trajectories hold each shadow's choice per QI.
     """
     check_runs(runs)
+    shadow = check_shadow(scheme, shadow)
     chunk_runs = check_runs(CHUNK_RUNS if chunk_runs is None else chunk_runs)
     workers = 1 if backend is None else backend.workers
-    check_memory(runs, config, chunk_runs, keep_columns=on_chunk is None, workers=workers)
+    check_memory(
+        runs, config, chunk_runs, keep_columns=on_chunk is None, workers=workers, shadow=shadow
+    )
     plant = TwinEngine(config, scheme, n_episodes=1).plant  # also refuses a bad scheme or config
     grid = None
     if get_scheme(scheme).requests_accuracy and state_dim(plant) >= 2:
@@ -391,6 +441,7 @@ def run_monte_carlo(
         run_offset,
         chunk_runs,
         None if grid is None else grid.features,
+        shadow,
     )
     parts: list[dict[str, np.ndarray]] = []
     trajectories: dict[int, dict[str, np.ndarray]] = {}
@@ -413,6 +464,7 @@ def _run_chunk(
     run_offset: int,
     record: Sequence[int],
     grid: StateSpaceGrid | None,
+    shadow: tuple[str, ...] = (),
 ) -> tuple[dict[str, np.ndarray], dict[int, dict[str, np.ndarray]]]:
     """Run episodes run_offset .. run_offset + engine.n - 1 to their end, one batch."""
     runs = engine.n
@@ -420,8 +472,14 @@ def _run_chunk(
     rngs = EpisodeStreams([run_generator(seed, int(r)) for r in run_ids])
     obs = engine.reset(np.arange(runs), rngs)
     tally = EpisodeAccumulator(runs, engine.plant, engine.config.channel.max_latency_s)
+    # Each shadow's twin: the same network, channel and power limit, another scheduler.
+    shadows = {
+        s: DigitalTwin(engine.config, s, network=engine.twin.network, plant=engine.plant)
+        for s in shadow
+    }
+    shadow_tally = ShadowAccumulator(runs, shadow)
     recorded = {int(r) - run_offset for r in record if run_offset <= r < run_offset + runs}
-    traces: dict[int, dict[str, list]] = {i: {k: [] for k in _TRAJECTORY_KEYS} for i in recorded}
+    traces: dict[int, dict[str, list]] = {i: {} for i in recorded}
     active = np.arange(runs)
     while active.size:
         action = controller.act(obs[active])
@@ -436,18 +494,84 @@ def _run_chunk(
         obs[active] = out.observation
         info = out.info
         tally.add(active, info, out.reward, out.env_reward)
+        choices = {s: _shadow_choice(twin, info) for s, twin in shadows.items()}
+        if shadows:
+            shadow_tally.add(
+                active,
+                info["power"],
+                info["requirement_met"],
+                {s: c.power for s, c in choices.items()},
+                {s: c.met for s, c in choices.items()},
+            )
         if grid is not None:
             grid.add(info["true_state"], info["xi2_bar"], info["mask"].sum(axis=1))
-        for pos in np.flatnonzero(np.isin(active, list(recorded))):
-            _record(traces[int(active[pos])], info, pos, engine.k)
+        positions = np.flatnonzero(np.isin(active, list(recorded)))
+        if positions.size:
+            arrays = _trace_arrays(info, engine, choices)
+            for pos in positions:
+                trace = traces[int(active[pos])]
+                for key, values in arrays.items():
+                    trace.setdefault(key, []).append(values[pos])
         done = out.terminated | out.truncated
         active = active[~done]
-    columns = tally.columns(engine.scheme, run_ids, seed)
+    columns = tally.columns(engine.scheme, run_ids, seed) | shadow_tally.columns()
     _check_finite(engine.scheme, columns)
     trajectories = {
         int(run_ids[i]): {k: np.asarray(v) for k, v in t.items()} for i, t in traces.items()
     }
     return columns, trajectories
+
+
+@dataclass(frozen=True)
+class ShadowChoice:
+    """What a shadow scheduler chose on one QI of each stepped episode, never acted on."""
+
+    order: np.ndarray  # (n, C) its SAs, -1 padded
+    power: np.ndarray  # (n,) their Lemma 1 power [W]
+    met: np.ndarray  # (n,) bool: its posterior meets xi_bar^2
+
+
+def _shadow_choice(twin: DigitalTwin, info: dict[str, np.ndarray]) -> ShadowChoice:
+    """Schedule the QI the run's twin just planned (its prior and xi_bar^2) with ``twin``."""
+    xi2_bar = info["xi2_bar"]
+    # rng None: the shadow schedulers (SHADOW_SCHEMES) draw nothing.
+    chosen = twin.schedule(info["prior_cov"], xi2_bar, rng=None)
+    met = meets_requirement(chosen.posterior, xi2_bar)
+    return ShadowChoice(chosen.order, chosen.mask @ twin.sensor_power, met)
+
+
+def _trace_arrays(
+    info: dict[str, np.ndarray], engine: TwinEngine, choices: dict[str, ShadowChoice]
+) -> dict[str, np.ndarray]:
+    """What a recorded trajectory keeps of one QI, for every stepped episode (rows).
+
+    Besides the states and the belief: which SAs the scheme chose (``order``, (C,), -1 padded;
+    their features are the network's ``measures`` rows), the power of each (``order_power``,
+    NaN padded), the prior it planned with and whether it met xi_bar^2; and for each shadow s
+    its choice on the same QI (``shadow_<s>_order``, ``shadow_<s>_power``, ``shadow_<s>_met``).
+    """
+    n, k = info["true_state"].shape
+    order = info["order"]
+    sa_power = engine.twin.sensor_power
+    arrays = {
+        "true_state": info["true_state"],
+        "mean": info["belief_mean"],
+        "variance": info["belief_variance"],
+        "xi2_bar": info["xi2_bar"],
+        "action": info["action"],
+        "eta": info["eta"] if "eta" in info else np.full((n, k), np.nan),
+        "mask": info["mask"],
+        "power": info["power"],
+        "order": order,
+        "order_power": np.where(order >= 0, sa_power[np.maximum(order, 0)], np.nan),
+        "prior_cov": info["prior_cov"],
+        "requirement_met": info["requirement_met"],
+    }
+    for s, choice in choices.items():
+        arrays[f"shadow_{s}_order"] = choice.order
+        arrays[f"shadow_{s}_power"] = choice.power
+        arrays[f"shadow_{s}_met"] = choice.met
+    return arrays
 
 
 def _check_finite(scheme: str, columns: dict[str, np.ndarray]) -> None:
@@ -459,14 +583,3 @@ def _check_finite(scheme: str, columns: dict[str, np.ndarray]) -> None:
                 f"{scheme}, run {int(columns['run'][i])}: {name} is {values[i]}, not finite; "
                 "nothing of this scheme is saved (check the config's channel and noise values)"
             )
-
-
-def _record(trace: dict[str, list], info: dict[str, np.ndarray], pos: int, k: int) -> None:
-    trace["true_state"].append(info["true_state"][pos])
-    trace["mean"].append(info["belief_mean"][pos])
-    trace["variance"].append(info["belief_variance"][pos])
-    trace["xi2_bar"].append(info["xi2_bar"][pos])
-    trace["action"].append(info["action"][pos])
-    trace["eta"].append(info["eta"][pos] if "eta" in info else np.full(k, np.nan))
-    trace["mask"].append(info["mask"][pos])
-    trace["power"].append(info["power"][pos])
