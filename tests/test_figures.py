@@ -17,6 +17,7 @@ from reverb_twin.experiments.figures import (
     fig3_trajectories,
     fig4_power_mrmse,
     fig5_uncertainty_evolution,
+    fig_optimality_gap,
     load_trajectory,
     trajectory_runs,
 )
@@ -49,7 +50,12 @@ def test_draw_all_writes_four_valid_pngs(full_folder):
     notes: list[str] = []
     paths = draw_all(full_folder, notes)
     assert [p.name for p in paths] == ALL
-    assert notes == []
+    # The fake REVERB runs were not scored against optimal: the gap figure says so.
+    assert notes == [
+        "fig_optimality_gap.png skipped: "
+        f"{full_folder / 'trajectories' / 'reverb.npz'} holds no shadow_optimal_power: reverb's "
+        "runs were not scored against optimal"
+    ]
     for path in paths:
         assert path.stat().st_size > 10_000, f"{path.name} is suspiciously small"
         width, height = _png_size(path)
@@ -85,13 +91,15 @@ def test_missing_data_raise_clear_errors_and_draw_all_skips(tmp_path):
         fig4_power_mrmse(folder)
     with pytest.raises(MissingDataError, match="no stored trajectory for 'reverb'"):
         fig5_uncertainty_evolution(folder)
+    with pytest.raises(MissingDataError, match="no stored trajectory for 'reverb'"):
+        fig_optimality_gap(folder)
     assert issubclass(MissingDataError, FileNotFoundError)
 
     write_summary(folder)
     notes: list[str] = []
     paths = draw_all(folder, notes)
     assert [p.name for p in paths] == ["fig4_power_mrmse.png"]
-    assert len(notes) == 3 and all("skipped" in n for n in notes)
+    assert len(notes) == 4 and all("skipped" in n for n in notes)
     assert not (folder / "fig3_trajectories.png").exists()
 
 

@@ -1,4 +1,5 @@
-"""The paper's Figs. 3-5, drawn from a results folder.
+"""The paper's Figs. 3-5, and the optimality gap of REVERB's scheduler, drawn from a results
+folder.
 
 Each function reads what it needs from the folder, writes one PNG there atomically and returns
 its path. Data that a figure needs but the folder lacks raise :class:`MissingDataError`, which
@@ -24,6 +25,7 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from reverb_twin.experiments.accumulator import EQUAL_RTOL, SHADOW_SCHEMES
 from reverb_twin.experiments.metrics import read_summary
 from reverb_twin.experiments.results_folder import ResultsFolder
 from reverb_twin.experiments.storage import (
@@ -42,6 +44,7 @@ FIG3_TRAJECTORIES = "fig3_trajectories.png"
 FIG3_STATE_SPACE = "fig3_state_space.png"
 FIG4_POWER_MRMSE = "fig4_power_mrmse.png"
 FIG5_UNCERTAINTY = "fig5_uncertainty_evolution.png"
+FIG_OPTIMALITY_GAP = "fig_optimality_gap.png"
 
 
 class MissingDataError(FileNotFoundError):
@@ -95,6 +98,8 @@ def load_trajectory(
             episode["feature_names"] = [str(n) for n in data["feature_names"]]
         if "xi2" in data.files:
             episode["xi2"] = np.asarray(data["xi2"], dtype=float)
+        if "sensor_measures" in data.files:  # (M, K): which features each SA reads
+            episode["sensor_measures"] = np.asarray(data["sensor_measures"], dtype=bool)
     needed = {"true_state", "mean", "variance", "xi2_bar", "action", "mask", "power"}
     missing = sorted(needed - set(episode))
     if missing:
@@ -391,8 +396,17 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
 def fig5_uncertainty_evolution(
     folder: str | os.PathLike[str], scheme: str = "reverb", run: int | None = None
 ) -> Path:
+    """:func:`uncertainty_figure`, written to ``fig5_uncertainty_evolution.png``."""
+    return _save(uncertainty_figure(folder, scheme, run), Path(folder) / FIG5_UNCERTAINTY)
+
+
+def uncertainty_figure(
+    folder: str | os.PathLike[str], scheme: str = "reverb", run: int | None = None
+) -> Figure:
     """Fig. 5: per feature, posterior variance vs QI against xi_bar^2 and the DT requirement
-    xi^2 (log y); below, the number of selected SAs per QI."""
+    xi^2 (log y); below, the number of selected SAs per QI and, when the trajectory holds the
+    choice (``order``), which SAs: a marker per SA and QI, with rings for the exact
+    minimum-power schedule's choice on the same QI where the run was scored against it."""
     folder = Path(folder)
     ep = load_trajectory(folder, scheme, run)
     names = ep["feature_names"]
@@ -402,8 +416,10 @@ def fig5_uncertainty_evolution(
     qi = np.arange(1, t + 1)
     xi2 = ep.get("xi2")
     counts = ep["mask"].sum(axis=1)
-    fig = Figure(figsize=(9.0, 2.5 * len(names) + 3.0), layout="constrained")
-    axes = fig.subplots(len(names) + 1, 1, sharex=True, height_ratios=[1.4] * len(names) + [1.0])
+    chosen = "order" in ep  # which SAs were chosen: a panel of markers, one per SA and QI
+    ratios = [1.4] * len(names) + [1.0] + ([1.6] if chosen else [])
+    fig = Figure(figsize=(9.0, 2.5 * len(names) + 3.0 + 3.0 * chosen), layout="constrained")
+    axes = fig.subplots(len(ratios), 1, sharex=True, height_ratios=ratios)
     handles: dict[str, Any] = {}
     for k, (ax, name) in enumerate(zip(axes, names, strict=False)):
         variance = np.where(ep["variance"][:, k] > 0, ep["variance"][:, k], np.nan)
@@ -421,7 +437,7 @@ def fig5_uncertainty_evolution(
         ax.set_ylabel(f"variance [{squared}]" if unit != "-" else "variance")
         ax.set_title(title, fontsize=10, loc="left")
         ax.grid(alpha=0.3, which="major")
-    bar_ax = axes[-1]
+    bar_ax = axes[len(names)]
     handles["no. selected SAs"] = bar_ax.bar(qi, counts, width=0.9, color="tab:green")
     c_max = results.max_sensors
     if c_max is not None:
@@ -429,10 +445,12 @@ def fig5_uncertainty_evolution(
         bar_ax.set_ylim(0, c_max * 1.15)
     bar_ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     bar_ax.set_ylabel("no. selected SAs")
-    bar_ax.set_xlabel("query interval t [QI]")
     bar_ax.set_xlim(0, t + 1)
     bar_ax.grid(axis="y", alpha=0.3)
     bar_ax.set_title("selected SAs per QI", fontsize=10, loc="left")
+    if chosen:
+        handles |= _choice_panel(axes[-1], ep, scheme)
+    axes[-1].set_xlabel("query interval t [QI]")
     fig.legend(
         list(handles.values()), list(handles), loc="outside lower center", ncols=3, fontsize=9
     )
@@ -441,7 +459,136 @@ def fig5_uncertainty_evolution(
         f"{int(counts.sum())} SA transmission{'' if counts.sum() == 1 else 's'}, "
         f"{float(np.sum(ep['power'])):.3g} W in total"
     )
-    return _save(fig, folder / FIG5_UNCERTAINTY)
+    return fig
+
+
+def _choice_panel(ax: Any, ep: Mapping[str, Any], scheme: str) -> dict[str, Any]:
+    """Fig. 5's last panel: a marker per SA chosen per QI (its index; coloured by the feature it
+    reads), and rings where the exact minimum-power schedule would have chosen on the same QI
+    (shadow scheduling, when recorded). Returns the legend handles."""
+    handles: dict[str, Any] = {}
+    measures = ep.get("sensor_measures")
+    names = ep["feature_names"]
+    qi, slot = np.nonzero(ep["order"] >= 0)
+    sa = ep["order"][qi, slot]
+    feature = np.zeros(len(sa), dtype=int) if measures is None else measures[sa].argmax(axis=1)
+    for k in np.unique(feature):
+        mine = feature == k
+        label = f"{display_name(scheme)}'s SAs" + (
+            f" reading {names[k]}" if measures is not None else ""
+        )
+        handles[label] = ax.scatter(
+            qi[mine] + 1, sa[mine], marker="s", s=14, color=f"C{k % 10}", linewidths=0
+        )
+    if "shadow_optimal_order" in ep:
+        shadow = ep["shadow_optimal_order"]
+        qi, slot = np.nonzero(shadow >= 0)
+        handles["Optimal's SAs on the same QI (not acted on)"] = ax.scatter(
+            qi + 1, shadow[qi, slot], marker="o", s=30, facecolors="none", edgecolors="k", lw=0.7
+        )
+    ax.set_ylim(-0.5, ep["mask"].shape[1] - 0.5)  # every SA of the network
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel("SA index")
+    ax.grid(alpha=0.3)
+    ax.set_title("SAs chosen per QI", fontsize=10, loc="left")
+    return handles
+
+
+# --------------------------------------------------------------------------------------------
+# The optimality gap: Algorithm 1's power per QI against the exact minimum-power schedule's
+# --------------------------------------------------------------------------------------------
+def own_scheduler_name(scheme: str) -> str:
+    """How the gap figure and report name a scheme's own scheduler."""
+    return "Algorithm 1 (REVERB)" if scheme == "reverb" else f"{display_name(scheme)}'s scheduler"
+
+
+def gap_points(folder: str | os.PathLike[str], scheme: str = "reverb") -> dict[str, np.ndarray]:
+    """Per QI of every stored run of ``scheme`` (in run order): its own power ``power`` and
+    ``met`` (its posterior met xi_bar^2), and each shadow s's ``<s>_power`` and ``<s>_met`` on
+    the same QI. :class:`MissingDataError` when the runs were not scored against optimal."""
+    first = load_trajectory(folder, scheme)  # MissingDataError without stored runs
+    if "shadow_optimal_power" not in first:
+        raise MissingDataError(
+            f"{Path(folder) / TRAJECTORIES / f'{scheme}.npz'} holds no shadow_optimal_power: "
+            f"{scheme}'s runs were not scored against optimal"
+        )
+    later = trajectory_runs(folder, scheme)[1:]
+    episodes = [first, *(load_trajectory(folder, scheme, run) for run in later)]
+    keys = {"power": "power", "met": "requirement_met"}
+    keys |= {
+        f"{s}_{part}": f"shadow_{s}_{part}"
+        for s in SHADOW_SCHEMES
+        if f"shadow_{s}_power" in first
+        for part in ("power", "met")
+    }
+    points = {name: np.concatenate([e[key] for e in episodes]) for name, key in keys.items()}
+    points["run"] = np.concatenate([np.full(len(e["power"]), e["run"]) for e in episodes])
+    return points
+
+
+def optimality_gap_figure(folder: str | os.PathLike[str], scheme: str = "reverb") -> Figure:
+    """Power per QI of ``scheme``'s own scheduler (Algorithm 1 for REVERB), and of the energy
+    scheduler where recorded, against the exact minimum-power schedule's on the same QI, one
+    point per QI of the stored runs, with the line y = x. Filled points: QIs where both meet
+    xi_bar^2 (there optimal's power is the least, so no point lies below the line); crosses:
+    the others. Axes are symlog, so a QI without transmissions sits at 0."""
+    points = gap_points(folder, scheme)
+    compared = [("power", "met", own_scheduler_name(scheme))]
+    if "energy_power" in points:
+        compared.append(("energy_power", "energy_met", display_name("energy")))
+    optimal, optimal_met = points["optimal_power"], points["optimal_met"]
+    positive = np.concatenate(
+        [points[p][points[p] > 0] for p, _, _ in compared] + [optimal[optimal > 0]]
+    )
+    floor = float(positive.min()) if positive.size else 1e-3
+    top = float(positive.max()) * 2 if positive.size else 1.0
+    fig = Figure(figsize=(5.2 * len(compared), 5.0), layout="constrained")
+    axes = fig.subplots(1, len(compared), squeeze=False)[0]
+    for ax, (power, met, label) in zip(axes, compared, strict=True):
+        both = points[met] & optimal_met
+        ax.plot([0, top], [0, top], color="k", lw=0.8, ls="--", label="y = x")
+        ax.scatter(
+            optimal[both],
+            points[power][both],
+            s=12,
+            color="tab:blue",
+            alpha=0.6,
+            label=f"both meet xi_bar ({int(both.sum())} QIs)",
+        )
+        ax.scatter(
+            optimal[~both],
+            points[power][~both],
+            s=16,
+            marker="x",
+            color="tab:red",
+            alpha=0.7,
+            label=f"either misses xi_bar ({int((~both).sum())} QIs)",
+        )
+        ax.set_xscale("symlog", linthresh=floor)
+        ax.set_yscale("symlog", linthresh=floor)
+        ax.set_xlim(-floor * 0.1, top)
+        ax.set_ylim(-floor * 0.1, top)
+        equal = both & np.isclose(points[power], optimal, rtol=EQUAL_RTOL, atol=0.0)
+        ax.set_title(
+            f"{label}: at Optimal's power on {int(equal.sum())}\nof the {int(both.sum())} QIs "
+            "where both meet xi_bar",
+            fontsize=10,
+        )
+        ax.set_xlabel("Optimal's power on the QI [W] (symlog)")
+        ax.set_ylabel(f"{label}'s power on the same QI [W] (symlog)")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8)
+    runs = len(np.unique(points["run"]))
+    fig.suptitle(
+        f"Power per QI against the exact minimum-power schedule ({len(optimal)} QIs of "
+        f"{runs} stored runs of {display_name(scheme)}, under its own policy)"
+    )
+    return fig
+
+
+def fig_optimality_gap(folder: str | os.PathLike[str], scheme: str = "reverb") -> Path:
+    """:func:`optimality_gap_figure`, written to ``fig_optimality_gap.png``."""
+    return _save(optimality_gap_figure(folder, scheme), Path(folder) / FIG_OPTIMALITY_GAP)
 
 
 # --------------------------------------------------------------------------------------------
@@ -450,6 +597,7 @@ FIGURES: dict[str, Callable[[Path], Path]] = {
     FIG3_STATE_SPACE: fig3_state_space,
     FIG4_POWER_MRMSE: fig4_power_mrmse,
     FIG5_UNCERTAINTY: fig5_uncertainty_evolution,
+    FIG_OPTIMALITY_GAP: fig_optimality_gap,
 }
 
 
