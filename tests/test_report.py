@@ -10,7 +10,13 @@ from reverb_twin.config import load_config
 from reverb_twin.experiments.metrics import read_summary, write_summary
 from reverb_twin.experiments.paper.checks import evaluate_checks, paper_comparison
 from reverb_twin.experiments.paper.parameters import parameters_table
-from reverb_twin.experiments.report import render_report, write_outputs, write_report
+from reverb_twin.experiments.report import (
+    GapTotals,
+    gap_section,
+    render_report,
+    write_outputs,
+    write_report,
+)
 from reverb_twin.experiments.storage import (
     ResultsDamagedError,
     make_manifest,
@@ -204,3 +210,24 @@ def test_xi2_from_the_config_drives_the_mrmse_check(tmp_path):
     mrmse = [line for line in lines if "MRMSE^2" in line]
     assert len(mrmse) == 2 and all(line.startswith("- **FAIL**") for line in mrmse)
     assert "xi^2 = 0.0001" in mrmse[0]
+
+
+def test_gap_section_with_no_qi_where_both_meet_the_requirement():
+    """Every QI missed xi_bar (an infeasible requirement): the gap has nothing to compare, and
+    the section says so with dashes instead of dividing by zero."""
+    totals = GapTotals("reverb", ("optimal", "energy"), runs=2)
+    totals.sums = {"steps": 10.0, "power_sum_w": 4.0, "met_qis": 0.0}
+    totals.sums |= {f"shadow_{s}_power_sum_w": 6.0 for s in ("optimal", "energy")}
+    totals.sums |= {f"shadow_{s}_met_qis": 0.0 for s in ("optimal", "energy")}
+    for c in ("own", "energy"):
+        totals.sums |= {f"gap_{c}_{p}": 0.0 for p in ("both_met_qis", "equal_qis")}
+        totals.sums |= {f"gap_{c}_{p}": 0.0 for p in ("power_w", "optimal_power_w")}
+        totals.worst |= {f"gap_{c}_max_w": 0.0, f"gap_{c}_max_ratio": 1.0}
+    text = "\n".join(gap_section(totals))
+    assert "| Algorithm 1 (REVERB) | 2 | 0.4 | 0 (0.0%) |" in text
+    assert "| Optimal (shadow) | 3 | 0.6 | 0 (0.0%) |" in text
+    assert "| Algorithm 1 (REVERB) | 0 (0.0%) | 0 | - | - | - | 0 | 1 |" in text
+    assert "| Energy-weighted | 0 (0.0%) | 0 | - | - | - | 0 | 1 |" in text
+    # Without optimal among the shadows there is no gap table.
+    alone = GapTotals("reverb", ("energy",), runs=2, sums=dict(totals.sums))
+    assert "worst gap" not in "\n".join(gap_section(alone))

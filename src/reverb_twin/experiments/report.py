@@ -1,6 +1,9 @@
 """``report.md``: what was run, by which controller and command, the summary, the figures and
 the parameters, for any plant and schemes. Results of the paper's scenario also get the paper's
-checks and numbers beside ours (:mod:`reverb_twin.experiments.paper`).
+checks and numbers beside ours (:mod:`reverb_twin.experiments.paper`). A scheme whose runs were
+scored against other schedulers on its own QIs (shadow scheduling; REVERB in ``reproduce``) gets
+an "Optimality gap" section, from its episode table's gap columns
+(:func:`reverb_twin.experiments.accumulator.shadow_columns`).
 """
 
 from __future__ import annotations
@@ -8,15 +11,25 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from reverb_twin.experiments import figures
-from reverb_twin.experiments.markdown import ci, table
+from reverb_twin.experiments.accumulator import (
+    GAP_REFERENCE,
+    compared_schedulers,
+    shadow_columns,
+    shadows_of,
+)
+from reverb_twin.experiments.markdown import ci, g, table
 from reverb_twin.experiments.metrics import (
     SUMMARY_CSV,
     SUMMARY_JSON,
     read_summary,
+    scheme_chunks,
     write_summary,
 )
 from reverb_twin.experiments.paper.checks import DIFFERENCES_NOTE, paper_sections
@@ -24,6 +37,7 @@ from reverb_twin.experiments.paper.parameters import parameters_table
 from reverb_twin.experiments.results_folder import ResultsFolder
 from reverb_twin.experiments.storage import (
     ResultsDamagedError,
+    SchemeRecord,
     atomic_write_text,
     git_revision,
 )
@@ -38,6 +52,8 @@ FIGURE_CAPTIONS = {
     figures.FIG4_POWER_MRMSE: "Fig. 4: power consumption and MRMSE per scheme",
     figures.FIG5_UNCERTAINTY: "Fig. 5: uncertainty evolution and selected SAs in one REVERB "
     "episode",
+    figures.FIG_OPTIMALITY_GAP: "Optimality gap: REVERB's power per QI against the exact "
+    "minimum-power schedule's on the same QIs",
 }
 
 
@@ -86,6 +102,136 @@ def summary_table(
             ]
         )
     return table(header, rows)
+
+
+@dataclass
+class GapTotals:
+    """A shadowed scheme's episode columns over all its runs: the sums of the counts and powers
+    (``sums``, by column; ``met_qis`` counts the scheme's own QIs meeting xi_bar^2) and the
+    largest per-episode worst gaps (``worst``, by column)."""
+
+    scheme: str
+    shadow: tuple[str, ...]
+    runs: int = 0
+    sums: dict[str, float] = field(default_factory=dict)
+    worst: dict[str, float] = field(default_factory=dict)
+
+    def add(self, chunk: Mapping[str, np.ndarray]) -> None:
+        """Tally one chunk of the scheme's episode columns."""
+        self.runs += len(chunk["run"])
+        own_met = np.rint(chunk["requirement_share"] * chunk["steps"])
+        sums = {"steps": chunk["steps"], "power_sum_w": chunk["power_sum_w"], "met_qis": own_met}
+        for column in shadow_columns(self.shadow):
+            if column.endswith(("_max_w", "_max_ratio")):
+                worst = float(chunk[column].max())
+                self.worst[column] = max(self.worst.get(column, -np.inf), worst)
+            else:
+                sums[column] = chunk[column]
+        for column, values in sums.items():
+            self.sums[column] = self.sums.get(column, 0.0) + float(values.sum())
+
+    def mean(self, column: str) -> float:
+        """The column's mean over runs (per episode)."""
+        return self.sums[column] / self.runs
+
+
+def gap_totals(folder: Path, scheme: str, record: SchemeRecord) -> GapTotals | None:
+    """The gap totals of a finished scheme, streamed from its verified episode table (memory:
+    one row group); None when its runs were not scored against other schedulers."""
+    totals = None
+    for chunk in scheme_chunks(folder, scheme, record):
+        shadow = shadows_of(chunk)
+        if not shadow:
+            return None
+        totals = totals or GapTotals(scheme, shadow)
+        totals.add(chunk)
+    return totals
+
+
+def _count(part: float, whole: float) -> str:
+    return f"{int(part)} ({part / whole:.1%})" if whole else f"{int(part)}"
+
+
+def gap_section(totals: GapTotals) -> list[str]:
+    """The report's "Optimality gap" section of one shadowed scheme: each scheduler's power and
+    the QIs where it meets xi_bar^2, then each against optimal where both meet it."""
+    scheme, runs, qis = totals.scheme, totals.runs, totals.sums["steps"]
+    own = figures.own_scheduler_name(scheme)
+    lines = [
+        f"## Optimality gap ({display_name(scheme)}'s runs)",
+        "",
+        f"On every QI of {display_name(scheme)}'s {runs} runs ({int(qis)} QIs, under its own "
+        "policy), "
+        + ", ".join(display_name(s) for s in totals.shadow)
+        + " also solved the QI's problem (the same prior, xi_bar^2, C and schedulable SAs) "
+        "without acting on it, so these numbers compare the schedulers alone, on the same QIs. "
+        "Means are per episode over the runs; per QI, over all their QIs.",
+        "",
+    ]
+    rows = [
+        [
+            own,
+            g(totals.mean("power_sum_w")),
+            g(totals.sums["power_sum_w"] / qis),
+            _count(totals.sums["met_qis"], qis),
+        ]
+    ]
+    for s in totals.shadow:
+        power = totals.sums[f"shadow_{s}_power_sum_w"]
+        rows.append(
+            [
+                f"{display_name(s)} (shadow)",
+                g(power / runs),
+                g(power / qis),
+                _count(totals.sums[f"shadow_{s}_met_qis"], qis),
+            ]
+        )
+    header = ["scheduler", "power sum per episode [W]", "power per QI [W]", "QIs meeting xi_bar"]
+    lines += table(header, rows)
+    compared = compared_schedulers(totals.shadow)
+    if not compared:
+        return [*lines, ""]
+    reference = display_name(GAP_REFERENCE)
+    rows = []
+    for c in compared:
+        column = f"gap_{c}_"
+        both, equal = totals.sums[column + "both_met_qis"], totals.sums[column + "equal_qis"]
+        mine, best = totals.sums[column + "power_w"], totals.sums[column + "optimal_power_w"]
+        rows.append(
+            [
+                own if c == "own" else display_name(c),
+                _count(both, qis),
+                _count(equal, both),
+                g(mine / both) if both else "-",
+                g(best / both) if both else "-",
+                g(mine / best) if best else "-",
+                g(totals.worst[column + "max_w"]),
+                g(totals.worst[column + "max_ratio"]),
+            ]
+        )
+    header = [
+        "scheduler",
+        f"QIs where it and {reference} meet xi_bar",
+        f"of those, at {reference}'s power",
+        "its power per such QI [W]",
+        f"{reference}'s [W]",
+        f"its / {reference}'s",
+        "worst gap on one QI [W]",
+        "worst ratio on one QI",
+    ]
+    lines += ["", *table(header, rows)]
+    lines += [
+        "",
+        f"The gap is compared at equal constraint satisfaction: over the QIs where both the "
+        f"scheduler and {reference} meet xi_bar, where {reference}'s power is the least there "
+        f"is. Two powers count as equal within 1e-9 relative. The worst ratio is over QIs where "
+        f"{reference} transmits. Where no C SAs can meet xi_bar, {reference} takes the most "
+        "accurate set C allows, which may cost more than the others; such QIs are counted in "
+        f"the first table only. {reference} is optimal per QI, not over an episode: meeting "
+        "xi_bar exactly leaves a larger prior for the next QI.",
+        "",
+    ]
+    return lines
 
 
 def render_report(folder: str | os.PathLike[str], command: str | None = None) -> str:
@@ -144,6 +290,10 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
 
     if results.is_paper_scenario:
         lines += ["", *paper_sections(folder, summary)]
+    for scheme, record in results.records.items():
+        totals = gap_totals(folder, scheme, record)
+        if totals is not None:
+            lines += ["", *gap_section(totals)]
     lines += ["", "## Figures", ""]
     for name, caption in FIGURE_CAPTIONS.items():
         if (folder / name).is_file():
