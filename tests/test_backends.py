@@ -155,3 +155,22 @@ def test_a_dead_worker_is_a_worker_lost_error():
 def test_bad_backend_settings_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         make_backend(**kwargs)
+
+
+def _threads(_: object) -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def test_the_serial_backend_runs_tasks_on_one_thread_and_restores_the_drivers():
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        backend = make_backend("local", 1)
+        assert [r for _, r in backend.run_unordered(_threads, [0, 1])] == [1, 1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

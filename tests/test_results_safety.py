@@ -291,10 +291,15 @@ def _read(path: Path) -> str:
 
 
 # --- impossible sizes and non-finite numbers ------------------------------------------------
-def test_a_billion_runs_are_refused_before_anything_is_written(tmp_path, capsys):
+def test_a_billion_runs_are_refused_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    # Memory does not grow with the runs (they stream to disk); the disk's free space decides.
+    from reverb_twin.experiments import reproduce
+
+    usage = reproduce.shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(reproduce.shutil, "disk_usage", lambda _: usage._replace(free=100 * 2**30))
     out = tmp_path / "huge"
     assert cli.main(["reproduce", "--runs", "1000000000", "--heuristic", "--out", str(out)]) == 2
-    assert "runs = 1000000000 needs about" in _one_line_error(capsys)
+    assert "runs = 1000000000 needs about 111.8 GiB of disk" in _one_line_error(capsys)
     assert not (out / "manifest.json").exists()
 
 

@@ -66,7 +66,10 @@ def _call(fn: Callable[[Any], Any], imports: tuple[str, ...], task: Any) -> Any:
 
 
 class SerialBackend:
-    """Every task in this process, one after another, in order (``--workers 1``)."""
+    """Every task in this process, one after another, in order (``--workers 1``).
+
+    Each task runs on one torch thread, as on a worker; the caller's setting is restored after
+    it, so work the driver does itself (training, say) is not slowed down."""
 
     name = "local"
     workers = 1
@@ -77,8 +80,17 @@ class SerialBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        import torch
+
         for i, task in enumerate(tasks):
-            yield i, _call(fn, self.imports, task)
+            threads = torch.get_num_threads()
+            try:
+                prepare_worker(self.imports)
+                torch.set_num_threads(1)
+                result = fn(task)
+            finally:
+                torch.set_num_threads(threads)
+            yield i, result
 
     def close(self) -> None:
         pass
