@@ -479,7 +479,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(
-            "reverb-twin: interrupted; finished work is saved (reproduce --resume continues)",
+            "reverb-twin: interrupted; finished work is saved (rerun the command with --resume "
+            "to continue)",
             file=sys.stderr,
         )
         return 130
