@@ -130,6 +130,9 @@ def test_shadow_tallies_equal_a_literal_loop():
             ratios = [q[c][0] / q["optimal"][0] for q in both if q["optimal"][0] > 0]
             assert columns[f"gap_{c}_both_met_qis"][i] == len(both)
             assert columns[f"gap_{c}_equal_qis"][i] == sum(g == 0 for g in gaps)
+            sending = [q[c][0] - q["optimal"][0] for q in both if q["optimal"][0] > 0]
+            assert columns[f"gap_{c}_transmit_qis"][i] == len(sending)
+            assert columns[f"gap_{c}_transmit_equal_qis"][i] == sum(g == 0 for g in sending)
             assert columns[f"gap_{c}_power_w"][i] == pytest.approx(sum(q[c][0] for q in both))
             assert columns[f"gap_{c}_optimal_power_w"][i] == pytest.approx(
                 sum(q["optimal"][0] for q in both)

@@ -82,7 +82,8 @@ def test_shadow_columns_equal_scheduling_each_recorded_qi_by_hand(case):
             f"shadow_{s}_{part}": 0.0 for s in SHADOW_SCHEMES for part in ("power_sum_w", "met_qis")
         }
         gap = {
-            c: {"both": 0, "equal": 0, "mine": 0.0, "best": 0.0, "max_w": [], "ratio": []}
+            c: {k: 0 for k in ("both", "equal", "sending", "sending_equal", "mine", "best")}
+            | {"max_w": [], "ratio": []}
             for c in ("own", "energy")
         }
         for t in range(len(trace["power"])):
@@ -101,17 +102,22 @@ def test_shadow_columns_equal_scheduling_each_recorded_qi_by_hand(case):
                     continue
                 tally = gap[c]
                 tally["both"] += 1
-                tally["equal"] += abs(mine - best) <= 1e-9 * abs(best)
+                equal = abs(mine - best) <= 1e-9 * abs(best)
+                tally["equal"] += equal
                 tally["mine"] += mine
                 tally["best"] += best
                 tally["max_w"].append(mine - best)
                 if best > 0:
                     tally["ratio"].append(mine / best)
+                    tally["sending"] += 1
+                    tally["sending_equal"] += equal
         for column, value in sums.items():
             assert row[column] == pytest.approx(value, rel=1e-12, abs=1e-18), (run, column)
         for c, tally in gap.items():
             assert row[f"gap_{c}_both_met_qis"] == tally["both"]
             assert row[f"gap_{c}_equal_qis"] == tally["equal"]
+            assert row[f"gap_{c}_transmit_qis"] == tally["sending"]
+            assert row[f"gap_{c}_transmit_equal_qis"] == tally["sending_equal"]
             assert row[f"gap_{c}_power_w"] == pytest.approx(tally["mine"], rel=1e-12, abs=1e-18)
             assert row[f"gap_{c}_optimal_power_w"] == pytest.approx(
                 tally["best"], rel=1e-12, abs=1e-18

@@ -220,14 +220,17 @@ def test_gap_section_with_no_qi_where_both_meet_the_requirement():
     totals.sums |= {f"shadow_{s}_power_sum_w": 6.0 for s in ("optimal", "energy")}
     totals.sums |= {f"shadow_{s}_met_qis": 0.0 for s in ("optimal", "energy")}
     for c in ("own", "energy"):
-        totals.sums |= {f"gap_{c}_{p}": 0.0 for p in ("both_met_qis", "equal_qis")}
+        totals.sums |= {
+            f"gap_{c}_{p}": 0.0
+            for p in ("both_met_qis", "equal_qis", "transmit_qis", "transmit_equal_qis")
+        }
         totals.sums |= {f"gap_{c}_{p}": 0.0 for p in ("power_w", "optimal_power_w")}
         totals.worst |= {f"gap_{c}_max_w": 0.0, f"gap_{c}_max_ratio": 1.0}
     text = "\n".join(gap_section(totals))
     assert "| Algorithm 1 (REVERB) | 2 | 0.4 | 0 (0.0%) |" in text
     assert "| Optimal (shadow) | 3 | 0.6 | 0 (0.0%) |" in text
-    assert "| Algorithm 1 (REVERB) | 0 (0.0%) | 0 | - | - | - | 0 | 1 |" in text
-    assert "| Energy-weighted | 0 (0.0%) | 0 | - | - | - | 0 | 1 |" in text
+    assert "| Algorithm 1 (REVERB) | 0 (0.0%) | 0 | 0 of 0 | - | - | - | 0 | 1 |" in text
+    assert "| Energy-weighted | 0 (0.0%) | 0 | 0 of 0 | - | - | - | 0 | 1 |" in text
     # Without optimal among the shadows there is no gap table.
     alone = GapTotals("reverb", ("energy",), runs=2, sums=dict(totals.sums))
     assert "worst gap" not in "\n".join(gap_section(alone))

@@ -30,7 +30,16 @@ EQUAL_RTOL = 1e-9
 """Two powers of one QI are equal within this relative tolerance (of the reference's)."""
 
 _SHADOW_PARTS = ("power_sum_w", "met_qis")
-_GAP_PARTS = ("both_met_qis", "equal_qis", "power_w", "optimal_power_w", "max_w", "max_ratio")
+_GAP_PARTS = (
+    "both_met_qis",
+    "equal_qis",
+    "transmit_qis",
+    "transmit_equal_qis",
+    "power_w",
+    "optimal_power_w",
+    "max_w",
+    "max_ratio",
+)
 
 
 def compared_schedulers(shadow: Sequence[str]) -> tuple[str, ...]:
@@ -59,6 +68,9 @@ def shadow_columns(shadow: Sequence[str]) -> list[str]:
         those QIs;
     ``gap_<c>_equal_qis``
         those of them where c's power equals optimal's (to :data:`EQUAL_RTOL` relative);
+    ``gap_<c>_transmit_qis``, ``gap_<c>_transmit_equal_qis``
+        the same two counts over the QIs where optimal transmits (the prior alone does not
+        meet xi_bar^2), where choosing is not trivial;
     ``gap_<c>_power_w``, ``gap_<c>_optimal_power_w``
         c's power and optimal's, summed over them [W];
     ``gap_<c>_max_w``
@@ -178,6 +190,8 @@ class ShadowAccumulator:
         self.met = {s: np.zeros(n, np.int64) for s in self.shadow}
         self.both = {c: np.zeros(n, np.int64) for c in self.compared}
         self.equal = {c: np.zeros(n, np.int64) for c in self.compared}
+        self.transmit = {c: np.zeros(n, np.int64) for c in self.compared}
+        self.transmit_equal = {c: np.zeros(n, np.int64) for c in self.compared}
         self.power_both = {c: np.zeros(n) for c in self.compared}
         self.reference_both = {c: np.zeros(n) for c in self.compared}
         # -inf until a QI where both meet: an empty maximum, reported as no gap.
@@ -204,8 +218,11 @@ class ShadowAccumulator:
         for c in self.compared:
             mine, mine_met = (own_power, own_met) if c == "own" else (power[c], met[c])
             both = mine_met & reference_met
+            equal = both & np.isclose(mine, reference, rtol=EQUAL_RTOL, atol=0.0)
             self.both[c][rows] += both
-            self.equal[c][rows] += both & np.isclose(mine, reference, rtol=EQUAL_RTOL, atol=0.0)
+            self.equal[c][rows] += equal
+            self.transmit[c][rows] += both & transmits
+            self.transmit_equal[c][rows] += equal & transmits
             self.power_both[c][rows] += np.where(both, mine, 0.0)
             self.reference_both[c][rows] += np.where(both, reference, 0.0)
             gap = np.where(both, mine - reference, -np.inf)
@@ -222,6 +239,8 @@ class ShadowAccumulator:
         for c in self.compared:
             columns[f"gap_{c}_both_met_qis"] = self.both[c].copy()
             columns[f"gap_{c}_equal_qis"] = self.equal[c].copy()
+            columns[f"gap_{c}_transmit_qis"] = self.transmit[c].copy()
+            columns[f"gap_{c}_transmit_equal_qis"] = self.transmit_equal[c].copy()
             columns[f"gap_{c}_power_w"] = self.power_both[c].copy()
             columns[f"gap_{c}_optimal_power_w"] = self.reference_both[c].copy()
             gap, ratio = self.max_gap[c], self.max_ratio[c]

@@ -546,6 +546,7 @@ def optimality_gap_figure(folder: str | os.PathLike[str], scheme: str = "reverb"
     axes = fig.subplots(1, len(compared), squeeze=False)[0]
     for ax, (power, met, label) in zip(axes, compared, strict=True):
         both = points[met] & optimal_met
+        idle = both & (optimal == 0) & (points[power] == 0)
         ax.plot([0, top], [0, top], color="k", lw=0.8, ls="--", label="y = x")
         ax.scatter(
             optimal[both],
@@ -553,7 +554,8 @@ def optimality_gap_figure(folder: str | os.PathLike[str], scheme: str = "reverb"
             s=12,
             color="tab:blue",
             alpha=0.6,
-            label=f"both meet xi_bar ({int(both.sum())} QIs)",
+            label=f"both meet xi_bar ({int(both.sum())} QIs, {int(idle.sum())} of them at "
+            "(0, 0): no SA needed)",
         )
         ax.scatter(
             optimal[~both],

@@ -162,7 +162,7 @@ def gap_section(totals: GapTotals) -> list[str]:
         "",
         f"On every QI of {display_name(scheme)}'s {runs} runs ({int(qis)} QIs, under its own "
         "policy), "
-        + ", ".join(display_name(s) for s in totals.shadow)
+        + " and ".join(display_name(s) for s in totals.shadow)
         + " also solved the QI's problem (the same prior, xi_bar^2, C and schedulable SAs) "
         "without acting on it, so these numbers compare the schedulers alone, on the same QIs. "
         "Means are per episode over the runs; per QI, over all their QIs.",
@@ -196,12 +196,14 @@ def gap_section(totals: GapTotals) -> list[str]:
     for c in compared:
         column = f"gap_{c}_"
         both, equal = totals.sums[column + "both_met_qis"], totals.sums[column + "equal_qis"]
+        sending = totals.sums[column + "transmit_qis"]
         mine, best = totals.sums[column + "power_w"], totals.sums[column + "optimal_power_w"]
         rows.append(
             [
                 own if c == "own" else display_name(c),
                 _count(both, qis),
                 _count(equal, both),
+                _count(totals.sums[column + "transmit_equal_qis"], sending) + f" of {int(sending)}",
                 g(mine / both) if both else "-",
                 g(best / both) if both else "-",
                 g(mine / best) if best else "-",
@@ -213,6 +215,7 @@ def gap_section(totals: GapTotals) -> list[str]:
         "scheduler",
         f"QIs where it and {reference} meet xi_bar",
         f"of those, at {reference}'s power",
+        f"of those where {reference} transmits, at its power",
         "its power per such QI [W]",
         f"{reference}'s [W]",
         f"its / {reference}'s",
@@ -222,12 +225,14 @@ def gap_section(totals: GapTotals) -> list[str]:
     lines += ["", *table(header, rows)]
     lines += [
         "",
-        f"The gap is compared at equal constraint satisfaction: over the QIs where both the "
+        "The gap is compared at equal constraint satisfaction: over the QIs where both the "
         f"scheduler and {reference} meet xi_bar, where {reference}'s power is the least there "
-        f"is. Two powers count as equal within 1e-9 relative. The worst ratio is over QIs where "
-        f"{reference} transmits. Where no C SAs can meet xi_bar, {reference} takes the most "
-        "accurate set C allows, which may cost more than the others; such QIs are counted in "
-        f"the first table only. {reference} is optimal per QI, not over an episode: meeting "
+        "is. Two powers count as equal within 1e-9 relative. On a QI where the prior alone "
+        "meets xi_bar nobody transmits and there is no choice to make; the QIs where "
+        f"{reference} transmits are those with one, and the worst ratio is over them. Where no "
+        f"C SAs can meet xi_bar, {reference} takes the most accurate set C allows, which may "
+        "cost more than the others; such QIs are counted in the first table only. "
+        f"{reference} is optimal per QI, not over an episode: meeting "
         "xi_bar exactly leaves a larger prior for the next QI.",
         "",
     ]
