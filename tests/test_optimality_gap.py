@@ -1,8 +1,10 @@
 """The optimality gap: REVERB's runs scored against the exact minimum-power schedule and the
-energy scheduler on their own QIs (shadow scheduling) and its episode columns, against literal
-loops that schedule each recorded QI again by hand."""
+energy scheduler on their own QIs (shadow scheduling), its episode columns, the report's section
+and its figure, against literal loops that schedule each recorded QI again by hand."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
@@ -10,9 +12,12 @@ import pytest
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
 from reverb_twin.energy import energy_schedule
+from reverb_twin.experiments import figures, reproduce
 from reverb_twin.experiments.accumulator import SHADOW_SCHEMES, episode_columns, shadow_columns
 from reverb_twin.experiments.backends import make_backend
+from reverb_twin.experiments.markdown import g
 from reverb_twin.experiments.montecarlo import run_monte_carlo
+from reverb_twin.experiments.tables import read_table
 from reverb_twin.optimal import optimal_schedule
 from reverb_twin.sensors import network_from_config
 from reverb_twin.twin import DigitalTwin
@@ -219,3 +224,112 @@ def test_a_shadow_without_optimal_has_no_gap_columns():
     columns = _run(load_config(), shadow=("energy",), record=()).columns
     assert [c for c in columns if c.startswith(("shadow_", "gap_"))] == shadow_columns(("energy",))
     assert shadow_columns(("energy",)) == ["shadow_energy_power_sum_w", "shadow_energy_met_qis"]
+
+
+# --------------------------------------------------------------------------------------------
+# reproduce: the report's section and the figure
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return reproduce.reproduce(
+        tmp_path_factory.mktemp("gap"),
+        runs=8,
+        schemes=["reverb", "perfect"],
+        controller="heuristic",
+        progress=False,
+        log=lambda _: None,
+    )
+
+
+def _tables(text: str) -> list[dict[str, list[str]]]:
+    """The Markdown tables of ``text`` in order, each as {first cell: the other cells}."""
+    tables, rows = [], None
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            cells = [cell.strip() for cell in line.strip("|").split("|")]
+            if rows is None:
+                rows = {}
+            elif not set(cells[0]) <= {"-"}:
+                rows[cells[0]] = cells[1:]
+        elif rows is not None:
+            tables.append(rows)
+            rows = None
+    return tables
+
+
+def test_the_report_gap_section_equals_the_episode_columns(folder):
+    text = (folder / "report.md").read_text()
+    section = text[text.index("## Optimality gap (REVERB's runs)") : text.index("## Figures")]
+    table = read_table(folder / "episodes" / "reverb.parquet")
+    qis = table["steps"].sum()
+    assert f"REVERB's 8 runs ({qis} QIs" in section
+    own_met = int(np.rint(table["requirement_share"] * table["steps"]).sum())
+    first, second = _tables(section)
+    for label, power, met in (
+        ("Algorithm 1 (REVERB)", table["power_sum_w"], own_met),
+        (
+            "Optimal (shadow)",
+            table["shadow_optimal_power_sum_w"],
+            table["shadow_optimal_met_qis"].sum(),
+        ),
+        (
+            "Energy-weighted (shadow)",
+            table["shadow_energy_power_sum_w"],
+            table["shadow_energy_met_qis"].sum(),
+        ),
+    ):
+        assert first[label] == [g(power.mean()), g(power.sum() / qis), f"{met} ({met / qis:.1%})"]
+    for label, c in (("Algorithm 1 (REVERB)", "own"), ("Energy-weighted", "energy")):
+        both, equal = table[f"gap_{c}_both_met_qis"].sum(), table[f"gap_{c}_equal_qis"].sum()
+        sending = table[f"gap_{c}_transmit_qis"].sum()
+        at_best = table[f"gap_{c}_transmit_equal_qis"].sum()
+        mine, best = table[f"gap_{c}_power_w"].sum(), table[f"gap_{c}_optimal_power_w"].sum()
+        assert second[label] == [
+            f"{both} ({both / qis:.1%})",
+            f"{equal} ({equal / both:.1%})",
+            f"{at_best} ({at_best / sending:.1%}) of {sending}",
+            g(mine / both),
+            g(best / both),
+            g(mine / best),
+            g(table[f"gap_{c}_max_w"].max()),
+            g(table[f"gap_{c}_max_ratio"].max()),
+        ]
+    assert "](fig_optimality_gap.png)" in text
+
+
+def test_the_gap_figure_draws_every_recorded_qi(folder):
+    fig = figures.optimality_gap_figure(folder)
+    runs = figures.trajectory_runs(folder, "reverb")
+    assert runs == list(range(8))  # reproduce keeps GAP_RUNS of REVERB's runs, here all 8
+    episodes = [figures.load_trajectory(folder, "reverb", r) for r in runs]
+    optimal = np.concatenate([e["shadow_optimal_power"] for e in episodes])
+    for ax, key in zip(fig.axes, ("power", "shadow_energy_power"), strict=True):
+        mine = np.concatenate([e[key] for e in episodes])
+        drawn = np.concatenate([c.get_offsets() for c in ax.collections])
+        assert len(drawn) == len(optimal)
+        expected = np.column_stack([optimal, mine])
+        assert sorted(map(tuple, drawn)) == sorted(map(tuple, expected))
+        (line,) = ax.get_lines()
+        assert np.array_equal(line.get_xdata(), line.get_ydata())  # y = x
+    assert (folder / figures.FIG_OPTIMALITY_GAP).is_file()
+
+
+def _marks(order: np.ndarray) -> list[tuple[float, float]]:
+    """(QI, SA index) of every SA in an (T, C) order, -1 padded: where Fig. 5 marks it."""
+    qi, slot = np.nonzero(order >= 0)
+    return sorted(zip((qi + 1.0).tolist(), order[qi, slot].astype(float).tolist(), strict=True))
+
+
+def test_fig5_marks_the_chosen_sas_and_optimal_choice_on_the_same_qi(folder):
+    episode = figures.load_trajectory(folder, "reverb", 0)
+    assert episode["sensor_measures"].shape == (20, 2)
+    marks = figures.uncertainty_figure(folder).axes[-1].collections
+    own = np.concatenate([c.get_offsets() for c in marks[:-1]])
+    assert sorted(map(tuple, own.tolist())) == _marks(episode["order"])
+    shadow = marks[-1].get_offsets().tolist()
+    assert sorted(map(tuple, shadow)) == _marks(episode["shadow_optimal_order"])
+
+
+def test_only_the_shadowed_scheme_has_gap_columns(folder):
+    assert "shadow_optimal_power_sum_w" not in read_table(folder / "episodes" / "perfect.parquet")
+    assert re.search(r"## Optimality gap \(Perfect", (folder / "report.md").read_text()) is None

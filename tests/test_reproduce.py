@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 
 from reverb_twin import cli
+from reverb_twin.agents import load_policy, shipped_policy_path
 from reverb_twin.config import load_config
 from reverb_twin.experiments import montecarlo, reproduce
 from reverb_twin.experiments.metrics import read_summary
 from reverb_twin.experiments.storage import ResultsConflictError, read_manifest, scheme_records
 from reverb_twin.experiments.tables import read_table
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 RUNS = 12
+SCHEMES = reproduce.REPRODUCE_SCHEMES  # the paper's five, optimal and energy
 FILES = [
     "manifest.json",
     *[f"episodes/{s}.parquet" for s in SCHEMES],
@@ -28,6 +29,7 @@ FILES = [
     "fig3_state_space.png",
     "fig4_power_mrmse.png",
     "fig5_uncertainty_evolution.png",
+    "fig_optimality_gap.png",
     *[f"trajectories/{s}.npz" for s in SCHEMES],
 ]
 
@@ -65,6 +67,28 @@ def test_every_file_is_written_and_recorded(results):
         "state_space.npz",
     }
     assert all(r.rows == RUNS and r.run_range == (0, RUNS) for r in records.values())
+    assert list(SCHEMES) == [
+        "reverb",
+        "perfect",
+        "cost",
+        "error",
+        "traditional",
+        "optimal",
+        "energy",
+    ]
+
+
+def test_reverb_alone_is_scored_against_the_shadows_and_keeps_the_gap_runs(results):
+    for scheme in SCHEMES:
+        columns = read_table(results / "episodes" / f"{scheme}.parquet")
+        assert ("gap_own_max_w" in columns) == (scheme == "reverb"), scheme
+        with np.load(results / "trajectories" / f"{scheme}.npz") as data:
+            runs = {key.split("/")[0] for key in data.files if key.startswith("run_")}
+            assert data["sensor_measures"].shape == (20, 2)
+            assert ("run_0/shadow_optimal_power" in data.files) == (scheme == "reverb")
+            assert {"run_0/order", "run_0/order_power"} <= set(data.files)
+        assert len(runs) == (RUNS if scheme == "reverb" else 1)  # GAP_RUNS = 20 > RUNS
+    assert "## Optimality gap (REVERB's runs)" in (results / "report.md").read_text()
 
 
 def test_summary_agrees_with_episodes(results):
@@ -120,7 +144,7 @@ def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_
     _reproduce(out, resume=True)
     for scheme, data in kept.items():  # verified and kept, not rerun
         assert (out / "episodes" / f"{scheme}.parquet").read_bytes() == data
-    for name in (*FILES[1:6], "summary.csv", "summary.json"):
+    for name in (*FILES[1 : 1 + len(SCHEMES)], "summary.csv", "summary.json"):
         assert (out / name).read_bytes() == (results / name).read_bytes(), name
     assert _same_npz(out / "state_space.npz", results / "state_space.npz")
 
@@ -166,13 +190,18 @@ def test_shipped_policies_drive_a_small_reproduction(tmp_path):
     out = reproduce.reproduce(
         tmp_path / "shipped",
         runs=4,
-        schemes=["reverb", "perfect"],
+        schemes=["reverb", "perfect", "optimal", "energy"],
         progress=False,
         log=lambda _: None,
     )
     summary = json.loads((out / "summary.json").read_text())["schemes"]
-    assert summary["reverb"]["success_rate"]["mean"] == 1.0
-    assert "PPO" in scheme_records(read_manifest(out))["reverb"].controller
+    records = scheme_records(read_manifest(out))
+    for scheme in ("reverb", "optimal", "energy"):  # each its own trained policy
+        assert summary[scheme]["success_rate"]["mean"] == 1.0, scheme
+        assert "PPO" in records[scheme].controller
+    for scheme in ("optimal", "energy"):  # trained for that scheme, as the others are
+        policy = load_policy(shipped_policy_path(scheme), load_config(), scheme)
+        assert policy.meta["scheme"] == scheme and policy.meta["seed"] == 0
 
 
 def test_resume_after_sigkill_loses_nothing(tmp_path):

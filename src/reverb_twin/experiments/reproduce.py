@@ -8,6 +8,11 @@ number of runs. For each finished scheme the manifest records its rows, run indi
 and the sha256 of every file it wrote, so ``resume=True`` keeps exactly the schemes whose data
 prove them complete and reruns the rest, saying why. A folder that holds another experiment's
 results (config, runs, seed or controller) is refused unless ``force=True``.
+
+Beside the paper's five schemes it runs ``optimal`` and ``energy`` with their own policies, and
+REVERB's runs are scored against both on REVERB's own QIs (shadow scheduling,
+:func:`reverb_twin.experiments.montecarlo.default_shadow`): the report's optimality gap of
+Algorithm 1, which thus measures the scheduler alone under REVERB's policy.
 """
 
 from __future__ import annotations
@@ -24,19 +29,31 @@ from reverb_twin.agents.base import Controller
 from reverb_twin.config import Config, load_config
 from reverb_twin.envs.engine import check_scheme
 from reverb_twin.experiments import figures, metrics, report, storage
+from reverb_twin.experiments.accumulator import SHADOW_SCHEMES
 from reverb_twin.experiments.backends import Backend
 from reverb_twin.experiments.montecarlo import (
     MonteCarloResult,
     check_memory,
     check_runs,
+    default_shadow,
     run_monte_carlo,
 )
 from reverb_twin.lock import folder_lock
 from reverb_twin.plants import make_plant
 from reverb_twin.plants.base import feature_names
 from reverb_twin.schemes import PAPER_SCHEMES
+from reverb_twin.sensors import network_from_config
 
 CONTROLLERS = ("shipped", "train", "heuristic")
+REPRODUCE_SCHEMES = (*PAPER_SCHEMES, "optimal", "energy")
+"""What ``reproduce`` runs by default: the paper's five, then optimal and energy, each with its
+own policy."""
+GAP_RUNS = 20
+"""Runs whose trajectories a shadowed scheme keeps (run 0 onwards), the QIs of the optimality
+gap figure; every other scheme keeps run 0's."""
+STATE_SPACE_SCHEME = "reverb"
+"""Whose state-space grid ``state_space.npz`` keeps (Fig. 3(d)-(f)): the folder holds one, and
+optimal and energy, whose agents ask for accuracy too, have grids of their own."""
 POLICIES = "policies"
 EPISODE_BYTES = 24
 """Disk an episode row takes in Parquet at least: Mountain Car's take about 40 bytes (zstd)."""
@@ -116,8 +133,12 @@ def _run_scheme(
     log: Callable[[str], None],
 ) -> list[Path]:
     """Run one scheme's Monte Carlo, its episodes streamed to their table in run order, then
-    write its trajectories and state-space grid; returns the paths of the files written."""
+    write its trajectories and state-space grid; returns the paths of the files written.
+
+    REVERB's runs are also scored against optimal and energy on its own QIs
+    (:func:`default_shadow`), and keep the first :data:`GAP_RUNS` runs' trajectories."""
     path = metrics.episodes_path(out, scheme)
+    shadow = default_shadow(scheme)
     with storage.episode_writer(path) as writer:
         result = run_monte_carlo(
             scheme,
@@ -125,20 +146,27 @@ def _run_scheme(
             config,
             runs,
             seed=seed,
+            record=range(min(runs, GAP_RUNS)) if shadow else (0,),
             progress=progress,
             log=log,
             backend=backend,
             on_chunk=writer.write,
+            shadow=shadow,
         )
     return [path, *_save_extras(out, result, config)]
 
 
 def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Path]:
-    """Write a finished scheme's trajectories and state-space grid; their paths."""
+    """Write a finished scheme's trajectories and (REVERB's) state-space grid; their paths.
+
+    Beside the runs' arrays, the trajectory file holds the feature names, xi^2 and which
+    features each SA measures (``sensor_measures``, (M, K)), so that a run's ``order`` (the SAs
+    chosen per QI) tells their features."""
     plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     arrays = {
         "feature_names": np.array(feature_names(plant)),
         "xi2": np.array(config.twin.dt_requirement),
+        "sensor_measures": network_from_config(config).measures,
     }
     arrays |= {
         f"run_{run}/{key}": value
@@ -146,7 +174,7 @@ def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Pa
         for key, value in trace.items()
     }
     files = [storage.atomic_save_npz(out / storage.TRAJECTORIES / f"{result.scheme}.npz", **arrays)]
-    if result.state_space is not None:
+    if result.state_space is not None and result.scheme == STATE_SPACE_SCHEME:
         files.append(
             storage.atomic_save_npz(out / storage.STATE_SPACE, **result.state_space.arrays())
         )
@@ -189,7 +217,7 @@ def _clear_outputs(out: Path) -> None:
 def reproduce(
     out: str | Path = "results",
     runs: int = 1000,
-    schemes: Sequence[str] = PAPER_SCHEMES,
+    schemes: Sequence[str] = REPRODUCE_SCHEMES,
     seed: int = 0,
     controller: str = "shipped",
     resume: bool = False,
@@ -218,7 +246,8 @@ def reproduce(
     # controller unfit for the plant is refused before anything is written.
     ready = {s: _ready_controller(s, controller, config, policy_files) for s in schemes}
     check_runs(runs)
-    check_memory(runs, config, keep_columns=False, workers=backend.workers if backend else 1)
+    workers = backend.workers if backend else 1
+    check_memory(runs, config, keep_columns=False, workers=workers, shadow=SHADOW_SCHEMES)
     out = Path(out)
     check_disk(out, runs, len(schemes))
     with folder_lock(out, command or "reproduce"):
