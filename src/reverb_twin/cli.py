@@ -17,7 +17,7 @@ from reverb_twin.config import DISTANCE, Config, load_config, parse_override
 from reverb_twin.experiments.backends import Backend, WorkerLostError
 from reverb_twin.lock import folder_lock
 from reverb_twin.plugins import import_modules, load_entry_points
-from reverb_twin.schemes import PAPER_SCHEMES, scheme_names
+from reverb_twin.schemes import REPRODUCE_SCHEMES, scheme_names
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -326,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="reproduce the paper's Section V (figures, table, report)")
     p.add_argument("--runs", type=_positive_int, default=1000, help="Monte Carlo runs per scheme")
-    p.add_argument("--schemes", nargs="+", type=_scheme, default=list(PAPER_SCHEMES))
+    p.add_argument("--schemes", nargs="+", type=_scheme, default=list(REPRODUCE_SCHEMES))
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="base seed; run r uses (seed, r)")
     how = p.add_mutually_exclusive_group()

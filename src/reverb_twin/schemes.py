@@ -28,7 +28,11 @@ Options = Callable[["Config"], Mapping[str, Any]]
 """A scheduler's keyword options read from the config, e.g. the energy scheme's weight."""
 
 PAPER_SCHEMES = ("reverb", "perfect", "cost", "error", "traditional")
-"""The five schemes of the paper's Section V, in its order: what ``reproduce`` runs."""
+"""The five schemes of the paper's Section V, in its order."""
+
+REPRODUCE_SCHEMES = (*PAPER_SCHEMES, "optimal", "energy")
+"""What ``reproduce`` runs by default: the paper's five, then the exact minimum-power scheduler
+and the energy-weighted one, each with its own policy."""
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from reverb_twin.experiments.accumulator import episode_columns
+from reverb_twin.experiments.accumulator import episode_columns, shadows_of
 from reverb_twin.experiments.storage import (
     EPISODES,
     ResultsDamagedError,
@@ -361,7 +361,7 @@ def scheme_chunks(
     first, stop = record.run_range
     done = first  # the next run expected
     for chunk in iter_row_groups(path):
-        expected = episode_columns(features_of(chunk))
+        expected = episode_columns(features_of(chunk), shadows_of(chunk))
         if list(chunk) != expected:
             raise ResultsDamagedError(f"{path} has columns {list(chunk)}, expected {expected}")
         runs = chunk["run"]
