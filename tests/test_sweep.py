@@ -381,3 +381,34 @@ def test_controllers_without_training_equal_evaluate(controller, tmp_path, monke
         assert rows["mean"].to_dict() == pytest.approx(
             {m: want[m]["mean"] for m in rows.index}, rel=1e-12, abs=1e-15
         )
+
+
+def test_a_reverb_sweep_carries_the_optimality_gap(tmp_path):
+    from reverb_twin.agents import shipped_policy_path
+    from reverb_twin.experiments.accumulator import shadow_columns
+    from reverb_twin.experiments.montecarlo import default_shadow, run_monte_carlo
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'schemes = ["reverb"]\nruns = 20\ncontroller = "shipped"\n'
+        '[grid]\n"channel.path_loss_exponent" = [3.0]\n',
+        encoding="utf-8",
+    )
+    run_sweep(spec, tmp_path / "out", workers=1, progress=False, log=quiet)
+    episodes = pd.read_parquet(tmp_path / "out" / "episodes.parquet")
+    config = load_config(overrides={"channel.path_loss_exponent": 3.0})
+    agent = load_policy(shipped_policy_path("reverb"), config, "reverb")
+    shadow = default_shadow("reverb")
+    want = run_monte_carlo("reverb", agent, config, 20, 1000, (), False, shadow=shadow).columns
+    gap = shadow_columns(shadow)
+    assert gap and all(name in episodes for name in gap)
+    for name in gap:
+        np.testing.assert_array_equal(episodes[name].to_numpy(), want[name])
+    summary = pd.read_parquet(tmp_path / "out" / "summary.parquet").set_index("metric")
+    for name in gap:
+        assert summary.loc[name, "mean"] == pytest.approx(want[name].mean(), rel=1e-12)
+    # A sweep whose schemes are shadowed differently keeps one set of columns: none.
+    mixed = tmp_path / "mixed.toml"
+    mixed.write_text(spec.read_text().replace('["reverb"]', '["reverb", "error"]'))
+    run_sweep(mixed, tmp_path / "mixed", workers=1, progress=False, log=quiet)
+    assert not set(gap) & set(pd.read_parquet(tmp_path / "mixed" / "episodes.parquet"))

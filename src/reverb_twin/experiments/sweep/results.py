@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reverb_twin.experiments.accumulator import episode_columns
-from reverb_twin.experiments.metrics import features_of, summarize_columns
+from reverb_twin.experiments.accumulator import episode_columns, shadow_columns, shadows_of
+from reverb_twin.experiments.metrics import features_of, mean_ci, summarize_columns
 from reverb_twin.experiments.storage import ResultsDamagedError, sha256_file
 from reverb_twin.experiments.tables import TableWriter, read_table, write_table
 
@@ -29,14 +29,18 @@ _RUN_COLUMNS = 3
 follow."""
 
 
-def metric_columns(features: Sequence[str]) -> list[str]:
-    """The per-episode metrics: success, goal_share, ..., rmse_<feature>, ..., shaped_return."""
-    return episode_columns(features)[_RUN_COLUMNS:]
+def metric_columns(features: Sequence[str], shadow: Sequence[str] = ()) -> list[str]:
+    """The per-episode metrics: success, goal_share, ..., rmse_<feature>, ..., shaped_return,
+    then the optimality-gap columns of the ``shadow`` schedulers (accumulator.shadow_columns)."""
+    return episode_columns(features, shadow)[_RUN_COLUMNS:]
 
 
-def episode_table_columns(fields: Sequence[str], features: Sequence[str]) -> list[str]:
+def episode_table_columns(
+    fields: Sequence[str], features: Sequence[str], shadow: Sequence[str] = ()
+) -> list[str]:
     """The columns of a point file and of ``episodes.parquet``, in order."""
-    return ["point", *fields, "scheme", "seed", "run", "eval_seed", *metric_columns(features)]
+    metrics = metric_columns(features, shadow)
+    return ["point", *fields, "scheme", "seed", "run", "eval_seed", *metrics]
 
 
 def summary_table_columns(fields: Sequence[str]) -> list[str]:
@@ -54,6 +58,7 @@ def point_table(
     fields: Mapping[str, np.ndarray],
     parts: Sequence[tuple[int, Mapping[str, np.ndarray]]],
     features: Sequence[str],
+    shadow: Sequence[str] = (),
 ) -> dict[str, np.ndarray]:
     """One point's episode table from its evaluations, ``(training seed, episode columns)`` in
     row order; ``fields`` holds each swept field's value per point id."""
@@ -68,7 +73,7 @@ def point_table(
     table["seed"] = np.concatenate([np.full(len(c["run"]), s, np.int64) for s, c in parts])
     table["run"] = joined("run")
     table["eval_seed"] = joined("seed")  # Monte Carlo's base seed
-    table |= {name: joined(name) for name in metric_columns(features)}
+    table |= {name: joined(name) for name in metric_columns(features, shadow)}
     return table
 
 
@@ -114,6 +119,11 @@ def point_summary(
     metrics = metric_columns(features_of(table))
     pooled = {"scheme": table["scheme"], "run": np.arange(len(table["scheme"]))}
     summary = summarize_columns(pooled | {name: table[name] for name in metrics})
+    for name in shadow_columns(shadows_of(table)):  # the optimality gap, as plain means
+        for scheme in schemes:
+            values = table[name][table["scheme"] == scheme]
+            mean, low, high = mean_ci(values.astype(np.float64))
+            summary[scheme][name] = {"mean": mean, "low": low, "high": high}
     rows: dict[str, list] = {name: [] for name in summary_table_columns(fields)}
     for scheme in schemes:
         entry = summary[scheme]

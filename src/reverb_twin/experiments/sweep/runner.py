@@ -135,7 +135,7 @@ def _verified_points(
     out: Path, spec: SweepSpec, old: dict, log: Callable[[str], None]
 ) -> dict[str, dict]:
     """The recorded points whose files prove them complete; the others are said and rerun."""
-    columns = results.episode_table_columns(spec.fields, spec.features)
+    columns = results.episode_table_columns(spec.fields, spec.features, spec.shadow)
     rows = len(spec.schemes) * len(spec.train_seeds) * spec.runs
     done = {}
     for point in spec.points:
@@ -200,6 +200,7 @@ class _Driver:
                 EvalTask(
                     *(p.id, scheme, seed, p.config, first, runs, self.spec.eval_seed),
                     policy=self._policy(p, scheme, seed, policies),
+                    shadow=self.spec.shadow,
                 )
                 for p, scheme, seed, first, runs in evaluations
             ]
@@ -264,6 +265,8 @@ class _Driver:
             if len(arrived[point]) == left[point]:
                 done = arrived.pop(point)
                 parts = [(tasks[j].seed, done[j]) for j in sorted(done)]
-                table = results.point_table(point, self.fields, parts, self.spec.features)
+                table = results.point_table(
+                    point, self.fields, parts, self.spec.features, self.spec.shadow
+                )
                 self.state["completed"][str(point)] = results.write_point(self.out, point, table)
                 manifest.write_manifest(self.out, self.state)

@@ -104,6 +104,16 @@ class SweepSpec:
         """The plant's feature names (every point's plant has the same ones)."""
         return plant_features(self.points[0].config)
 
+    @property
+    def shadow(self) -> tuple[str, ...]:
+        """The schedulers every run is scored against on its own QIs (the optimality gap,
+        ``montecarlo.default_shadow``): those of REVERB when every scheme of the sweep has the
+        same ones (``schemes = ["reverb"]``), else none: one table has one set of columns."""
+        from reverb_twin.experiments.montecarlo import default_shadow
+
+        shadows = {default_shadow(s) for s in self.schemes}
+        return shadows.pop() if len(shadows) == 1 else ()
+
     def field_values(self) -> dict[str, np.ndarray]:
         """Per swept field, its value at each point (index = point id), as the point's config
         resolves it, in one column type: integers, floats, booleans or strings as themselves;

@@ -43,6 +43,7 @@ class EvalTask:
     runs: int
     eval_seed: int
     policy: bytes | None
+    shadow: tuple[str, ...] = ()  # schedulers scored on the runs' own QIs (the optimality gap)
 
 
 def train_policy(task: TrainTask) -> bytes:
@@ -72,6 +73,7 @@ def evaluate_runs(task: EvalTask) -> dict[str, np.ndarray]:
         record=(),
         progress=False,
         run_offset=task.first,
+        shadow=task.shadow,
     )
     return result.columns
 
