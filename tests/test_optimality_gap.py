@@ -5,18 +5,21 @@ and its figure, against literal loops that schedule each recorded QI again by ha
 from __future__ import annotations
 
 import re
+import shutil
 
 import numpy as np
 import pytest
 
+from fake_results import rewrite_episodes
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.config import load_config
 from reverb_twin.energy import energy_schedule
-from reverb_twin.experiments import figures, reproduce
+from reverb_twin.experiments import figures, report, reproduce
 from reverb_twin.experiments.accumulator import SHADOW_SCHEMES, episode_columns, shadow_columns
 from reverb_twin.experiments.backends import make_backend
 from reverb_twin.experiments.markdown import g
 from reverb_twin.experiments.montecarlo import run_monte_carlo
+from reverb_twin.experiments.storage import ResultsDamagedError
 from reverb_twin.experiments.tables import read_table
 from reverb_twin.optimal import optimal_schedule
 from reverb_twin.sensors import network_from_config
@@ -333,3 +336,20 @@ def test_fig5_marks_the_chosen_sas_and_optimal_choice_on_the_same_qi(folder):
 def test_only_the_shadowed_scheme_has_gap_columns(folder):
     assert "shadow_optimal_power_sum_w" not in read_table(folder / "episodes" / "perfect.parquet")
     assert re.search(r"## Optimality gap \(Perfect", (folder / "report.md").read_text()) is None
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda c: {k: v for k, v in c.items() if k != "gap_own_max_w"},  # a gap column lost
+        lambda c: {k: v for k, v in c.items() if not k.startswith("gap_energy_")},
+        lambda c: dict(reversed(list(c.items()))),  # every column, out of order
+    ],
+    ids=["a column missing", "a comparison missing", "reordered"],
+)
+def test_a_garbled_shadowed_table_is_refused_naming_it(folder, tmp_path, edit):
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    path = rewrite_episodes(copy, "reverb", edit)
+    with pytest.raises(ResultsDamagedError, match=re.escape(f"{path} has columns")):
+        report.write_outputs(copy, log=lambda _: None)
