@@ -41,13 +41,10 @@ from reverb_twin.experiments.montecarlo import (
 from reverb_twin.lock import folder_lock
 from reverb_twin.plants import make_plant
 from reverb_twin.plants.base import feature_names
-from reverb_twin.schemes import PAPER_SCHEMES
+from reverb_twin.schemes import REPRODUCE_SCHEMES
 from reverb_twin.sensors import network_from_config
 
 CONTROLLERS = ("shipped", "train", "heuristic")
-REPRODUCE_SCHEMES = (*PAPER_SCHEMES, "optimal", "energy")
-"""What ``reproduce`` runs by default: the paper's five, then optimal and energy, each with its
-own policy."""
 GAP_RUNS = 20
 """Runs whose trajectories a shadowed scheme keeps (run 0 onwards), the QIs of the optimality
 gap figure; every other scheme keeps run 0's."""
