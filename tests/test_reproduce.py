@@ -265,3 +265,17 @@ def test_episodes_too_large_for_the_disk_are_refused_before_anything_is_written(
     assert not out.exists()
     _reproduce(out, schemes=["perfect"])  # one scheme fits
     assert scheme_records(read_manifest(out)).keys() == {"perfect"}
+
+
+def test_default_schemes_are_those_shipped_for_the_plant():
+    from reverb_twin.schemes import PAPER_SCHEMES, REPRODUCE_SCHEMES
+
+    said = []
+    assert reproduce.default_schemes("mountain_car", log=said.append) == list(REPRODUCE_SCHEMES)
+    assert not said
+    assert reproduce.default_schemes("pendulum", log=said.append) == list(PAPER_SCHEMES)
+    assert said == [
+        "optimal, energy: no shipped policy for pendulum; left out (--train, or --schemes "
+        "with --policy SCHEME=FILE, runs them)"
+    ]
+    assert reproduce.default_schemes("pendulum", "train") == list(REPRODUCE_SCHEMES)

@@ -326,7 +326,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="reproduce the paper's Section V (figures, table, report)")
     p.add_argument("--runs", type=_positive_int, default=1000, help="Monte Carlo runs per scheme")
-    p.add_argument("--schemes", nargs="+", type=_scheme, default=list(REPRODUCE_SCHEMES))
+    p.add_argument(
+        "--schemes",
+        nargs="+",
+        type=_scheme,
+        default=None,
+        help=f"schemes to run (default: {' '.join(REPRODUCE_SCHEMES)}; with the shipped "
+        "policies, those shipped for the plant)",
+    )
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="base seed; run r uses (seed, r)")
     how = p.add_mutually_exclusive_group()

@@ -211,10 +211,28 @@ def _clear_outputs(out: Path) -> None:
         (out / name).unlink(missing_ok=True)
 
 
+def default_schemes(
+    plant: str, controller: str = "shipped", log: Callable[[str], None] = print
+) -> list[str]:
+    """:data:`~reverb_twin.schemes.REPRODUCE_SCHEMES`; with the shipped controller, those the
+    package ships a policy of for ``plant`` (the paper's five at least), saying which it leaves
+    out."""
+    if controller != "shipped":
+        return list(REPRODUCE_SCHEMES)
+    shipped = [s for s in REPRODUCE_SCHEMES if shipped_policy_path(s, plant).is_file()]
+    left_out = [s for s in REPRODUCE_SCHEMES if s not in shipped]
+    if left_out:
+        log(
+            f"{', '.join(left_out)}: no shipped policy for {plant}; left out (--train, or "
+            "--schemes with --policy SCHEME=FILE, runs them)"
+        )
+    return shipped
+
+
 def reproduce(
     out: str | Path = "results",
     runs: int = 1000,
-    schemes: Sequence[str] = REPRODUCE_SCHEMES,
+    schemes: Sequence[str] | None = None,
     seed: int = 0,
     controller: str = "shipped",
     resume: bool = False,
@@ -228,13 +246,16 @@ def reproduce(
 ) -> Path:
     """Run every scheme, write its episodes, then the summary, the figures and report.md.
 
-    ``controller`` is how every scheme acts (:data:`CONTROLLERS`); ``policy_files`` maps a
+    ``schemes`` defaults to :func:`default_schemes`. ``controller`` is how every scheme acts
+    (:data:`CONTROLLERS`); ``policy_files`` maps a
     scheme to a policy file that replaces it for that scheme. ``command`` is the command line
     recorded in the manifest and shown in the report. The Monte Carlo chunks run on
     ``backend`` (None: in this process; the results are the same on every backend); training,
     if any, runs here.
     """
     config = config or load_config()
+    if schemes is None:
+        schemes = default_schemes(config.plant.name, controller, log)
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
     if controller not in CONTROLLERS:
         raise ValueError(f"controller {controller!r} is unknown: allowed {CONTROLLERS}")
