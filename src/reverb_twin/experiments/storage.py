@@ -286,6 +286,14 @@ def write_manifest(folder: str | os.PathLike[str], manifest: Mapping[str, Any]) 
     return atomic_write_text(Path(folder) / MANIFEST, text + "\n")
 
 
+def load_json(path: Path) -> Any:
+    """The JSON document at ``path``; :class:`ResultsDamagedError` naming it if it is not one."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
+
+
 def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
     """Read and check ``manifest.json``; :class:`ResultsDamagedError` naming what is wrong.
 
@@ -295,10 +303,7 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(folder) / MANIFEST
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist: {folder} is not a results folder")
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
+    manifest = load_json(path)
     if not isinstance(manifest, dict):
         raise ResultsDamagedError(f"{path} holds a {type(manifest).__name__}, not an object")
     version = manifest.get("format_version")

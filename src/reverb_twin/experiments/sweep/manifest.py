@@ -19,7 +19,7 @@ from typing import Any
 
 from reverb_twin import __version__
 from reverb_twin.atomic import atomic_write_text
-from reverb_twin.experiments.storage import ResultsConflictError, ResultsDamagedError
+from reverb_twin.experiments.storage import ResultsConflictError, ResultsDamagedError, load_json
 from reverb_twin.experiments.sweep.spec import SweepSpec
 
 MANIFEST = "sweep.json"
@@ -72,10 +72,7 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     path = Path(folder) / MANIFEST
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist: {folder} is not a sweep folder")
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
+    manifest = load_json(path)
     if not isinstance(manifest, dict) or manifest.get("kind") != "sweep":
         raise ResultsDamagedError(f"{path} is not a sweep manifest (no kind = 'sweep')")
     if manifest.get("format") != FORMAT:
