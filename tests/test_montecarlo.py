@@ -150,7 +150,7 @@ def test_streamed_chunks_come_in_run_order_and_equal_the_kept_columns(config):
     streamed = []
     result = _run(config, runs=10, seed=6, chunk_runs=3, on_chunk=streamed.append)
     assert result.columns == {}  # streamed, not kept
-    assert [c["run"].tolist() for c in streamed] == [[0, 1, 2], [3, 4, 5], [6, 7], [8, 9]]
+    assert [c["run"].tolist() for c in streamed] == [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9]]
     for name, column in whole.columns.items():
         assert np.array_equal(np.concatenate([c[name] for c in streamed]), column), name
     np.testing.assert_array_equal(result.state_space.count, whole.state_space.count)
@@ -178,9 +178,8 @@ def test_chunk_tasks_cover_the_runs_and_hand_each_its_recorded_runs(config):
         chunk_runs=4,
         state_space=None,
     )
-    # 10 runs of at most 4: 3 chunks, made 4 (chunk_sizes), as equal as can be.
-    assert [(t.first, t.runs) for t in tasks] == [(2, 3), (5, 3), (8, 2), (10, 2)]
-    assert [t.record for t in tasks] == [(4,), (), (9,), ()]
+    assert [(t.first, t.runs) for t in tasks] == [(2, 4), (6, 4), (10, 2)]
+    assert [t.record for t in tasks] == [(4,), (9,), ()]
 
 
 def test_streaming_bounds_memory_by_the_chunk_not_the_runs(config):
@@ -196,13 +195,3 @@ def test_a_bad_state_space_feature_is_refused(config):
         _run(config, runs=2, state_space=(0, 2))
     with pytest.raises(ValueError, match=r"state_space = \(1, 1\) is out of range"):
         _run(config, runs=2, state_space=(1, 1))
-
-
-@pytest.mark.parametrize("runs", [1, 3, 4096, 4097, 10_000, 100_000, 1_000_003])
-def test_chunks_cover_the_runs_evenly_in_a_multiple_of_four(runs):
-    from reverb_twin.experiments.montecarlo import CHUNK_RUNS, chunk_sizes
-
-    sizes = chunk_sizes(runs)
-    assert sum(sizes) == runs and max(sizes) <= CHUNK_RUNS and max(sizes) - min(sizes) <= 1
-    assert len(sizes) == 1 or len(sizes) % 4 == 0
-    assert len(sizes) <= 4 * -(-runs // CHUNK_RUNS)  # never many more than needed

@@ -25,7 +25,6 @@ columns at a time, whatever the number of runs.
 from __future__ import annotations
 
 import functools
-import itertools
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -300,40 +299,23 @@ def chunk_tasks(
     state_space: tuple[int, int] | None = (0, 1),
     shadow: tuple[str, ...] = (),
 ) -> list[ChunkTask]:
-    """The chunks of runs run_offset .. run_offset + runs - 1, in run order
-    (:func:`chunk_sizes`)."""
+    """The chunks of runs run_offset .. run_offset + runs - 1, in run order."""
     record = sorted(set(record))
-    firsts = run_offset + np.cumsum([0, *chunk_sizes(runs, chunk_runs)])
+    stop = run_offset + runs
     return [
         ChunkTask(
             scheme,
             controller,
             config,
             seed,
-            int(first),
-            int(stop - first),
-            tuple(r for r in record if first <= r < stop),
+            first,
+            min(chunk_runs, stop - first),
+            tuple(r for r in record if first <= r < min(first + chunk_runs, stop)),
             state_space,
             shadow,
         )
-        for first, stop in itertools.pairwise(firsts)
+        for first in range(run_offset, stop, chunk_runs)
     ]
-
-
-CHUNK_GROUPS = 4
-"""A job of several chunks has a multiple of this many, so they spread evenly over 1, 2 or 4
-workers (10^4 runs as 3 chunks of 4096 left one of 2 workers idle for a third of the job)."""
-
-
-def chunk_sizes(runs: int, chunk_runs: int = CHUNK_RUNS) -> list[int]:
-    """The sizes of a job's chunks: at most ``chunk_runs`` each, as equal as can be, and a
-    multiple of :data:`CHUNK_GROUPS` of them when there are several. They depend on ``runs``
-    alone, never on the workers, so every backend merges the same chunks."""
-    count = -(-runs // chunk_runs)
-    if count > 1:
-        count = min(runs, -(-count // CHUNK_GROUPS) * CHUNK_GROUPS)
-    base, extra = divmod(runs, count)
-    return [base + 1] * extra + [base] * (count - extra)
 
 
 def run_chunk(task: ChunkTask) -> ChunkResult:
