@@ -51,12 +51,14 @@ class MissingDataError(FileNotFoundError):
     """A figure's input data are not in the results folder."""
 
 
-def _color(scheme: str, index: int) -> str:
+def scheme_color(scheme: str, index: int) -> str:
+    """A scheme's registered colour, else the ``index``-th of matplotlib's default cycle."""
     color = SCHEME_REGISTRY[scheme].color if scheme in SCHEME_REGISTRY else None
     return color or f"C{index % 10}"
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Draw ``fig`` as a PNG on an Agg canvas and write it to ``path`` atomically."""
     FigureCanvasAgg(fig)  # attach an Agg canvas: no display, no pyplot state
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI)
@@ -188,7 +190,7 @@ def fig3_trajectories(
     fig.suptitle(
         f"Trajectory and applied action of one episode (run {episodes[present[0]]['run']})"
     )
-    return _save(fig, folder / FIG3_TRAJECTORIES)
+    return save_figure(fig, folder / FIG3_TRAJECTORIES)
 
 
 # --------------------------------------------------------------------------------------------
@@ -272,7 +274,7 @@ def fig3_state_space(folder: str | os.PathLike[str]) -> Path:
     axes[0].set_ylabel(f"{y} [{units.get(y, '-')}]")
     goal = f"; dotted: goal {x} = {goals[x]:g}" if x in goals else ""
     fig.suptitle(f"REVERB over the state space ({int(count.sum())} QIs; grey: never visited{goal})")
-    return _save(fig, folder / FIG3_STATE_SPACE)
+    return save_figure(fig, folder / FIG3_STATE_SPACE)
 
 
 # --------------------------------------------------------------------------------------------
@@ -299,7 +301,7 @@ def _bar_panel(
         # The lower CI end of a small positive mean can be <= 0, which a log axis cannot show.
         low = np.where(means > 0, np.maximum(low, means * 1e-3), means)
     x = np.arange(len(schemes))
-    colors = [_color(s, i) for i, s in enumerate(schemes)]
+    colors = [scheme_color(s, i) for i, s in enumerate(schemes)]
     ax.bar(x, means, color=colors, width=0.65, edgecolor="k", linewidth=0.5)
     ax.errorbar(
         x,
@@ -387,7 +389,7 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
     runs = sorted({summary[s]["n_runs"] for s in schemes})
     n_text = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
     fig.suptitle(f"Power consumption and MRMSE per scheme (mean and 95% CI over {n_text} runs)")
-    return _save(fig, folder / FIG4_POWER_MRMSE)
+    return save_figure(fig, folder / FIG4_POWER_MRMSE)
 
 
 # --------------------------------------------------------------------------------------------
@@ -397,7 +399,7 @@ def fig5_uncertainty_evolution(
     folder: str | os.PathLike[str], scheme: str = "reverb", run: int | None = None
 ) -> Path:
     """:func:`uncertainty_figure`, written to ``fig5_uncertainty_evolution.png``."""
-    return _save(uncertainty_figure(folder, scheme, run), Path(folder) / FIG5_UNCERTAINTY)
+    return save_figure(uncertainty_figure(folder, scheme, run), Path(folder) / FIG5_UNCERTAINTY)
 
 
 def uncertainty_figure(
@@ -590,7 +592,7 @@ def optimality_gap_figure(folder: str | os.PathLike[str], scheme: str = "reverb"
 
 def fig_optimality_gap(folder: str | os.PathLike[str], scheme: str = "reverb") -> Path:
     """:func:`optimality_gap_figure`, written to ``fig_optimality_gap.png``."""
-    return _save(optimality_gap_figure(folder, scheme), Path(folder) / FIG_OPTIMALITY_GAP)
+    return save_figure(optimality_gap_figure(folder, scheme), Path(folder) / FIG_OPTIMALITY_GAP)
 
 
 # --------------------------------------------------------------------------------------------

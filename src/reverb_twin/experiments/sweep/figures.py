@@ -28,7 +28,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
-from reverb_twin.experiments.figures import _color, _save
+from reverb_twin.experiments.figures import save_figure, scheme_color
 from reverb_twin.experiments.storage import ResultsDamagedError
 from reverb_twin.experiments.tables import read_table
 from reverb_twin.schemes import display_name
@@ -233,7 +233,7 @@ def pareto_figure(summary: SweepSummary) -> Figure:
                 xerr=_error_bars(x, log_x),
                 yerr=_error_bars(y, log_y),
                 fmt="o",
-                color=_color(scheme, summary.schemes.index(scheme)),
+                color=scheme_color(scheme, summary.schemes.index(scheme)),
                 label=display_name(scheme),
                 capsize=3,
                 lw=1,
@@ -277,7 +277,7 @@ def metrics_figure(summary: SweepSummary, field: str | None = None) -> Figure:
             order = np.argsort(x, kind="stable")
             x, mean = x[order], rows["mean"][order]
             low, high = rows["low"][order], rows["high"][order]
-            color = _color(scheme, summary.schemes.index(scheme))
+            color = scheme_color(scheme, summary.schemes.index(scheme))
             ax.plot(x, mean, marker="o", ms=4, color=color, label=display_name(scheme))
             low = _log_safe(mean, low) if log_scale else low
             ax.fill_between(x, low, high, color=color, alpha=0.2, lw=0)
@@ -372,4 +372,4 @@ def draw_sweep_figures(
         figures[METRICS] = metrics_figure(summary)
     elif len(summary.fields) == 2:
         figures.update(power_ratio_figures(summary, notes))
-    return [_save(fig, folder / FIGURES / name) for name, fig in figures.items()]
+    return [save_figure(fig, folder / FIGURES / name) for name, fig in figures.items()]
