@@ -571,3 +571,64 @@ def test_the_cli_layers_repeated_config_files(tmp_path, capsys):
     assert main(["config", "--config", str(scenario), "--config", str(user)]) == 0
     shown = json.loads(capsys.readouterr().out)
     assert shown["plant"]["name"] == "pendulum" and shown["twin"]["max_sensors"] == 4
+
+
+# --- plant.process_noise_scale: one scalar on C_u, applied in the world and the twin alike ------
+def test_process_noise_scale_multiplies_c_u_in_the_world_and_the_twin():
+    from reverb_twin.envs.engine import TwinEngine
+
+    config = load_config()
+    c_u = np.array(config.plant.process_noise_cov)
+    doubled = TwinEngine(config.with_overrides({"plant.process_noise_scale": 2.0}), "error", 4)
+    unit = TwinEngine(config, "error", 4)
+    np.testing.assert_array_equal(doubled.twin.plant.process_noise_cov, 4 * c_u)
+    assert doubled.world.plant is doubled.twin.plant  # the true world draws from the same C_u
+    # The world: the same draws, twice the noise (the state far from the bounds: no clip).
+    state, action = np.tile([-0.5, 0.0], (4, 1)), np.zeros((4, 1))
+    noise = [
+        engine.world.advance(state, action, np.random.default_rng(5))
+        - engine.plant.step(state, action)
+        for engine in (unit, doubled)
+    ]
+    np.testing.assert_allclose(noise[1], 2 * noise[0], rtol=1e-12)
+    # The twin's model: the EKF's predicted covariance adds 4 C_u.
+    cov = np.diag([1e-4, 1e-6])[None]
+    priors = [
+        ekf.predict(state[:1], cov, engine.plant, action[:1])[1] for engine in (unit, doubled)
+    ]
+    np.testing.assert_allclose(priors[1] - priors[0], 3 * c_u[None], rtol=1e-9, atol=1e-20)
+
+
+def test_process_noise_scale_one_runs_the_episodes_of_the_unscaled_c_u(monkeypatch):
+    from reverb_twin.agents import EnergyPumpingController
+    from reverb_twin.config import PlantConfig
+    from reverb_twin.experiments.montecarlo import run_monte_carlo
+
+    config = load_config(overrides={"plant.max_episode_steps": 30, "plant.process_noise_scale": 1})
+
+    def episodes():
+        controller = EnergyPumpingController("reverb", config)
+        return run_monte_carlo("reverb", controller, config, 4, seed=3, progress=False).columns
+
+    scaled = episodes()
+    # Before the scale existed: the plant took plant.process_noise_cov as it is.
+    monkeypatch.setattr(
+        PlantConfig, "scaled_process_noise_cov", property(lambda p: p.process_noise_cov)
+    )
+    unscaled = episodes()
+    for name, values in unscaled.items():
+        np.testing.assert_array_equal(scaled[name], values, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    ("scale", "message"),
+    [
+        (0.0, r"= 0.0 is out of range: allowed \(0, 1e\+53\]"),
+        (-1.0, r"allowed \(0, 1e\+53\]"),
+        (1.1e53, r"allowed \(0, 1e\+53\] \(process_noise_scale\^2 \* plant\.process_noise_cov"),
+        (math.inf, r"must be finite"),
+    ],
+)
+def test_a_bad_process_noise_scale_names_the_field_and_the_range(scale, message):
+    with pytest.raises(ConfigError, match=rf"^plant\.process_noise_scale .*{message}"):
+        load_config().with_overrides({"plant.process_noise_scale": scale})

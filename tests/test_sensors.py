@@ -180,3 +180,51 @@ def test_noise_scale_multiplies_listed_covariances_by_its_square():
     np.testing.assert_allclose(
         doubled.feature_variance, 4 * network_from_config(cfg).feature_variance, rtol=1e-14
     )
+
+
+def _drawn_by_hand(cfg):
+    """u, then the distances, drawn as random_network draws them (network.layout_seed)."""
+    rng = np.random.default_rng(cfg.network.layout_seed)
+    features = np.repeat([0, 1], cfg.network.sensors_per_feature)
+    low, high = np.array(cfg.network.noise_std_range).T
+    u = rng.uniform(low[features], high[features])  # the draw of the network before w existed
+    net = cfg.network
+    distance = np.sqrt(rng.uniform(net.min_distance**2, net.max_distance**2, len(features)))
+    return features, low[features], high[features], u, distance
+
+
+@pytest.mark.parametrize("seed", [2024, 0, 7])
+def test_noise_distance_weight_zero_gives_the_network_of_before_bit_for_bit(cfg, seed):
+    cfg = cfg.with_overrides({"network.layout_seed": seed, "network.noise_scale": 1.5})
+    _, _, _, std, distance = _drawn_by_hand(cfg)
+    for config in (cfg, cfg.with_overrides({"network.noise_distance_weight": 0.0})):
+        net = random_network(config)
+        np.testing.assert_array_equal(net.noise_cov[:, 0, 0], (std * 1.5) ** 2)
+        np.testing.assert_array_equal(net.distance, distance)
+
+
+def test_noise_distance_weight_mixes_the_uniform_draw_and_the_normalized_distance(cfg):
+    features, low, high, drawn, distance = _drawn_by_hand(cfg)
+    u = (drawn - low) / (high - low)
+    r = (distance - 1.0) / (20.0 - 1.0)
+    for w in (0.3, 1.0):
+        net = random_network(cfg.with_overrides({"network.noise_distance_weight": w}))
+        np.testing.assert_array_equal(net.distance, distance)  # the layout does not move
+        expected = low + (high - low) * ((1 - w) * u + w * r)
+        np.testing.assert_allclose(np.sqrt(net.noise_cov[:, 0, 0]), expected, rtol=1e-12)
+    # w = 1: per feature, the std grows strictly with the distance, within [low, high].
+    std = np.sqrt(net.noise_cov[:, 0, 0])
+    for k in (0, 1):
+        mine = features == k
+        by_distance = std[mine][np.argsort(distance[mine])]
+        assert np.all(np.diff(by_distance) > 0)
+        assert np.all((by_distance >= low[mine][0]) & (by_distance <= high[mine][0]))
+
+
+@pytest.mark.parametrize("weight", [-0.1, 1.5])
+def test_noise_distance_weight_out_of_range_is_refused_naming_the_field(cfg, weight):
+    with pytest.raises(ConfigError, match=r"^network\.noise_distance_weight = .* allowed \[0, 1\]"):
+        cfg.with_overrides({"network.noise_distance_weight": weight})
+    listed = {"network.sensors": [{"H": [[1.0, 0.0]], "noise_cov": [[0.01]], "distance": 5}]}
+    with pytest.raises(ConfigError, match=r"^network\.noise_distance_weight .*network\.sensors"):
+        cfg.with_overrides(listed | {"network.noise_distance_weight": 0.5})

@@ -137,6 +137,12 @@ ROLLOUT = Range(
 SDE_SAMPLE_FREQ = Range(
     -1, math.inf, high_open=True, reason="-1 or 0: a new gSDE noise only per rollout"
 )
+NOISE_DISTANCE_WEIGHT = Range(
+    0,
+    1,
+    reason="the share of a drawn SA's noise std set by its distance: 0 draws it at random "
+    "alone, 1 sets it by the distance alone",
+)
 NET_WIDTH = Range(1, 1024, reason="units per hidden layer")
 NET_DEPTH = 8
 UNIT = Range(0, 1, low_open=True)
@@ -265,6 +271,9 @@ class PlantConfig:
     name: str
     process_noise_cov: Matrix
     max_episode_steps: int
+    # Multiplies C_u's std (its covariance by the square): one scalar knob for a sweep or a
+    # calibration, with C_u's shape and correlation kept. 1.0 leaves C_u as given.
+    process_noise_scale: float = 1.0
 
     def __post_init__(self) -> None:
         from reverb_twin.plants import PLANTS  # local: plants import nothing from config
@@ -273,6 +282,18 @@ class PlantConfig:
         cov = check_covariance("plant.process_noise_cov", self.process_noise_cov, self.state_dim)
         object.__setattr__(self, "process_noise_cov", _tuples(cov.tolist()))
         _integer("plant.max_episode_steps", self.max_episode_steps, COUNT)
+        largest = float(np.max(np.abs(cov)))
+        high = math.sqrt(COVARIANCE_ENTRY.high / largest) if largest > 0 else math.inf
+        reason = "process_noise_scale^2 * plant.process_noise_cov needs entries within "
+        reason += f"+-{COVARIANCE_ENTRY.high:g}"
+        scale_range = Range(0, high, low_open=True, high_open=math.isinf(high), reason=reason)
+        _number("plant.process_noise_scale", self.process_noise_scale, scale_range)
+
+    @property
+    def scaled_process_noise_cov(self) -> np.ndarray:
+        """C_u as the plant and the twin use it (K, K): process_noise_scale^2 *
+        process_noise_cov. The one place the scale is applied."""
+        return self.process_noise_scale**2 * np.array(self.process_noise_cov)
 
     @property
     def state_dim(self) -> int:
@@ -298,6 +319,10 @@ class NetworkConfig:
     ~ U[low_k, high_k] becomes noise_scale * std, a listed SA's C_w_m becomes
     noise_scale^2 * C_w_m. It sweeps the sensor quality with everything else fixed (the same
     layout and draws); 1.0 leaves the network unchanged.
+
+    ``noise_distance_weight`` w in [0, 1] lets a drawn SA's noise grow with its distance to the
+    AP (``sensors.random_network`` states the equation); 0, the default, draws it at random.
+    It applies to drawn SAs only, so a network of listed ``sensors`` needs 0.
     """
 
     sensors_per_feature: tuple[int, ...]
@@ -307,6 +332,7 @@ class NetworkConfig:
     layout_seed: int = 2024
     sensors: tuple[SensorSpec, ...] = ()
     noise_scale: float = 1.0
+    noise_distance_weight: float = 0.0
 
     def __post_init__(self) -> None:
         counts = _integers("network.sensors_per_feature", self.sensors_per_feature, NON_NEGATIVE)
@@ -343,6 +369,15 @@ class NetworkConfig:
                 f"{source} gives M = {self.n_sensors} sensing agents: allowed M in {SENSOR_COUNT}"
             )
         _number("network.noise_scale", self.noise_scale, self._noise_scale_range())
+        weight = _number(
+            "network.noise_distance_weight", self.noise_distance_weight, NOISE_DISTANCE_WEIGHT
+        )
+        if specs and weight != 0:
+            raise _out_of_range(
+                "network.noise_distance_weight",
+                self.noise_distance_weight,
+                "0 with network.sensors (it weighs the noise of drawn SAs only)",
+            )
 
     def _noise_scale_range(self) -> Range:
         """The noise scales the model takes for this network: scaled, a drawn SA's std must

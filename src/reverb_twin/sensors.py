@@ -131,9 +131,17 @@ class SensorNetwork:
 
 def random_network(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
     """The paper's default network (DESIGN.md table): for each feature k, n_k scalar SAs with
-    H = e_k^T, noise std network.noise_scale * U[low_k, high_k], placed uniformly over the disc
-    of radius d_max around the AP and at least d_min away. ``rng`` defaults to one seeded by
-    network.layout_seed; the scale comes after the draws, so it changes no other number.
+    H = e_k^T, placed uniformly over the disc of radius d_max around the AP and at least d_min
+    away. SA m, of feature k, at distance d_m, has the noise std
+
+        std_m = noise_scale * (low_k + (high_k - low_k) * ((1 - w) * u_m + w * r_m)),
+        u_m ~ U[0, 1],   r_m = (d_m - d_min) / (d_max - d_min)  (0 where d_max = d_min),
+
+    with [low_k, high_k] = network.noise_std_range[k] and w = network.noise_distance_weight:
+    w = 0 draws the std uniformly over the range (the paper's set-up), w = 1 makes it grow
+    linearly with the distance from low_k at d_min to high_k at d_max. ``rng`` defaults to one
+    seeded by network.layout_seed; it draws u (M), then the distances (M), whatever w is, and
+    the scale comes after the draws, so neither w nor the scale changes any other number.
     """
     net = config.network
     rng = rng if rng is not None else np.random.default_rng(net.layout_seed)
@@ -143,9 +151,14 @@ def random_network(config: Config, rng: np.random.Generator | None = None) -> Se
     H = np.zeros((m, 1, k))
     H[np.arange(m), 0, features] = 1.0
     low, high = np.array(net.noise_std_range).T
-    std = rng.uniform(low[features], high[features]) * net.noise_scale
+    u = rng.uniform(0.0, 1.0, m)
     # Uniform over the annulus d_min <= d <= d_max: the squared radius is uniform.
     distance = np.sqrt(rng.uniform(net.min_distance**2, net.max_distance**2, m))
+    span = net.max_distance - net.min_distance
+    r = (distance - net.min_distance) / span if span > 0 else np.zeros(m)
+    w = net.noise_distance_weight
+    share = (1.0 - w) * u + w * r
+    std = (low[features] + (high[features] - low[features]) * share) * net.noise_scale
     return SensorNetwork(
         H=H,
         noise_cov=(std**2)[:, None, None],

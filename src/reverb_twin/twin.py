@@ -155,7 +155,7 @@ class DigitalTwin:
         self.config = config
         self.scheme = scheme
         self.scheduler = spec.scheduler_for(config)
-        self.plant = plant or make_plant(config.plant.name, config.plant.process_noise_cov)
+        self.plant = plant or make_plant(config.plant.name, config.plant.scaled_process_noise_cov)
         network = network or network_from_config(config)
         if network.state_dim != state_dim(self.plant):
             raise ValueError(
