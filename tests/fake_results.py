@@ -40,7 +40,7 @@ C = 10
 
 # scheme -> (steps mean, steps std, success prob., power per episode [W], rmse pos, rmse vel)
 PASSING = {
-    "reverb": (76.0, 3.0, 1.0, 1.1, 0.05, 0.01),
+    "reverb": (76.0, 3.0, 1.0, 1.1, 0.018, 0.0025),
     "perfect": (75.0, 3.0, 1.0, 0.0, 0.0, 0.0),
     "cost": (78.0, 3.0, 1.0, 4.0, 0.02, 0.003),
     "error": (77.0, 3.0, 1.0, 6.0, 0.015, 0.002),
@@ -150,7 +150,11 @@ def _simulate(scheme: str, x0: float, rng: np.random.Generator, limit: int = 400
     return {k: np.asarray(val) for k, val in out.items()}
 
 
-def _state_space(rng: np.random.Generator, episodes: int = 30) -> dict[str, np.ndarray]:
+def _state_space(
+    rng: np.random.Generator, passing: bool, episodes: int = 30
+) -> dict[str, np.ndarray]:
+    """REVERB's grid from simulated episodes: it selects more SAs near the goal when ``passing``,
+    else the same number (2) in every QI."""
     p_edges = np.linspace(-1.2, 0.6, 19)
     v_edges = np.linspace(-0.07, 0.07, 15)
     shape = (len(p_edges) - 1, len(v_edges) - 1)
@@ -164,6 +168,8 @@ def _state_space(rng: np.random.Generator, episodes: int = 30) -> dict[str, np.n
         np.add.at(sums["sum_std_x"], (i, j), np.sqrt(ep["xi2_bar"][:, 0]))
         np.add.at(sums["sum_std_y"], (i, j), np.sqrt(ep["xi2_bar"][:, 1]))
         np.add.at(sums["sum_sensors"], (i, j), ep["mask"].sum(axis=1))
+    if not passing:
+        sums["sum_sensors"] = 2.0 * count
     edges = {"x_edges": p_edges, "y_edges": v_edges}
     return {"feature_names": FEATURES, **edges, "count": count, **sums}
 
@@ -197,7 +203,7 @@ def make_fake_results(
             path = folder / TRAJECTORIES / f"{scheme}.npz"
             files.append(atomic_save_npz(path, feature_names=FEATURES, xi2=XI2, **arrays))
         if scheme == "reverb" and state_space:
-            files.append(atomic_save_npz(folder / STATE_SPACE, **_state_space(rng)))
+            files.append(atomic_save_npz(folder / STATE_SPACE, **_state_space(rng, passing)))
         record_scheme(folder, scheme, files, (0, runs), f"fake policy for {scheme}")
     return folder
 

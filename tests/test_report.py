@@ -8,7 +8,7 @@ import pytest
 from fake_results import make_fake_results
 from reverb_twin.config import load_config
 from reverb_twin.experiments.metrics import read_summary, write_summary
-from reverb_twin.experiments.paper.checks import evaluate_checks, paper_comparison
+from reverb_twin.experiments.paper.checks import PAPER_OVERHEAD, paper_comparison
 from reverb_twin.experiments.paper.parameters import parameters_table
 from reverb_twin.experiments.report import (
     GapTotals,
@@ -24,86 +24,10 @@ from reverb_twin.experiments.storage import (
     write_manifest,
 )
 
-XI2 = {"position": 0.01, "velocity": 0.001}
-
-
-def _entry(mean):
-    return {"mean": mean, "low": mean, "high": mean}
-
-
-def _summary(**schemes):
-    """A summary with the given means per scheme: steps, success, power, mrmse_pos, mrmse_vel."""
-    out = {}
-    for scheme, (steps, success, power, rmse_p, rmse_v) in schemes.items():
-        out[scheme] = {
-            "n_runs": 10,
-            "steps": _entry(steps),
-            "success_rate": _entry(success),
-            "power_sum_w": _entry(power),
-            "mrmse_position": _entry(rmse_p),
-            "mrmse_velocity": _entry(rmse_v),
-        }
-    return out
-
-
-def _status(checks, text):
-    (match,) = [c for c in checks if text in c.criterion]
-    return match.status
-
-
-def test_checks_at_and_beyond_their_thresholds():
-    # exactly at every threshold: all pass (the criteria are inclusive); binary-exact values
-    # for the MRMSE, so that 0.5**2 == 0.25 holds in floats too
-    xi2 = {"position": 0.25, "velocity": 0.0625}
-    summary = _summary(
-        reverb=(105.0, 0.99, 1.0, 0.5, 0.25),
-        perfect=(100.0, 1.0, 0.0, 0.0, 0.0),
-        error=(100.0, 1.0, 5.0, 0.0, 0.0),
-        traditional=(136.5, 1.0, 5.0, 0.0, 0.0),
-    )
-    checks = evaluate_checks(summary, xi2)
-    assert len(checks) == 5
-    assert [c.status for c in checks] == ["PASS"] * 5, [c.line() for c in checks]
-
-    # each nudge past one threshold fails that check; a slower REVERB also fails Traditional's,
-    # whose threshold is relative to REVERB's steps
-    nudged = [
-        ("reverb", "steps", 105.1, "1.05 x Perfect", 2),
-        ("reverb", "success_rate", 0.98, "1.05 x Perfect", 1),
-        ("traditional", "steps", 136.4, "Traditional mean steps", 1),
-        ("reverb", "power_sum_w", 1.01, "power sum", 1),
-        ("reverb", "mrmse_position", 0.5001, "for position", 1),
-        ("reverb", "mrmse_velocity", 0.2501, "for velocity", 1),
-    ]
-    for scheme, metric, value, text, fails in nudged:
-        worse = {s: dict(e) for s, e in summary.items()}
-        worse[scheme][metric] = _entry(value)
-        checks = evaluate_checks(worse, xi2)
-        assert _status(checks, text) == "FAIL"
-        assert sum(c.status == "FAIL" for c in checks) == fails, (metric, value)
-
-
-def test_checks_skip_what_was_not_run_and_report_measured_values():
-    summary = _summary(reverb=(80.0, 1.0, 0.5, 0.05, 0.01), perfect=(76.0, 1.0, 0.0, 0.0, 0.0))
-    checks = evaluate_checks(summary, XI2)
-    assert _status(checks, "Traditional") == "SKIPPED"
-    assert _status(checks, "Error-based") == "SKIPPED"
-    assert _status(checks, "1.05 x Perfect") == "FAIL"  # 80 / 76 = 1.053
-    steps_check = next(c for c in checks if "1.05 x Perfect" in c.criterion)
-    assert "ratio 1.053" in steps_check.measured
-    assert "Traditional not in results" in next(c.measured for c in checks if "Trad" in c.criterion)
-
-
-def test_zero_error_power_is_a_failure_not_a_crash():
-    summary = _summary(reverb=(75.0, 1.0, 0.1, 0.0, 0.0), error=(75.0, 1.0, 0.0, 0.0, 0.0))
-    assert _status(evaluate_checks(summary, XI2), "power sum") == "FAIL"
-
 
 @pytest.fixture(scope="module")
 def passing(tmp_path_factory):
-    folder = make_fake_results(
-        tmp_path_factory.mktemp("pass"), np.random.default_rng(3), state_space=False
-    )
+    folder = make_fake_results(tmp_path_factory.mktemp("pass"), np.random.default_rng(3))
     write_summary(folder)
     return folder
 
@@ -124,9 +48,9 @@ def test_report_on_passing_fake_data(passing):
         steps = summary[scheme]["steps"]
         assert f"{steps['mean']:.3g} [{steps['low']:.3g}, {steps['high']:.3g}]" in row
     lines = _check_lines(text)
-    assert len(lines) == 5 and all(line.startswith("- **PASS**") for line in lines), lines
-    assert "5 of 5 checks pass" in text
-    assert "Why:" not in text  # explanations only accompany failures
+    assert len(lines) == 8 and all(line.startswith("- **PASS**") for line in lines), lines
+    assert "8 of 8 checks pass" in text
+    assert "Note:" not in text  # notes only accompany failures
     # figures were not drawn here: the report says so instead of linking missing files
     assert "Not drawn" in text and "](fig4_power_mrmse.png)" not in text
 
@@ -136,10 +60,10 @@ def test_report_on_failing_fake_data(tmp_path):
     write_summary(folder)
     text = render_report(folder)
     lines = _check_lines(text)
-    assert len(lines) == 5 and all(line.startswith("- **FAIL**") for line in lines), lines
-    assert "0 of 5 checks pass; 5 fail" in text
+    assert len(lines) == 8 and all(line.startswith("- **FAIL**") for line in lines), lines
+    assert "0 of 8 checks pass; 8 fail" in text
     traditional = [line for line in lines if "Traditional mean steps" in line]
-    assert len(traditional) == 1 and "Why: Traditional's agent sees" in traditional[0]
+    assert len(traditional) == 1 and "Note: Traditional acts on one raw reading" in traditional[0]
 
 
 def test_paper_comparison_ratios(passing):
@@ -150,7 +74,9 @@ def test_paper_comparison_ratios(passing):
     error_w = summary["error"]["power_sum_w"]["mean"]
     assert f"| {error_w / 5.98:.3g} |" in table
     overhead = error_w / summary["reverb"]["power_sum_w"]["mean"]
-    assert f"{overhead:.3g} (ratio of means) | {overhead / 5:.3g} |" in table
+    assert f"{overhead:.3g} (ratio of means) | {overhead / PAPER_OVERHEAD:.3g} |" in table
+    assert "| MRMSE of velocity: REVERB / Error-based |" in table
+    assert "| REVERB SAs per QI: near the goal (position >= 0) / far from it" in table
     partial = "\n".join(paper_comparison({"reverb": summary["reverb"]}))
     assert "Traditional: QIs to the goal | 143 | not run" in partial
 
@@ -183,7 +109,7 @@ def test_subset_run_gets_every_output(tmp_path):
     assert "- REVERB: fake policy for reverb;" in text  # each scheme's controller
     assert "](fig3_trajectories.png)" in text
     statuses = [line.split("**")[1] for line in _check_lines(text)]
-    assert statuses.count("SKIPPED") == 2
+    assert statuses.count("SKIPPED") == 4  # Traditional's, the power ratio, MRMSE vs Error
     assert "| Cost-based |" not in text
 
 

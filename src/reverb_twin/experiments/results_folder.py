@@ -2,14 +2,15 @@
 
 :class:`ResultsFolder` answers what the figures, the report and ``plot`` ask of a folder: its
 manifest (checked on reading), the plant and its features, units and goal lines, the DT
-requirement, the capacity C, which schemes finished (with their records) and which did not, and
-the verified episodes. A folder without a manifest (for example loose figure data) answers with
-neutral defaults where it can.
+requirement, the capacity C, which schemes finished (with their records) and which did not, the
+verified episodes and REVERB's state-space grid. A folder without a manifest (for example loose
+figure data) answers with neutral defaults where it can.
 """
 
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Sequence
 from functools import cached_property
 from pathlib import Path
@@ -18,7 +19,16 @@ from typing import Any
 import numpy as np
 
 from reverb_twin.experiments.metrics import read_episodes
-from reverb_twin.experiments.storage import MANIFEST, SchemeRecord, read_manifest, scheme_records
+from reverb_twin.experiments.montecarlo import StateSpaceGrid
+from reverb_twin.experiments.storage import (
+    MANIFEST,
+    STATE_SPACE,
+    STATE_SPACE_ARRAYS,
+    ResultsDamagedError,
+    SchemeRecord,
+    read_manifest,
+    scheme_records,
+)
 from reverb_twin.plants import PLANTS
 from reverb_twin.plants.base import feature_names
 
@@ -98,3 +108,39 @@ class ResultsFolder:
     def episodes(self, columns: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """The verified episode columns (all, or only ``columns``) of every finished scheme."""
         return read_episodes(self.path, columns)
+
+    def state_space(self) -> StateSpaceGrid | None:
+        """REVERB's state-space grid (``state_space.npz``, the data of Fig. 3(d)-(f)), or None if
+        the folder has none. ResultsDamagedError, naming the file, if it is unreadable, lacks
+        arrays, has sums whose shape disagrees with its edges, or bins features the plant lacks."""
+        path = self.path / STATE_SPACE
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path) as data:
+                arrays = {name: np.asarray(data[name]) for name in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile) as err:
+            raise ResultsDamagedError(f"{path} cannot be read: {err}") from None
+        missing = [name for name in STATE_SPACE_ARRAYS if name not in arrays]
+        if missing:
+            raise ResultsDamagedError(f"{path} lacks the arrays {missing}")
+        names = tuple(str(n) for n in arrays["feature_names"])
+        if len(names) != 2 or not set(names) <= set(self.features):
+            raise ResultsDamagedError(
+                f"{path} bins the features {list(names)}: expected two of the plant's "
+                f"{self.features}"
+            )
+        sums = STATE_SPACE_ARRAYS[3:]  # the QI counts and sums, after the names and edges
+        shape = (len(arrays["x_edges"]) - 1, len(arrays["y_edges"]) - 1)
+        bad = [name for name in sums if arrays[name].shape != shape]
+        if bad:
+            raise ResultsDamagedError(
+                f"{path}: {bad} do not have the shape (len(x_edges) - 1, len(y_edges) - 1) = "
+                f"{shape}"
+            )
+        features = (self.features.index(names[0]), self.features.index(names[1]))
+        edges = (arrays["x_edges"].astype(float), arrays["y_edges"].astype(float))
+        grid = StateSpaceGrid(features, names, *edges)
+        for name in sums:
+            setattr(grid, name, arrays[name].astype(float))
+        return grid
