@@ -1,45 +1,78 @@
 """Benchmark: PPO training from scratch, for each scheme and seed, then 200 evaluation episodes.
 
-This is the issue's reliability check ("reaches the goal in >= 95% of 200 evaluation episodes
-for each of 3 training seeds, in <= 3 minutes of training each"). It prints, per scheme and
-seed: timesteps, training wall time, success rate, mean steps to goal and SAs per QI.
+This is issue 10's reliability check: under the default config, REVERB and Perfect reach the goal
+in >= 95% of 200 evaluation episodes on every training seed, every other scheme on all but at
+most one seed in ten, each in <= 3 minutes of training on this machine. It prints a Markdown
+row per scheme and seed (timesteps, training wall time, success rate, mean steps to the goal, SAs
+per QI) and, at the end, the verdict per scheme. Evaluation uses seed 1000, never a training seed.
 
     .venv/bin/python benchmarks/bench_training.py [--schemes reverb perfect] [--seeds 0 1 2]
+        [--config FILE] [--set section.field=value] [--save DIR]
+
+``--save DIR`` keeps every policy as ``DIR/<scheme>-seed<k>.zip`` (the shipped policies are
+the seed-0 ones).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from reverb_twin.agents.ppo import train
-from reverb_twin.config import load_config
+from reverb_twin.config import load_config, parse_override
 from reverb_twin.experiments.evaluation import evaluate
+from reverb_twin.schemes import PAPER_SCHEMES
+
+MIN_SUCCESS = 0.95
+MAX_TRAIN_SECONDS = 180.0
+MUST_PASS_EVERY_SEED = ("reverb", "perfect")
+EVALUATION_SEED = 1000
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--schemes", nargs="+", default=["reverb", "perfect"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--schemes", nargs="+", default=list(PAPER_SCHEMES))
+    parser.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
     parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--config", action="append", default=None)
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--save", type=Path, default=None)
     args = parser.parse_args()
-    config = load_config()
-    print(
-        f"{'scheme':<12}{'seed':>5}{'timesteps':>11}{'train [s]':>11}{'success':>9}"
-        f"{'steps':>8}{'SAs/QI':>8}"
-    )
+    config = load_config(args.config, dict(parse_override(o) for o in args.overrides))
+    if args.save is not None:
+        args.save.mkdir(parents=True, exist_ok=True)
+    print("| scheme | seed | timesteps | train [s] | success | steps to goal | SAs per QI |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    passed: dict[str, list[bool]] = {}
     for scheme in args.schemes:
         for seed in args.seeds:
             start = time.perf_counter()
             policy = train(scheme, config, seed=seed, progress=False)
             seconds = time.perf_counter() - start
-            s = evaluate(scheme, policy, config, args.episodes, seed=1000, progress=False)
+            if args.save is not None:
+                policy.save(args.save / f"{scheme}-seed{seed}.zip")
+            s = evaluate(
+                scheme, policy, config, args.episodes, seed=EVALUATION_SEED, progress=False
+            )
+            success = s["success_rate"]["mean"]
+            ok = success >= MIN_SUCCESS and seconds <= MAX_TRAIN_SECONDS
+            passed.setdefault(scheme, []).append(ok)
+            shown = f"{success:.1%}" if ok else f"**{success:.1%}**"
             print(
-                f"{scheme:<12}{seed:>5}{policy.meta['total_timesteps']:>11}{seconds:>11.1f}"
-                f"{s['success_rate']['mean']:>9.3f}{s['steps']['mean']:>8.1f}"
-                f"{s['sensors_per_qi']['mean']:>8.3f}",
+                f"| {scheme} | {seed} | {policy.meta['total_timesteps']:,} | {seconds:.1f} | "
+                f"{shown} | {s['steps']['mean']:.1f} | {s['sensors_per_qi']['mean']:.3g} |",
                 flush=True,
             )
+    print()
+    for scheme, results in passed.items():
+        n, good = len(results), sum(results)
+        needed = n if scheme in MUST_PASS_EVERY_SEED else n - n // 10
+        verdict = "met" if good >= needed else "NOT met"
+        print(
+            f"{scheme}: {good} of {n} seeds reach >= {MIN_SUCCESS:.0%} success within "
+            f"{MAX_TRAIN_SECONDS:.0f} s (needed {needed}): {verdict}"
+        )
 
 
 if __name__ == "__main__":
