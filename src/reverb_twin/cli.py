@@ -1,5 +1,5 @@
-"""The ``reverb-twin`` command line: reproduce | sweep | plot | train | evaluate | power |
-config."""
+"""The ``reverb-twin`` command line: reproduce | sweep | calibrate | plot | train | evaluate |
+power | config."""
 
 from __future__ import annotations
 
@@ -191,6 +191,28 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"summary: {out / SUMMARY_FILE} (a row per point, scheme and metric)")
     print(f"episodes: {out / EPISODES_FILE} (a row per point, scheme, seed and run)")
     print(f"read them with pandas: pd.read_parquet({str(out / SUMMARY_FILE)!r})")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from reverb_twin.experiments.calibration import run_calibration
+    from reverb_twin.experiments.calibration.outputs import CALIBRATION_JSON, REPORT_FILE
+
+    out = run_calibration(
+        args.spec,
+        args.out,
+        trials=args.trials,
+        backend=args.backend,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        force=args.force,
+        progress=not args.quiet,
+        command=args.command_line,
+        imports=args.modules,
+    )
+    print(f"fitted: {out / CALIBRATION_JSON}")
+    print(f"report: {out / REPORT_FILE}")
     return 0
 
 
@@ -388,6 +410,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_arguments(p)
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="fit config fields to the paper's baseline figures (an Optuna search)",
+    )
+    p.add_argument(
+        "spec",
+        type=Path,
+        help="the calibration's spec (TOML): base, [set], [parameters.*], [[targets]], "
+        "controller, runs, eval_seed, trials, sampler_seed",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument(
+        "--trials",
+        type=_positive_int,
+        default=None,
+        help="trials to reach in the study (default: the spec's trials)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the study in OUT/study.journal up to --trials; finished trials are kept",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="start afresh in a folder that holds a study"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_arguments(p)
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("plot", help="redraw the figures and report from saved results")
     p.add_argument(
