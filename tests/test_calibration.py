@@ -242,6 +242,8 @@ def test_the_perfect_policy_acts_on_each_scheme_s_state_and_refuses_reverb():
     obs = np.random.default_rng(0).uniform(-1, 1, (5, 4)).astype(np.float32)
     error = make_controller("error", config, data)
     np.testing.assert_array_equal(error.act(obs), policy.act(obs[:, :2]))
+    perfect = make_controller("perfect", config, data)
+    np.testing.assert_array_equal(perfect.act(obs[:, :2]), policy.act(obs[:, :2]))
     # On Perfect itself the wrapper is the policy: the same episodes.
     own = run_monte_carlo("perfect", policy, config, 3, progress=False, record=())
     wrapped = run_monte_carlo(

@@ -15,6 +15,16 @@ from reverb_twin.experiments.calibration.objective import FLOOR
 from reverb_twin.experiments.calibration.spec import CalibrationSpec
 from reverb_twin.experiments.markdown import g, table
 
+CONTROLLER_NOTE = {
+    "perfect-policy": "Every scheme is steered by the shipped Perfect policy, certainty-"
+    "equivalently: it is shown the state part of each scheme's observation (the EKF mean for "
+    "Cost- and Error-based, the least-squares readings for Traditional), not the uncertainty "
+    "the filtering schemes also observe (calibration.controller.StateOnlyPolicy). No policy is "
+    "retrained per trial, so the figures measure what the sensing does under one controller.",
+    "heuristic": "Every scheme is steered by the energy-pumping heuristic (no learning): the "
+    "figures measure what the sensing does under one fixed controller.",
+}
+
 
 def _number(value: float | None) -> str:
     return "n/a" if value is None or not math.isfinite(value) else g(value)
@@ -37,6 +47,8 @@ def report(
         "",
         f"Each target's residual is log(fitted / paper) (a figure of 0 counts as {FLOOR:g} "
         "times the paper's); the loss is the weighted sum of the squared residuals.",
+        "",
+        CONTROLLER_NOTE[spec.controller],
         "",
         "## Fitted values",
         "",
