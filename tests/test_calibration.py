@@ -310,6 +310,10 @@ GOOD = ALPHA + ERROR_POWER
             r"targets\[0\]\.value = -2\.0 is out of range: allowed \(0, inf\)",
         ),
         (
+            lambda s: s.replace("value = 2.0", "value = 1" + "0" * 400),
+            r"targets\[0\]\.value = 10+ is out of range: allowed \(0, inf\)",
+        ),
+        (
             lambda s: s.replace("value = 2.0", 'value = 2.0\nrelative_to = "error"'),
             r"targets\[0\]\.relative_to must name another scheme",
         ),

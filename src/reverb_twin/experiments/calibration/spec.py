@@ -60,7 +60,14 @@ from reverb_twin.experiments.calibration.controller import (
     make_controller,
 )
 from reverb_twin.experiments.metrics import summary_metrics
-from reverb_twin.experiments.sweep.spec import SpecError, _base, _count, _fields, plant_features
+from reverb_twin.experiments.sweep.spec import (
+    MAX_SEED,
+    SpecError,
+    _base,
+    _count,
+    _fields,
+    plant_features,
+)
 from reverb_twin.schemes import scheme_names
 
 KEYS = (
@@ -81,7 +88,6 @@ PARAMETER_KEYS = ("low", "high", "log", "integer")
 TARGET_KEYS = ("scheme", "metric", "value", "relative_to", "weight")
 NOT_A_TARGET = "reverb"
 """REVERB's figures are what the calibrated scenario predicts: never fitted."""
-MAX_SEED = 2**32 - 1
 
 
 @dataclass(frozen=True)
@@ -245,6 +251,14 @@ def _known(where: str, name: str, table: Mapping[str, Any], keys: tuple[str, ...
             )
 
 
+def _finite(number: float) -> bool:
+    """A finite float, or an int within float range (TOML integers have no bound)."""
+    try:
+        return math.isfinite(number)
+    except OverflowError:
+        return False
+
+
 def _leaves(prefix: str, table: Mapping[str, Any]) -> list[tuple[str, Any]]:
     """The parameter tables under ``table`` by dotted name. TOML reads an unquoted
     ``[parameters.channel.path_loss_exponent]`` as nested tables: a table holding any of
@@ -286,7 +300,7 @@ def _parameters(where: str, table: Any) -> tuple[Parameter, ...]:
         for end in ("low", "high"):
             value = entry.get(end)
             kinds = (int,) if flags["integer"] else (int, float)
-            if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, kinds) or not _finite(value):
                 kind = "an integer" if flags["integer"] else "a finite number"
                 raise SpecError(f"{at}.{end} must be {kind}, got {value!r}")
             ends.append(value)
@@ -326,7 +340,7 @@ def _targets(where: str, value: Any) -> tuple[Target, ...]:
             number = entry.get(key, default)
             if isinstance(number, bool) or not isinstance(number, int | float):
                 raise SpecError(f"{at}.{key} must be a number, got {number!r}")
-            if not (math.isfinite(number) and number > 0):
+            if not (_finite(number) and number > 0):
                 raise SpecError(f"{at}.{key} = {number!r} is out of range: allowed (0, inf)")
             numbers[key] = float(number)
         target = Target(
