@@ -89,8 +89,10 @@ def test_parameters_table_sources():
     rows = {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines()[2:]}
     assert rows["bandwidth W per SA"].endswith("| paper |")
     assert "override (the paper's is (0.01, 0.001))" in rows["DT requirement xi^2 (pos, vel)"]
-    assert "override (DESIGN.md default: 2.5)" in rows["path-loss exponent alpha"]
-    assert rows["SA noise std ranges (pos, vel)"].endswith("| chosen (DESIGN.md) |")
+    default_alpha = load_config().channel.path_loss_exponent
+    assert f"override (default: {default_alpha:g})" in rows["path-loss exponent alpha"]
+    noise = rows["SA noise std ranges (pos, vel); weight of distance w"]
+    assert noise.endswith("| calibrated (docs/calibration) |")
     assert rows["Monte Carlo runs"].endswith("| paper |")
     assert "chosen" in rows["learning rate (actor and critic)"]  # 3e-4, tuned; paper 1e-3
 

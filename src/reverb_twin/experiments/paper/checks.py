@@ -46,6 +46,12 @@ POSITION = "position"
 NEAR_GOAL_POSITION = 0.0
 FAR_FROM_GOAL_POSITION = -0.5
 
+WHY_DEFAULT = (
+    "Under the default scenario, docs/calibration/report.md (section 4) measures why: REVERB's "
+    "agent keeps eta at eta_min, so it reads only when the prior exceeds xi^2, once per episode "
+    "at the left turning point; the twin's own prediction suffices at the default C_u."
+)
+
 FAILURE_NOTES = {
     "steps": (
         "A failed episode counts the episode limit in the mean steps; REVERB reached the goal in "
@@ -57,18 +63,18 @@ FAILURE_NOTES = {
     ),
     "overhead": (
         "REVERB selected {reverb_sensors:.3g} SAs per QI on average, Error-based "
-        "{error_sensors:.3g}."
+        "{error_sensors:.3g}. " + WHY_DEFAULT
     ),
     "mrmse": (
         "REVERB selected {reverb_sensors:.3g} SAs per QI on average, Error-based "
         "{error_sensors:.3g}; REVERB's belief met the accuracy its policy requested "
-        "(xi_bar^2) in {reverb_share:.1%} of QIs."
+        "(xi_bar^2) in {reverb_share:.1%} of QIs. " + WHY_DEFAULT
     ),
     "requirement": (
         "REVERB's belief met the accuracy its policy requested (xi_bar^2) in "
         "{reverb_share:.1%} of QIs."
     ),
-    "near_far": "",
+    "near_far": WHY_DEFAULT,
 }
 """What the report adds to a FAIL, by check: a template over the check's measured values (the
 keyword arguments of :func:`_verdict`). These give measured context only; a reason found by

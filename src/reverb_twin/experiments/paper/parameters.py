@@ -48,6 +48,9 @@ _PAPER_ROWS: list[tuple[str, str, str, Any, Callable[[Any], str]]] = [
     ("reward cost weight kappa", "5e-6 (Sec. V)", "agent.kappa", 5e-6, _num),
 ]
 
+CALIBRATED = "calibrated (docs/calibration)"
+"""The source of the values fitted to the paper's baseline figures (issue 10)."""
+
 # label, dotted config field(s), how to show ours
 _CHOSEN_ROWS: list[tuple[str, str, tuple[str, ...], Callable[[list[Any]], str], str]] = [
     (
@@ -59,7 +62,7 @@ _CHOSEN_ROWS: list[tuple[str, str, tuple[str, ...], Callable[[list[Any]], str], 
             if v[1]
             else f"{sum(v[0])} {_num(v[0])}, H = unit rows (pos [1, 0], vel [0, 1])"
         ),
-        "chosen (DESIGN.md)",
+        CALIBRATED,
     ),
     (
         "SA placement",
@@ -73,21 +76,24 @@ _CHOSEN_ROWS: list[tuple[str, str, tuple[str, ...], Callable[[list[Any]], str], 
         "not given",
         ("channel.path_loss_exponent",),
         lambda v: _num(v[0]),
-        "chosen (DESIGN.md)",
+        CALIBRATED,
     ),
     (
-        "SA noise std ranges (pos, vel)",
+        "SA noise std ranges (pos, vel); weight of distance w",
         "not given",
-        ("network.noise_std_range",),
-        lambda v: " and ".join(f"U[{_num(a)}, {_num(b)}]" for a, b in (v[0] or [])),
-        "chosen (DESIGN.md)",
+        ("network.noise_std_range", "network.noise_distance_weight"),
+        lambda v: (
+            " and ".join(f"[{_num(a)}, {_num(b)}]" for a, b in (v[0] or []))
+            + f"; low + (high - low)((1 - w) u + w r), r the normalized distance, w = {_num(v[1])}"
+        ),
+        CALIBRATED,
     ),
     (
         "process noise C_u",
         "not given (generally not diagonal)",
-        ("plant.process_noise_cov",),
-        lambda v: _num(v[0]),
-        "chosen (DESIGN.md)",
+        ("plant.process_noise_cov", "plant.process_noise_scale"),
+        lambda v: f"{_num(v[1])}^2 x {_num(v[0])}",
+        CALIBRATED + " by a rule",
     ),
     (
         "initial belief (mean; variance)",
@@ -186,6 +192,6 @@ def parameters_table(config: Mapping[str, Any], runs: int | None) -> list[str]:
         if all(_same(v, d) for v, d in zip(values, defaults, strict=True)):
             source = chosen
         else:
-            source = f"override (DESIGN.md default: {show(defaults)})"
+            source = f"override (default: {show(defaults)})"
         rows.append([label, paper_text, text, source])
     return table(["parameter", "paper", "ours", "source"], rows)
