@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from importlib import resources
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
@@ -21,9 +24,19 @@ settings.register_profile(
 settings.load_profile("core")
 
 
+# 0.1.0's scenario (M = 20, SA noise std U[0.01, 0.1] and U[0.001, 0.01], path loss 2.5), kept
+# as configs/low-noise.toml: for the tests about that scenario's own numbers.
+LOW_NOISE = Path(str(resources.files("reverb_twin") / "configs" / "low-noise.toml"))
+
+
 @pytest.fixture(scope="session")
 def cfg() -> Config:
     return load_config()
+
+
+@pytest.fixture(scope="session")
+def low_noise_cfg() -> Config:
+    return load_config(LOW_NOISE)
 
 
 @pytest.fixture(scope="session")

@@ -13,15 +13,19 @@ from reverb_twin.sensors import SensorNetwork, network_from_config, random_netwo
 
 
 def test_default_network_layout(cfg, network):
-    assert network.n_sensors == 20 and network.state_dim == 2
-    assert network.H.shape == (20, 1, 2) and network.noise_cov.shape == (20, 1, 1)
+    n_position, n_velocity = cfg.network.sensors_per_feature
+    m = n_position + n_velocity
+    assert network.n_sensors == m and network.state_dim == 2
+    assert network.H.shape == (m, 1, 2) and network.noise_cov.shape == (m, 1, 1)
     position = np.all(network.H[:, 0] == [1.0, 0.0], axis=1)
     velocity = np.all(network.H[:, 0] == [0.0, 1.0], axis=1)
-    assert position.sum() == 10 and velocity.sum() == 10
-    assert np.all((network.distance >= 1.0) & (network.distance <= 20.0))
+    assert position.sum() == n_position and velocity.sum() == n_velocity
+    net = cfg.network
+    assert np.all((network.distance >= net.min_distance) & (network.distance <= net.max_distance))
     std = np.sqrt(network.noise_cov[:, 0, 0])
-    assert np.all((std[position] >= 0.01) & (std[position] <= 0.1))
-    assert np.all((std[velocity] >= 0.001) & (std[velocity] <= 0.01))
+    (x_low, x_high), (v_low, v_high) = net.noise_std_range
+    assert np.all((std[position] >= x_low) & (std[position] <= x_high))
+    assert np.all((std[velocity] >= v_low) & (std[velocity] <= v_high))
     # The layout is drawn once from network.layout_seed; another rng gives another layout.
     np.testing.assert_array_equal(random_network(cfg).distance, network.distance)
     other = random_network(cfg, np.random.default_rng(1))
@@ -29,8 +33,10 @@ def test_default_network_layout(cfg, network):
     np.testing.assert_array_equal(network_from_config(cfg).noise_cov, network.noise_cov)
 
 
-def test_layout_is_uniform_over_the_annulus_and_noise_uniform_in_range():
-    cfg = load_config().with_overrides({"network.sensors_per_feature": [2000, 2000]})
+def test_layout_is_uniform_over_the_annulus_and_noise_uniform_in_range(low_noise_cfg):
+    # 0.1's scenario: d in [1, 20] m, noise std U[0.01, 0.1] and U[0.001, 0.01], independent of
+    # the distance (noise_distance_weight 0).
+    cfg = low_noise_cfg.with_overrides({"network.sensors_per_feature": [2000, 2000]})
     net = random_network(cfg, np.random.default_rng(3))
     # Uniform over the disc, d >= d_min: d^2 ~ U[d_min^2, d_max^2].
     assert stats.kstest(net.distance**2, stats.uniform(1.0, 399.0).cdf).pvalue > 1e-3
@@ -120,9 +126,10 @@ def test_feature_variance_and_measures_with_correlated_two_row_readings():
 def test_scalar_feature_variance_is_noise_over_gain_squared(network):
     h = network.H[:, 0]
     k = np.argmax(h != 0, axis=1)
-    var = network.feature_variance[np.arange(20), k]
-    np.testing.assert_allclose(var, network.noise_cov[:, 0, 0] / h[np.arange(20), k] ** 2)
-    assert np.all(np.isinf(network.feature_variance[np.arange(20), 1 - k]))
+    every = np.arange(network.n_sensors)
+    var = network.feature_variance[every, k]
+    np.testing.assert_allclose(var, network.noise_cov[:, 0, 0] / h[every, k] ** 2)
+    assert np.all(np.isinf(network.feature_variance[every, 1 - k]))
 
 
 def test_explicit_sensors_from_config():
@@ -147,17 +154,20 @@ def test_bad_network_arrays_are_rejected():
 
 
 def test_noise_scale_multiplies_every_drawn_std_and_changes_nothing_else(cfg, network):
-    # The reference: the layout drawn by hand, as random_network draws it without a scale.
-    rng = np.random.default_rng(cfg.network.layout_seed)
-    low, high = np.array(cfg.network.noise_std_range).T
-    features = np.repeat([0, 1], cfg.network.sensors_per_feature)
-    std = rng.uniform(low[features], high[features])
+    # The reference: the layout drawn by hand, as random_network draws it without a scale
+    # (the default's noise grows with distance, w = network.noise_distance_weight).
+    _, low, high, drawn, distance = _drawn_by_hand(cfg)
+    net, w = cfg.network, cfg.network.noise_distance_weight
+    u = (drawn - low) / (high - low)
+    r = (distance - net.min_distance) / (net.max_distance - net.min_distance)
+    std = low + (high - low) * ((1 - w) * u + w * r)
     unit = random_network(cfg.with_overrides({"network.noise_scale": 1.0}))
-    np.testing.assert_array_equal(unit.noise_cov[:, 0, 0], std**2)  # bit-identical
+    np.testing.assert_allclose(np.sqrt(unit.noise_cov[:, 0, 0]), std, rtol=1e-12)
     for name in ("H", "noise_cov", "distance"):
         np.testing.assert_array_equal(getattr(unit, name), getattr(network, name))
     doubled = random_network(cfg.with_overrides({"network.noise_scale": 2.0}))
-    np.testing.assert_allclose(np.sqrt(doubled.noise_cov[:, 0, 0]), 2 * std, rtol=1e-15)
+    unit_std = np.sqrt(unit.noise_cov[:, 0, 0])
+    np.testing.assert_allclose(np.sqrt(doubled.noise_cov[:, 0, 0]), 2 * unit_std, rtol=1e-15)
     np.testing.assert_array_equal(doubled.distance, network.distance)
     np.testing.assert_array_equal(doubled.H, network.H)
 
@@ -194,10 +204,16 @@ def _drawn_by_hand(cfg):
 
 
 @pytest.mark.parametrize("seed", [2024, 0, 7])
-def test_noise_distance_weight_zero_gives_the_network_of_before_bit_for_bit(cfg, seed):
-    cfg = cfg.with_overrides({"network.layout_seed": seed, "network.noise_scale": 1.5})
-    _, _, _, std, distance = _drawn_by_hand(cfg)
-    for config in (cfg, cfg.with_overrides({"network.noise_distance_weight": 0.0})):
+def test_noise_distance_weight_zero_gives_the_network_of_before_bit_for_bit(
+    cfg, low_noise_cfg, seed
+):
+    # The default's counts and ranges at w = 0, and 0.1's scenario, whose file sets w = 0.
+    overrides = {"network.layout_seed": seed, "network.noise_scale": 1.5}
+    for config in (
+        cfg.with_overrides(overrides | {"network.noise_distance_weight": 0.0}),
+        low_noise_cfg.with_overrides(overrides),
+    ):
+        _, _, _, std, distance = _drawn_by_hand(config)
         net = random_network(config)
         np.testing.assert_array_equal(net.noise_cov[:, 0, 0], (std * 1.5) ** 2)
         np.testing.assert_array_equal(net.distance, distance)
@@ -225,6 +241,18 @@ def test_noise_distance_weight_mixes_the_uniform_draw_and_the_normalized_distanc
 def test_noise_distance_weight_out_of_range_is_refused_naming_the_field(cfg, weight):
     with pytest.raises(ConfigError, match=r"^network\.noise_distance_weight = .* allowed \[0, 1\]"):
         cfg.with_overrides({"network.noise_distance_weight": weight})
-    listed = {"network.sensors": [{"H": [[1.0, 0.0]], "noise_cov": [[0.01]], "distance": 5}]}
-    with pytest.raises(ConfigError, match=r"^network\.noise_distance_weight .*network\.sensors"):
-        cfg.with_overrides(listed | {"network.noise_distance_weight": 0.5})
+
+
+@pytest.mark.parametrize("weight", [0.0, 0.5, 1.0])
+def test_listed_sensors_are_taken_as_listed_whatever_the_noise_distance_weight(cfg, weight):
+    # w shapes a drawn network only, as noise_std_range does; a listed SA keeps its C_w.
+    specs = [
+        {"H": [[1.0, 0.0]], "noise_cov": [[0.01]], "distance": 5.0},
+        {"H": [[0.0, 1.0]], "noise_cov": [[4e-6]], "distance": 18.0},
+    ]
+    config = cfg.with_overrides({"network.sensors": specs, "network.noise_distance_weight": weight})
+    assert config.network.noise_distance_weight == weight
+    net = network_from_config(config)
+    np.testing.assert_array_equal(net.H, [s["H"] for s in specs])
+    np.testing.assert_array_equal(net.noise_cov, [s["noise_cov"] for s in specs])
+    np.testing.assert_array_equal(net.distance, [5.0, 18.0])

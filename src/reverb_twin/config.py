@@ -321,8 +321,9 @@ class NetworkConfig:
     layout and draws); 1.0 leaves the network unchanged.
 
     ``noise_distance_weight`` w in [0, 1] lets a drawn SA's noise grow with its distance to the
-    AP (``sensors.random_network`` states the equation); 0, the default, draws it at random.
-    It applies to drawn SAs only, so a network of listed ``sensors`` needs 0.
+    AP (``sensors.random_network`` states the equation); 0 draws it independently of distance.
+    Like ``noise_std_range`` it shapes a drawn network only: listed ``sensors`` are taken as
+    listed, whatever w.
     """
 
     sensors_per_feature: tuple[int, ...]
@@ -369,15 +370,7 @@ class NetworkConfig:
                 f"{source} gives M = {self.n_sensors} sensing agents: allowed M in {SENSOR_COUNT}"
             )
         _number("network.noise_scale", self.noise_scale, self._noise_scale_range())
-        weight = _number(
-            "network.noise_distance_weight", self.noise_distance_weight, NOISE_DISTANCE_WEIGHT
-        )
-        if specs and weight != 0:
-            raise _out_of_range(
-                "network.noise_distance_weight",
-                self.noise_distance_weight,
-                "0 with network.sensors (it weighs the noise of drawn SAs only)",
-            )
+        _number("network.noise_distance_weight", self.noise_distance_weight, NOISE_DISTANCE_WEIGHT)
 
     def _noise_scale_range(self) -> Range:
         """The noise scales the model takes for this network: scaled, a drawn SA's std must
