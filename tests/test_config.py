@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from conftest import LOW_NOISE
 from reverb_twin import ekf
 from reverb_twin.channel import required_power, y_q_exact
 from reverb_twin.config import (
@@ -427,7 +428,8 @@ def test_the_noise_scale_ends_keep_the_scaled_stds_within_the_noise_std_range(en
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        # The paper's stds span 0.001 to 0.1: the allowed scales are 1e-50 / 0.001 to 1e49 / 0.1.
+        # 0.1's low-noise stds span 0.001 to 0.1: the allowed scales are 1e-50 / 0.001 to
+        # 1e49 / 0.1.
         ({"network.noise_scale": 0.0}, r"allowed \[1e-47, 1e\+50\] \(noise_scale \* network"),
         ({"network.noise_scale": -2.0}, r"allowed \[1e-47, 1e\+50\]"),
         ({"network.noise_scale": 1e51}, r"allowed \[1e-47, 1e\+50\]"),
@@ -444,7 +446,7 @@ def test_the_noise_scale_ends_keep_the_scaled_stds_within_the_noise_std_range(en
 )
 def test_a_bad_noise_scale_names_the_field_and_the_scales_this_network_allows(overrides, message):
     with pytest.raises(ConfigError, match=rf"^network\.noise_scale .*{message}"):
-        load_config().with_overrides(overrides)
+        load_config(LOW_NOISE).with_overrides(overrides)
 
 
 def test_the_noise_scale_ends_for_listed_sensors_keep_the_information_finite():
