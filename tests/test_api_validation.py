@@ -27,6 +27,7 @@ from reverb_twin.twin import DigitalTwin
 from reverb_twin.world import Readings
 
 B = 4
+M = load_config().network.n_sensors  # the default network's SAs
 # A poisoned quantity spreads NaN through numpy before the twin's check stops the QI.
 POISONED = pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 
@@ -98,13 +99,17 @@ def _observer(values, exact=None):
 @pytest.mark.parametrize(
     ("values", "index", "message"),
     [
-        (np.zeros((B, 19, 1)), None, r"readings must have shape \(B, M, D\) = \(4, 20, 1\)"),
         (
-            np.zeros((B, 20, 1)),
-            [0, 2],
-            r"readings must have shape \(len\(index\), M, D\) = \(2, 20, 1\), got \(4, 20, 1\)",
+            np.zeros((B, M - 1, 1)),
+            None,
+            rf"readings must have shape \(B, M, D\) = \(4, {M}, 1\), got \(4, {M - 1}, 1\)",
         ),
-        ("abc", None, r"readings must be a numeric array of shape \(B, M, D\) = \(4, 20, 1\)"),
+        (
+            np.zeros((B, M, 1)),
+            [0, 2],
+            rf"readings must have shape \(len\(index\), M, D\) = \(2, {M}, 1\), got \(4, {M}, 1\)",
+        ),
+        ("abc", None, rf"readings must be a numeric array of shape \(B, M, D\) = \(4, {M}, 1\)"),
     ],
 )
 def test_step_checks_what_the_world_returns(twin, values, index, message):
@@ -116,7 +121,7 @@ def test_step_checks_what_the_world_returns(twin, values, index, message):
 
 def test_the_oracle_needs_the_exact_state_from_its_perfect_sensor():
     twin = DigitalTwin(load_config(), "perfect", batch_size=B)
-    readings = np.full((B, 20, 1), np.nan)
+    readings = np.full((B, M, 1), np.nan)
     with pytest.raises(
         ValueError, match=r"exact_state must have shape \(B, K\) = \(4, 2\), got \(\)"
     ):
@@ -288,7 +293,8 @@ def test_an_infinite_jacobian_at_qi_5_names_the_belief_covariance(monkeypatch):
 def test_an_infinite_power_names_the_episode_of_the_index():
     twin = DigitalTwin(load_config(), "cost", batch_size=8)
     _drive(twin, 4)
-    twin.sensor_power = np.where(np.arange(20) == np.argmin(twin.network.distance), np.inf, 1.0)
+    nearest = np.arange(M) == np.argmin(twin.network.distance)
+    twin.sensor_power = np.where(nearest, np.inf, 1.0)
     state = _state(2)
     with pytest.raises(NonFiniteError, match=r"^non-finite power in episode 5 at QI 5$"):
         qi(twin, state, np.zeros(2), None, np.random.default_rng(6), index=[5, 2])
