@@ -88,7 +88,10 @@ def test_the_objective_falls_at_every_step(network, alpha):
     assert steps > 0
 
 
-def test_alpha_one_schedules_nobody_and_alpha_zero_meets_what_it_can(network):
+def test_alpha_one_schedules_nobody_and_alpha_zero_meets_what_it_can(low_noise_cfg):
+    # 0.1's quiet SAs, with which 10 of them meet most of these random requirements (under the
+    # default's noisier SAs, a third); the default network is covered by the tests above.
+    network = random_network(low_noise_cfg)
     prior, xi2_bar = random_episodes(np.random.default_rng(8), 200, 2)
     nobody = energy_schedule(prior, network, xi2_bar, 10, weight=1.0)
     assert not nobody.mask.any()

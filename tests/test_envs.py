@@ -409,7 +409,8 @@ def test_frame_names_every_feature_with_its_unit_and_calls_the_plants_hook(angle
     frame = renderer.draw(plain, episode=1, selected=None)
     titles = [ax.get_title(loc="left") for ax in renderer.figure.axes]
     assert titles[:2] == ["position [m]", "velocity [m/QI]"]
-    assert "scheduled SAs: 0 of 20" in renderer.figure.axes[2].get_title()
+    m = plain.twin.network.n_sensors
+    assert f"scheduled SAs: 0 of {m}" in renderer.figure.axes[2].get_title()
     engine = TwinEngine(angle_car, "cost", n_episodes=2)
     engine.reset(np.arange(2), EpisodeStreams([np.random.default_rng(i) for i in range(2)]))
     selected = np.zeros(engine.twin.network.n_sensors, dtype=bool)
@@ -419,7 +420,8 @@ def test_frame_names_every_feature_with_its_unit_and_calls_the_plants_hook(angle
     assert len(AngleCar.drawn) == 1
     np.testing.assert_array_equal(AngleCar.drawn[0][0], engine.true_state[1])
     np.testing.assert_array_equal(AngleCar.drawn[0][1], engine.twin.mean[1])
-    assert "scheduled SAs: 3 of 20" in renderer.figure.axes[-1].get_title()
+    m = engine.twin.network.n_sensors
+    assert f"scheduled SAs: 3 of {m}" in renderer.figure.axes[-1].get_title()
     assert colour_pixels(hooked, "tab:green") > 0
 
 

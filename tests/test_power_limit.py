@@ -86,11 +86,12 @@ def test_a_limit_above_every_power_changes_nothing_and_the_limit_costs_accuracy(
 def test_a_limit_that_leaves_no_sa_or_starves_a_belief_is_refused():
     with pytest.raises(ValueError, match=r"channel\.max_power_w = 0\.0001 W is below every SA"):
         DigitalTwin(load_config(overrides={"channel.max_power_w": 1e-4}), "reverb")
-    # At 0.7 mW only the nearest SA (5.4 m, a position SA) may report: Traditional's least
-    # squares needs every feature, a filter does not.
+    # At 0.7 mW only the nearest SA (3.2 m, a velocity SA at 0.29 mW; the next needs 1.3 mW)
+    # may report: Traditional's least squares needs every feature, a filter does not.
     config = load_config(overrides={"channel.max_power_w": 7e-4})
     assert DigitalTwin(config, "reverb").schedulable.sum() == 1
-    with pytest.raises(ValueError, match=r"channel\.max_power_w = 0\.0007 W leaves 1 of 20 SAs"):
+    m = config.network.n_sensors
+    with pytest.raises(ValueError, match=rf"channel\.max_power_w = 0\.0007 W leaves 1 of {m} SAs"):
         DigitalTwin(config, "traditional")
 
 
