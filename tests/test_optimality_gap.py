@@ -43,7 +43,7 @@ def _run(config, **kwargs):
 
 
 def _limited():
-    """A power limit that leaves 12 of the 20 SAs schedulable."""
+    """A power limit that leaves 12 of the M SAs schedulable."""
     config = load_config()
     power = DigitalTwin(config).sensor_power
     return config.with_overrides({"channel.max_power_w": float(np.sort(power)[11])})
@@ -234,11 +234,13 @@ def test_a_shadow_without_optimal_has_no_gap_columns():
 # --------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
+    # The shipped policies: under the default network the heuristic's eta is met by the prior
+    # on every QI, so its REVERB schedules nobody and the gap and Fig. 5 would be empty.
     return reproduce.reproduce(
         tmp_path_factory.mktemp("gap"),
         runs=8,
         schemes=["reverb", "perfect"],
-        controller="heuristic",
+        controller="shipped",
         progress=False,
         log=lambda _: None,
     )
@@ -285,6 +287,7 @@ def test_the_report_gap_section_equals_the_episode_columns(folder):
     for label, c in (("Algorithm 1 (REVERB)", "own"), ("Energy-weighted", "energy")):
         both, equal = table[f"gap_{c}_both_met_qis"].sum(), table[f"gap_{c}_equal_qis"].sum()
         sending = table[f"gap_{c}_transmit_qis"].sum()
+        assert sending > 0  # optimal transmits on some QIs: the gap is not vacuous
         at_best = table[f"gap_{c}_transmit_equal_qis"].sum()
         mine, best = table[f"gap_{c}_power_w"].sum(), table[f"gap_{c}_optimal_power_w"].sum()
         assert second[label] == [
@@ -325,7 +328,8 @@ def _marks(order: np.ndarray) -> list[tuple[float, float]]:
 
 def test_fig5_marks_the_chosen_sas_and_optimal_choice_on_the_same_qi(folder):
     episode = figures.load_trajectory(folder, "reverb", 0)
-    assert episode["sensor_measures"].shape == (20, 2)
+    assert episode["sensor_measures"].shape == (load_config().network.n_sensors, 2)
+    assert (episode["order"] >= 0).any() and (episode["shadow_optimal_order"] >= 0).any()
     marks = figures.uncertainty_figure(folder).axes[-1].collections
     own = np.concatenate([c.get_offsets() for c in marks[:-1]])
     assert sorted(map(tuple, own.tolist())) == _marks(episode["order"])

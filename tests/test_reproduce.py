@@ -79,12 +79,13 @@ def test_every_file_is_written_and_recorded(results):
 
 
 def test_reverb_alone_is_scored_against_the_shadows_and_keeps_the_gap_runs(results):
+    m = load_config().network.n_sensors
     for scheme in SCHEMES:
         columns = read_table(results / "episodes" / f"{scheme}.parquet")
         assert ("gap_own_max_w" in columns) == (scheme == "reverb"), scheme
         with np.load(results / "trajectories" / f"{scheme}.npz") as data:
             runs = {key.split("/")[0] for key in data.files if key.startswith("run_")}
-            assert data["sensor_measures"].shape == (20, 2)
+            assert data["sensor_measures"].shape == (m, 2)
             assert ("run_0/shadow_optimal_power" in data.files) == (scheme == "reverb")
             assert {"run_0/order", "run_0/order_power"} <= set(data.files)
         assert len(runs) == (RUNS if scheme == "reverb" else 1)  # GAP_RUNS = 20 > RUNS

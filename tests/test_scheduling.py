@@ -209,7 +209,8 @@ def episodes(network):
 def test_cost_schedules_the_c_nearest(network, episodes, c):
     prior, xi2_bar = episodes
     got = scheduling.cost_schedule(prior, network, xi2_bar, c)
-    nearest = sorted(range(20), key=lambda m: network.distance[m])[: min(c, 20)]
+    m = network.n_sensors
+    nearest = sorted(range(m), key=lambda i: network.distance[i])[: min(c, m)]
     for b in range(len(prior)):
         assert got.order[b][got.order[b] >= 0].tolist() == nearest
         assert set(np.flatnonzero(got.mask[b])) == set(nearest)
@@ -224,8 +225,9 @@ def test_error_schedules_the_c_least_relative_error_variances(network, episodes,
     got = scheduling.error_schedule(prior, network, xi2_bar, c)
     var = network.feature_variance
     for b in range(len(prior)):
-        score = [min(var[m, j] / xi2_bar[b, j] for j in range(2)) for m in range(20)]
-        best = sorted(range(20), key=lambda m: (score[m], m))[: min(c, 20)]
+        m = network.n_sensors
+        score = [min(var[i, j] / xi2_bar[b, j] for j in range(2)) for i in range(m)]
+        best = sorted(range(m), key=lambda i: (score[i], i))[: min(c, m)]
         assert got.order[b][got.order[b] >= 0].tolist() == best
         assert set(np.flatnonzero(got.mask[b])) == set(best)
         if b < 5:
@@ -240,7 +242,7 @@ def test_error_schedules_the_c_least_relative_error_variances(network, episodes,
 def test_all_schedules_the_first_c(network, episodes, c):
     prior, xi2_bar = episodes
     got = scheduling.all_schedule(prior, network, xi2_bar, c)
-    n = min(c, 20)
+    n = min(c, network.n_sensors)
     np.testing.assert_array_equal(got.order[:, :n], np.tile(np.arange(n), (len(prior), 1)))
     np.testing.assert_array_equal(got.order[:, n:], -1)
     assert np.all(got.mask.sum(axis=1) == n) and got.mask[:, :n].all()
