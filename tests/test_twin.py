@@ -71,6 +71,19 @@ def test_one_qi_is_predict_require_schedule_observe_update_power():
     np.testing.assert_array_equal(twin.cov, out.cov)
 
 
+def test_an_episodes_power_is_the_same_bits_in_a_batch_of_any_size():
+    # Chunked Monte Carlo runs must equal one batch bit for bit; a BLAS mask @ power does not
+    # (its rounding changes with the batch size: 81 of these sub-batches differed).
+    twin = DigitalTwin(load_config(), "reverb")
+    mask = np.random.default_rng(0).random((200, twin.network.n_sensors)) < 0.2
+    whole = twin.scheduled_power(mask)
+    np.testing.assert_allclose(whole, mask @ twin.sensor_power, rtol=1e-14)
+    for b in range(1, 200, 3):
+        for start in range(0, 200 - b, 17):
+            rows = slice(start, start + b)
+            np.testing.assert_array_equal(twin.scheduled_power(mask[rows]), whole[rows])
+
+
 def test_eta_none_keeps_the_dt_requirement():
     twin = DigitalTwin(load_config(), "cost", batch_size=3)
     np.testing.assert_array_equal(twin.requirement(None), np.tile([0.01, 0.001], (3, 1)))

@@ -207,6 +207,12 @@ class DigitalTwin:
         chosen = self.scheduler(prior_cov, reachable, xi2_bar, c, rng)
         return chosen.embedded(index, self.network, self.max_sensors)
 
+    def scheduled_power(self, mask: np.ndarray) -> np.ndarray:
+        """(B,) eq. power_require summed over each episode's scheduled SAs, ``mask`` (B, M), in
+        [W]. Row by row, so an episode's sum is the same in a batch of any size (a BLAS
+        mask @ power rounds differently with the batch size)."""
+        return np.where(mask, self.sensor_power, 0.0).sum(axis=1)
+
     # ---------------------------------------------------------------------------------------
     def initial_belief(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The configured initial belief, repeated n times."""
@@ -299,7 +305,7 @@ class DigitalTwin:
         mean, cov = self.belief.update(
             Evidence(prior_mean, prior_cov, schedule, readings, exact_state=seen.exact_state)
         )
-        power = schedule.mask @ self.sensor_power
+        power = self.scheduled_power(schedule.mask)
         finite = {
             "belief covariance": np.isfinite(cov),  # before the mean, which it makes non-finite
             "belief mean": np.isfinite(mean),

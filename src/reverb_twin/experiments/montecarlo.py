@@ -537,7 +537,7 @@ def _shadow_choice(twin: DigitalTwin, info: dict[str, np.ndarray]) -> ShadowChoi
     # rng None: the shadow schedulers (SHADOW_SCHEMES) draw nothing.
     chosen = twin.schedule(info["prior_cov"], xi2_bar, rng=None)
     met = meets_requirement(chosen.posterior, xi2_bar)
-    return ShadowChoice(chosen.order, chosen.mask @ twin.sensor_power, met)
+    return ShadowChoice(chosen.order, twin.scheduled_power(chosen.mask), met)
 
 
 def _trace_arrays(
