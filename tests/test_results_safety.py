@@ -22,6 +22,7 @@ import pytest
 
 from fake_results import rewrite_episodes
 from reverb_twin import cli
+from reverb_twin.config import load_config
 from reverb_twin.experiments import metrics, montecarlo
 from reverb_twin.experiments.storage import read_manifest, scheme_records, write_manifest
 from reverb_twin.lock import LOCK_FILE, folder_lock
@@ -280,7 +281,8 @@ def test_two_processes_one_folder(tmp_path):
     go.touch()
     assert second.returncode == 2 and f"pid {first.pid}" in second.stderr, second.stderr
     assert first.wait(timeout=300) == 0, first.stderr.read()
-    assert read_manifest(out)["config"]["channel"]["path_loss_exponent"] == 2.5
+    alpha = load_config().channel.path_loss_exponent  # the first run's, not OTHER_ALPHA's
+    assert alpha != 3 and read_manifest(out)["config"]["channel"]["path_loss_exponent"] == alpha
     assert _verified_rows(out) == {"perfect": 300, "error": 300}
 
 
