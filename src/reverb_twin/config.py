@@ -535,6 +535,13 @@ class PPOConfig:
     net_arch: tuple[int, ...] = (64, 64)
     normalize_observations: bool = True
     normalize_rewards: bool = True
+    # Training that evaluates itself (agents/selection.py), for the schemes listed.
+    select_schemes: tuple[str, ...] = ()
+    select_every: int = 10_000
+    select_episodes: int = 100
+    select_seed: int = 5000
+    select_min_success: float = 0.95
+    max_attempts: int = 3
 
     def __post_init__(self) -> None:
         from reverb_twin.schemes import SCHEME_REGISTRY  # local: schemes import config
@@ -579,6 +586,24 @@ class PPOConfig:
         object.__setattr__(self, "net_arch", arch)
         _boolean("ppo.normalize_observations", self.normalize_observations)
         _boolean("ppo.normalize_rewards", self.normalize_rewards)
+        if isinstance(self.select_schemes, str) or not all(
+            isinstance(x, str) for x in self.select_schemes
+        ):
+            raise ConfigError(
+                f"ppo.select_schemes = {self.select_schemes!r} is out of range: allowed a list "
+                'of scheme names, e.g. ["traditional"]'
+            )
+        for scheme in self.select_schemes:
+            if scheme not in SCHEME_REGISTRY:
+                raise ConfigError(
+                    f"ppo.select_schemes names an unknown scheme {scheme!r}: allowed "
+                    f"{', '.join(SCHEME_REGISTRY)}"
+                )
+        object.__setattr__(self, "select_schemes", tuple(self.select_schemes))
+        for name in ("select_every", "select_episodes", "max_attempts"):
+            _integer(f"ppo.{name}", getattr(self, name), COUNT)
+        _integer("ppo.select_seed", self.select_seed, NON_NEGATIVE)
+        _number("ppo.select_min_success", self.select_min_success, Range(0.0, 1.0))
 
     def timesteps_for(self, scheme: str) -> int:
         """The training budget of ``scheme``: its entry in scheme_timesteps, else the default."""

@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm.auto import tqdm
 
 from reverb_twin.agents.policy_file import TrainedPolicy
+from reverb_twin.agents.selection import Attempt, SelectBest, attempt_seed, score
 from reverb_twin.config import Config
 from reverb_twin.envs import TwinVecEnv
 from reverb_twin.envs.engine import check_scheme
@@ -155,7 +156,9 @@ def train(
     With ``out_dir``, checkpoints go to ``out_dir/<scheme>-checkpoint.zip`` (atomically) and the
     optional TensorBoard / CSV logs to ``out_dir/logs``. ``total_timesteps`` overrides the config.
     ``callback`` is one or more Stable-Baselines3 callbacks (an ``EvalCallback``, an experiment
-    tracker, ...), run after ours.
+    tracker, ...), run after ours. A scheme in ``ppo.select_schemes`` evaluates itself as it
+    trains and keeps its best policy, restarting under derived seeds if it must
+    (:mod:`reverb_twin.agents.selection`); its meta's ``selection`` lists every attempt.
     """
     check_scheme(scheme)
     hp = config.ppo
@@ -170,66 +173,133 @@ def train(
             "TensorBoard logs need the tensorboard package: "
             "pip install -c constraints.txt 'reverb-twin[tensorboard]'"
         )
-    # One thread: the networks are tiny, so more threads only add overhead and nondeterminism.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        base = TwinVecEnv(hp.n_envs, scheme, config)
-        base.seed(seed)
-        venv, model = make_model(base, config, seed)
-        out = Path(out_dir) if out_dir is not None else None
-        formats = [f for f, on in (("tensorboard", tensorboard), ("csv", csv_log)) if on]
-        if formats:
-            model.set_logger(configure(str(out / "logs" / scheme), formats))
-        started = time.perf_counter()
+    run = _TrainingRun(
+        scheme,
+        config,
+        steps,
+        None if out_dir is None else Path(out_dir),
+        progress,
+        checkpoint_every,
+        [f for f, on in (("tensorboard", tensorboard), ("csv", csv_log)) if on],
+        [callback] if isinstance(callback, BaseCallback) else list(callback),
+    )
+    if scheme not in hp.select_schemes:
+        return run.once(seed)
+    attempts: list[Attempt] = []
+    for k in range(hp.max_attempts):
+        attempt = Attempt(attempt_seed(seed, k), min_success=hp.select_min_success)
+        final = run.once(attempt.seed, attempt)
+        success, steps = score(final, hp.select_episodes, hp.select_seed)
+        attempt.scores.append(
+            {"timesteps": final.meta["total_timesteps"], "success": success, "steps": steps}
+        )
+        if attempt.better(success, steps):
+            attempt.best, attempt.best_score = final, (success, steps)
+        attempts.append(attempt)
+        if attempt.passed:
+            break
+    chosen = max(attempts, key=lambda a: (a.passed, -a.best_score[1]))
+    policy = chosen.best
+    policy.meta["selection"] = {
+        "every": hp.select_every,
+        "episodes": hp.select_episodes,
+        "seed": hp.select_seed,
+        "min_success": hp.select_min_success,
+        "passed": chosen.passed,
+        "chosen_attempt": attempts.index(chosen),
+        "attempts": [a.record() for a in attempts],
+    }
+    policy.meta["train_seconds"] = round(sum(run.seconds), 2)
+    return policy
 
-        def snapshot(done_steps: int) -> TrainedPolicy:
-            rms = venv.obs_rms
-            dim = base.observation_space.shape[0]
-            mean = rms.mean.copy() if hp.normalize_observations else np.zeros(dim)
-            var = rms.var.copy() if hp.normalize_observations else np.ones(dim)
-            meta = {
-                "seed": seed,
-                "total_timesteps": done_steps,
-                "train_seconds": round(time.perf_counter() - started, 2),
-                "config_fingerprint": config.fingerprint(),
-            }
-            return TrainedPolicy(
-                scheme=scheme,
-                actor_critic=model.policy,
-                obs_mean=mean,
-                obs_var=var,
-                config=config,
-                meta=meta,
-                clip_obs=venv.clip_obs,
-                epsilon=venv.epsilon,
-            )
 
-        def diverged(at: int) -> TrainingDivergedError:
-            return TrainingDivergedError(
-                f"PPO training of scheme {scheme!r} (seed {seed}) diverged at timestep {at}: "
-                "its weights or its exploration std are no longer finite and positive; try a "
-                f"smaller ppo.learning_rate (now {hp.learning_rate:g}) or ppo.log_std_init "
-                f"(now {hp.log_std_init:g})"
-            )
+class _TrainingRun:
+    """One scheme's training settings; :meth:`once` trains from scratch under one seed."""
 
-        callbacks: list[BaseCallback] = [_DivergenceGuard(diverged)]
-        if progress:
-            callbacks.append(_ProgressBar(steps, f"train {scheme} (seed {seed})"))
-        if out is not None and checkpoint_every:
-            callbacks.append(
-                _Checkpoint(checkpoint_every, out / f"{scheme}-checkpoint.zip", snapshot)
-            )
-        callbacks += [callback] if isinstance(callback, BaseCallback) else list(callback)
+    def __init__(
+        self,
+        scheme: str,
+        config: Config,
+        steps: int,
+        out: Path | None,
+        progress: bool,
+        checkpoint_every: int | None,
+        formats: list[str],
+        callbacks: list[BaseCallback],
+    ) -> None:
+        self.scheme, self.config, self.steps, self.out = scheme, config, steps, out
+        self.progress, self.checkpoint_every = progress, checkpoint_every
+        self.formats, self.callbacks = formats, callbacks
+        self.seconds: list[float] = []
+
+    def once(self, seed: int, attempt: Attempt | None = None) -> TrainedPolicy:
+        """Train from scratch under ``seed``; with ``attempt``, score and keep the best in it."""
+        scheme, config, hp, out = self.scheme, self.config, self.config.ppo, self.out
+        # One thread: the networks are tiny, so more threads only add overhead and nondeterminism.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
         try:
-            model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
-        except BaseException as err:
-            for callback in callbacks:
-                if isinstance(callback, _ProgressBar):
-                    callback.abandon()
-            if _is_divergence(err, model.policy):
-                raise diverged(model.num_timesteps) from None
-            raise
-        return snapshot(model.num_timesteps)
-    finally:
-        torch.set_num_threads(threads)
+            base = TwinVecEnv(hp.n_envs, scheme, config)
+            base.seed(seed)
+            venv, model = make_model(base, config, seed)
+            if self.formats:
+                model.set_logger(configure(str(out / "logs" / scheme), self.formats))
+            started = time.perf_counter()
+
+            def snapshot(done_steps: int) -> TrainedPolicy:
+                rms = venv.obs_rms
+                dim = base.observation_space.shape[0]
+                mean = rms.mean.copy() if hp.normalize_observations else np.zeros(dim)
+                var = rms.var.copy() if hp.normalize_observations else np.ones(dim)
+                meta = {
+                    "seed": seed,
+                    "total_timesteps": done_steps,
+                    "train_seconds": round(time.perf_counter() - started, 2),
+                    "config_fingerprint": config.fingerprint(),
+                }
+                return TrainedPolicy(
+                    scheme=scheme,
+                    actor_critic=model.policy,
+                    obs_mean=mean,
+                    obs_var=var,
+                    config=config,
+                    meta=meta,
+                    clip_obs=venv.clip_obs,
+                    epsilon=venv.epsilon,
+                )
+
+            def diverged(at: int) -> TrainingDivergedError:
+                return TrainingDivergedError(
+                    f"PPO training of scheme {scheme!r} (seed {seed}) diverged at timestep {at}: "
+                    "its weights or its exploration std are no longer finite and positive; try a "
+                    f"smaller ppo.learning_rate (now {hp.learning_rate:g}) or ppo.log_std_init "
+                    f"(now {hp.log_std_init:g})"
+                )
+
+            callbacks: list[BaseCallback] = [_DivergenceGuard(diverged)]
+            if self.progress:
+                callbacks.append(_ProgressBar(self.steps, f"train {scheme} (seed {seed})"))
+            if out is not None and self.checkpoint_every:
+                callbacks.append(
+                    _Checkpoint(self.checkpoint_every, out / f"{scheme}-checkpoint.zip", snapshot)
+                )
+            if attempt is not None:
+                callbacks.append(
+                    SelectBest(
+                        attempt, snapshot, hp.select_every, hp.select_episodes, hp.select_seed
+                    )
+                )
+            callbacks += self.callbacks
+            try:
+                model.learn(total_timesteps=self.steps, callback=CallbackList(callbacks))
+            except BaseException as err:
+                for callback in callbacks:
+                    if isinstance(callback, _ProgressBar):
+                        callback.abandon()
+                if _is_divergence(err, model.policy):
+                    raise diverged(model.num_timesteps) from None
+                raise
+            self.seconds.append(time.perf_counter() - started)
+            return snapshot(model.num_timesteps)
+        finally:
+            torch.set_num_threads(threads)
