@@ -111,3 +111,19 @@ def test_bad_selection_counts_name_the_field():
         load_config(overrides={"ppo.max_attempts": 0})
     with pytest.raises(ConfigError, match=r"ppo\.select_min_success"):
         load_config(overrides={"ppo.select_min_success": 1.5})
+
+
+def test_train_reports_every_attempt(tmp_path, capsys):
+    from reverb_twin.cli import main
+
+    sets = [f"--set={k}={v}" for k, v in TINY.items() if k != "ppo.select_schemes"]
+    sets += ["--set=ppo.select_schemes=['perfect']", "--set=plant.max_episode_steps=20"]
+    sets += ["--set=ppo.max_attempts=2"]
+    code = main(["train", "--scheme", "perfect", "--out", str(tmp_path), "--quiet", *sets])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert (
+        "attempt 1, seed 0: best 0% success, 20.0 steps at 256 timesteps, of 3 scores (kept)" in out
+    )
+    assert f"attempt 2, seed {attempt_seed(0, 1)}: best 0% success" in out
+    assert "no attempt passed" in out

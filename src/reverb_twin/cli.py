@@ -251,6 +251,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def _train_into(args: argparse.Namespace, config: Config) -> int:
     from reverb_twin.agents.ppo import train
+    from reverb_twin.agents.selection import selection_lines
     from reverb_twin.experiments.evaluation import print_evaluation
 
     policy = train(
@@ -269,6 +270,8 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
         f"saved {path} ({policy.meta['total_timesteps']} timesteps, "
         f"{policy.meta['train_seconds']:.1f} s)"
     )
+    for line in selection_lines(policy.meta.get("selection")):
+        print(line)
     if args.eval_episodes:
         print_evaluation(
             args.scheme,

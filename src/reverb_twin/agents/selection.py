@@ -110,3 +110,24 @@ class SelectBest(BaseCallback):
             kept = policy_from_bytes(policy.to_bytes())
             self.attempt.best, self.attempt.best_score = kept, (success, steps)
         return True
+
+
+def selection_lines(selection: dict | None) -> list[str]:
+    """What ``reverb-twin train`` prints about a self-evaluated training: one line per attempt
+    (its seed, its best score and where), and which attempt was kept."""
+    if not selection:
+        return []
+    lines = [
+        f"self-evaluation: {selection['episodes']} episodes (seed {selection['seed']}) every "
+        f"{selection['every']} timesteps, pass at >= {selection['min_success']:.0%} success"
+    ]
+    for i, attempt in enumerate(selection["attempts"]):
+        kept = " (kept)" if i == selection["chosen_attempt"] else ""
+        lines.append(
+            f"  attempt {i + 1}, seed {attempt['seed']}: best {attempt['best_success']:.0%} "
+            f"success, {attempt['best_steps']:.1f} steps at {attempt['best_timesteps']} "
+            f"timesteps, of {len(attempt['scores'])} scores{kept}"
+        )
+    if not selection["passed"]:
+        lines.append("  no attempt passed: the kept policy is the one of fewest steps")
+    return lines
