@@ -346,3 +346,16 @@ def test_a_bad_spec_exits_2_naming_the_field(tmp_path, capsys, edit, message):
     assert err.startswith(f"reverb-twin: error: {bad}: ") and len(err.strip().splitlines()) == 1
     assert re.search(message, err), err
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_calibrate_without_optuna_says_what_to_install(monkeypatch, tmp_path, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "optuna" else real(name, *a)
+    )
+    code = main(["calibrate", str(tmp_path / "spec.toml"), "--out", str(tmp_path / "out")])
+    assert code == 2
+    assert "pip install 'reverb-twin[optuna]'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.util
 import json
 import math
 import os
@@ -195,6 +196,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    if importlib.util.find_spec("optuna") is None:
+        raise ValueError(
+            "reverb-twin calibrate needs Optuna: pip install 'reverb-twin[optuna]' "
+            "(with -c constraints.txt)"
+        )
     from reverb_twin.experiments.calibration import run_calibration
     from reverb_twin.experiments.calibration.outputs import CALIBRATION_JSON, REPORT_FILE
 
