@@ -359,3 +359,18 @@ def test_calibrate_without_optuna_says_what_to_install(monkeypatch, tmp_path, ca
     assert code == 2
     assert "pip install 'reverb-twin[optuna]'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("damage", [b"garbage\x00\x01", b'{"op_code": 0, "worker_', b"\n\n"])
+def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path, capsys, damage):
+    spec = _spec(tmp_path, ALPHA + TWO_TARGETS, "trials = 1\nstartup_trials = 1")
+    out = tmp_path / "out"
+    args = ["calibrate", str(spec), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main(args) == 0
+    journal = out / "study.journal"
+    journal.write_bytes(damage)
+    assert main([*args, "--resume"]) == 2
+    assert f"{journal} cannot be read as an Optuna journal" in capsys.readouterr().err
+    assert journal.read_bytes() == damage  # nothing appended to a log nobody can replay
+    assert main([*args, "--force"]) == 0
+    assert len(read_table(out / "trials.parquet")["loss"]) == 1

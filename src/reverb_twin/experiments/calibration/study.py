@@ -73,13 +73,25 @@ def prepare_study(
     path = journal_path(folder)
     if path.exists() and force:
         path.unlink()
+    had_journal = path.exists() and path.stat().st_size > 0
     storage = open_storage(folder)
-    names = [s.study_name for s in storage.get_all_studies()]
-    if STUDY_NAME not in names:
-        study = optuna.create_study(storage=storage, study_name=STUDY_NAME, direction="minimize")
-        study.set_user_attr(SPEC_ATTR, spec.identity())
-        return storage
-    study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
+    try:
+        names = [s.study_name for s in storage.get_all_studies()]
+        if STUDY_NAME not in names and had_journal:
+            # Nothing readable in a non-empty journal: never append to it.
+            raise ValueError("it holds no readable study")
+        if STUDY_NAME not in names:
+            study = optuna.create_study(
+                storage=storage, study_name=STUDY_NAME, direction="minimize"
+            )
+            study.set_user_attr(SPEC_ATTR, spec.identity())
+            return storage
+        study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
+    except Exception as err:  # optuna asserts on a log it cannot replay
+        raise ResultsDamagedError(
+            f"{path} cannot be read as an Optuna journal ({type(err).__name__}: {err}); pass "
+            "--force to start afresh"
+        ) from None
     recorded = study.user_attrs.get(SPEC_ATTR)
     differ = differences(recorded, spec.identity())
     if differ:
