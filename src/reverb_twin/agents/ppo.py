@@ -189,12 +189,12 @@ def train(
     for k in range(hp.max_attempts):
         attempt = Attempt(attempt_seed(seed, k), min_success=hp.select_min_success)
         final = run.once(attempt.seed, attempt)
-        success, steps = score(final, hp.select_episodes, hp.select_seed)
+        success, mean_steps = score(final, hp.select_episodes, hp.select_seed)
         attempt.scores.append(
-            {"timesteps": final.meta["total_timesteps"], "success": success, "steps": steps}
+            {"timesteps": final.meta["total_timesteps"], "success": success, "steps": mean_steps}
         )
-        if attempt.better(success, steps):
-            attempt.best, attempt.best_score = final, (success, steps)
+        if attempt.better(success, mean_steps):
+            attempt.best, attempt.best_score = final, (success, mean_steps)
         attempts.append(attempt)
         if attempt.passed:
             break
