@@ -97,8 +97,10 @@ def test_an_unselected_scheme_trains_as_before():
 @pytest.mark.parametrize(
     ("value", "message"),
     [
-        (["nope"], r"ppo\.select_schemes names an unknown scheme 'nope'"),
-        ("traditional", r"ppo\.select_schemes = 'traditional' is out of range"),
+        (["nope"], r"ppo\.select_schemes\[0\] = 'nope' names no registered scheme"),
+        ([3], r"ppo\.select_schemes\[0\] = 3 names no registered scheme"),
+        ([{"a": 1}], r"ppo\.select_schemes\[0\] = .* names no registered scheme"),
+        ("traditional", r"ppo\.select_schemes must be a list of schemes"),
     ],
 )
 def test_bad_select_schemes_name_the_field(value, message):

@@ -586,18 +586,11 @@ class PPOConfig:
         object.__setattr__(self, "net_arch", arch)
         _boolean("ppo.normalize_observations", self.normalize_observations)
         _boolean("ppo.normalize_rewards", self.normalize_rewards)
-        if isinstance(self.select_schemes, str) or not all(
-            isinstance(x, str) for x in self.select_schemes
-        ):
-            raise ConfigError(
-                f"ppo.select_schemes = {self.select_schemes!r} is out of range: allowed a list "
-                'of scheme names, e.g. ["traditional"]'
-            )
-        for scheme in self.select_schemes:
-            if scheme not in SCHEME_REGISTRY:
+        for i, scheme in enumerate(_list("ppo.select_schemes", self.select_schemes, "schemes")):
+            if not isinstance(scheme, str) or scheme not in SCHEME_REGISTRY:
                 raise ConfigError(
-                    f"ppo.select_schemes names an unknown scheme {scheme!r}: allowed "
-                    f"{', '.join(SCHEME_REGISTRY)}"
+                    f"ppo.select_schemes[{i}] = {_show(scheme)} names no registered scheme: "
+                    f"allowed {', '.join(SCHEME_REGISTRY)}"
                 )
         object.__setattr__(self, "select_schemes", tuple(self.select_schemes))
         for name in ("select_every", "select_episodes", "max_attempts"):
