@@ -173,22 +173,26 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _folder_run(args: argparse.Namespace) -> dict:
+    """The keyword arguments that a sweep and a calibration take alike from the command line:
+    the backend, resuming or starting afresh, progress, the command and the plugin modules."""
+    return {
+        "backend": args.backend,
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "resume": args.resume,
+        "force": args.force,
+        "progress": not args.quiet,
+        "command": args.command_line,
+        "imports": args.modules,
+    }
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from reverb_twin.experiments.sweep import run_sweep
     from reverb_twin.experiments.sweep.results import EPISODES_FILE, SUMMARY_FILE
 
-    out = run_sweep(
-        args.spec,
-        args.out,
-        backend=args.backend,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        resume=args.resume,
-        force=args.force,
-        progress=not args.quiet,
-        command=args.command_line,
-        imports=args.modules,
-    )
+    out = run_sweep(args.spec, args.out, **_folder_run(args))
     print(f"summary: {out / SUMMARY_FILE} (a row per point, scheme and metric)")
     print(f"episodes: {out / EPISODES_FILE} (a row per point, scheme, seed and run)")
     print(f"read them with pandas: pd.read_parquet({str(out / SUMMARY_FILE)!r})")
@@ -204,19 +208,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from reverb_twin.experiments.calibration import run_calibration
     from reverb_twin.experiments.calibration.outputs import CALIBRATION_JSON, REPORT_FILE
 
-    out = run_calibration(
-        args.spec,
-        args.out,
-        trials=args.trials,
-        backend=args.backend,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        resume=args.resume,
-        force=args.force,
-        progress=not args.quiet,
-        command=args.command_line,
-        imports=args.modules,
-    )
+    out = run_calibration(args.spec, args.out, trials=args.trials, **_folder_run(args))
     print(f"fitted: {out / CALIBRATION_JSON}")
     print(f"report: {out / REPORT_FILE}")
     return 0
