@@ -10,6 +10,7 @@ import math
 import os
 import re
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import optuna
@@ -25,6 +26,7 @@ from reverb_twin.experiments.montecarlo import run_monte_carlo
 from reverb_twin.experiments.tables import read_table
 
 STEPS = {"plant.max_episode_steps": 30}
+ROOT = Path(__file__).resolve().parents[1]
 RUNS = 4
 QUIET = {"progress": False, "log": lambda _: None, "workers": 1}  # in this process
 
@@ -374,3 +376,48 @@ def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path
     assert journal.read_bytes() == damage  # nothing appended to a log nobody can replay
     assert main([*args, "--force"]) == 0
     assert len(read_table(out / "trials.parquet")["loss"]) == 1
+
+
+def test_a_named_policy_file_is_the_controller_and_part_of_the_search(tmp_path, capsys):
+    import shutil
+
+    shutil.copy(shipped_policy_path("perfect"), tmp_path / "mine.zip")
+    top = 'controller = "perfect-policy"\ntrials = 2\nstartup_trials = 2'
+    shipped = _spec(tmp_path, ALPHA + ERROR_POWER, top, name="shipped.toml")
+    named = _spec(tmp_path, ALPHA + ERROR_POWER, top + '\npolicy = "mine.zip"', name="named.toml")
+    # _spec's head sets the heuristic: the later key must win, so strip it.
+    for path in (shipped, named):
+        path.write_text(path.read_text().replace('controller = "heuristic"\n', ""))
+    runs = {}
+    for spec in (shipped, named):
+        out = tmp_path / spec.stem
+        assert main(["calibrate", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+        runs[spec.stem] = read_table(out / "trials.parquet")["loss"]
+    np.testing.assert_array_equal(runs["shipped"], runs["named"])  # the same policy bytes
+    record = json.loads((tmp_path / "named" / "calibration.json").read_text())
+    assert record["spec"]["policy"].endswith("mine.zip") and record["spec"]["policy_sha256"]
+    # Another Perfect policy under the same name is another search: --resume refuses it.
+    shutil.copy(ROOT / "docs" / "calibration" / "perfect-policy-0.1.zip", tmp_path / "mine.zip")
+    args = ["calibrate", str(named), "--out", str(tmp_path / "named"), "--quiet", "--resume"]
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "another spec" in capsys.readouterr().err
+    # Another scheme's policy is refused before any work, naming the mismatch.
+    shutil.copy(shipped_policy_path("traditional"), tmp_path / "mine.zip")
+    assert main([*args[:-1], "--force"]) == 2
+    assert "policy file was trained for scheme 'traditional'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ('policy = "missing.zip"', "policy: policy file .*missing.zip' does not exist"),
+        ("policy = 3", "policy must be a policy file name"),
+    ],
+)
+def test_a_bad_policy_entry_exits_2_naming_it(tmp_path, capsys, line, message):
+    top = 'controller = "perfect-policy"\n' + line
+    spec = _spec(tmp_path, ALPHA + ERROR_POWER, top)
+    spec.write_text(spec.read_text().replace('controller = "heuristic"\n', ""))
+    assert main(["calibrate", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert re.search(message, capsys.readouterr().err)

@@ -18,13 +18,15 @@ also carries eta, so it has no such controller (and is never a calibration targe
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from reverb_twin.agents import EnergyPumpingController, shipped_policy_path
 from reverb_twin.agents.base import Controller
-from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
+from reverb_twin.agents.policy_file import MAX_FILE_BYTES, TrainedPolicy, policy_from_bytes
 from reverb_twin.config import Config
 from reverb_twin.envs.engine import TwinEngine
 
@@ -75,17 +77,28 @@ class StateOnlyPolicy:
         )
 
 
-def controller_bytes(controller: str, plant: str) -> bytes | None:
-    """What a worker needs to build ``controller``: the shipped policy file's bytes, or None for
-    the heuristic."""
+def controller_bytes(controller: str, plant: str, path: Path | None = None) -> bytes | None:
+    """What a worker needs to build ``controller``: the bytes of the policy file at ``path``
+    (default: the shipped one), or None for the heuristic. The file is read, never trusted: a
+    worker loads it through the weights-only loader."""
     if controller == "heuristic":
         return None
-    path = shipped_policy_path(POLICY_SCHEME, plant)
-    if not path.is_file():
-        raise ValueError(
-            f"controller = {controller!r}: no {POLICY_SCHEME} policy is shipped for {plant}"
-        )
+    if path is None:
+        path = shipped_policy_path(POLICY_SCHEME, plant)
+        if not path.is_file():
+            raise ValueError(
+                f"controller = {controller!r}: no {POLICY_SCHEME} policy is shipped for {plant}"
+            )
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ValueError(f"policy file {str(path)!r} is larger than {MAX_FILE_BYTES} bytes")
     return path.read_bytes()
+
+
+def policy_sha256(controller: str, plant: str, path: Path | None = None) -> str | None:
+    """The sha256 of the controller's policy file (None for the heuristic): two studies with
+    different policies are different searches."""
+    data = controller_bytes(controller, plant, path)
+    return None if data is None else hashlib.sha256(data).hexdigest()
 
 
 def make_controller(scheme: str, config: Config, policy: bytes | None) -> Controller:
@@ -101,5 +114,5 @@ def _loaded(policy: bytes) -> TrainedPolicy:
     """The policy, loaded once per process. Its config is not checked against the trial's:
     the trial changes the sensing on purpose, under the same controller."""
     return policy_from_bytes(
-        policy, scheme=POLICY_SCHEME, name=f"the shipped {POLICY_SCHEME} policy"
+        policy, scheme=POLICY_SCHEME, name="the perfect-policy controller's policy file"
     )

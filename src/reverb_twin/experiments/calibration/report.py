@@ -16,7 +16,7 @@ from reverb_twin.experiments.calibration.spec import CalibrationSpec
 from reverb_twin.experiments.markdown import g, table
 
 CONTROLLER_NOTE = {
-    "perfect-policy": "Every scheme is steered by the shipped Perfect policy, certainty-"
+    "perfect-policy": "Every scheme is steered by the Perfect policy, certainty-"
     "equivalently: it is shown the state part of each scheme's observation (the EKF mean for "
     "Cost- and Error-based, the least-squares readings for Traditional), not the uncertainty "
     "the filtering schemes also observe (calibration.controller.StateOnlyPolicy). No policy is "
@@ -48,7 +48,12 @@ def report(
         f"Each target's residual is log(fitted / paper) (a figure of 0 counts as {FLOOR:g} "
         "times the paper's); the loss is the weighted sum of the squared residuals.",
         "",
-        CONTROLLER_NOTE[spec.controller],
+        CONTROLLER_NOTE[spec.controller]
+        + (
+            f" Policy: `{spec.policy.name}` (sha256 {spec.resolved()['policy_sha256'][:16]}...)."
+            if spec.policy is not None
+            else ""
+        ),
         "",
         "## Fitted values",
         "",

@@ -30,7 +30,6 @@ from tqdm.auto import tqdm
 
 from reverb_twin.experiments.backends import Backend, make_backend
 from reverb_twin.experiments.calibration import outputs, sensitivity, study
-from reverb_twin.experiments.calibration.controller import controller_bytes
 from reverb_twin.experiments.calibration.evaluate import (
     Evaluation,
     config_or_error,
@@ -63,7 +62,7 @@ def run_calibration(
     spec = spec if isinstance(spec, CalibrationSpec) else load_calibration_spec(spec)
     if trials is not None:
         spec = replace(spec, trials=trials)
-    policy = controller_bytes(spec.controller, spec.base_config.plant.name)
+    policy = spec.controller_bytes()
     out = Path(out)
     started = time.perf_counter()
     with folder_lock(out, command or "calibrate"), study.quiet_optuna():

@@ -58,6 +58,7 @@ from reverb_twin.experiments.calibration.controller import (
     CONTROLLERS,
     controller_bytes,
     make_controller,
+    policy_sha256,
 )
 from reverb_twin.experiments.metrics import summary_metrics
 from reverb_twin.experiments.sweep.spec import (
@@ -76,6 +77,7 @@ KEYS = (
     "parameters",
     "targets",
     "controller",
+    "policy",
     "runs",
     "eval_seed",
     "trials",
@@ -140,6 +142,7 @@ class CalibrationSpec:
     parameters: tuple[Parameter, ...]
     targets: tuple[Target, ...]
     controller: str
+    policy: Path | None  # the perfect-policy controller's file; None: the shipped one
     runs: int
     eval_seed: int
     trials: int
@@ -189,6 +192,8 @@ class CalibrationSpec:
             "parameters": [vars(p) for p in self.parameters],
             "targets": [vars(t) for t in self.targets],
             "controller": self.controller,
+            "policy": None if self.policy is None else str(self.policy.resolve()),
+            "policy_sha256": policy_sha256(self.controller, self.plant, self.policy),
             "runs": self.runs,
             "eval_seed": self.eval_seed,
             "sampler_seed": self.sampler_seed,
@@ -199,7 +204,30 @@ class CalibrationSpec:
     def identity(self) -> dict[str, Any]:
         """What makes two studies the same search (``trials`` may grow on --resume; the
         spec file may move)."""
-        return {k: v for k, v in self.resolved().items() if k not in ("path",)}
+        return {k: v for k, v in self.resolved().items() if k not in ("path", "policy")}
+
+    @property
+    def plant(self) -> str:
+        return self.base_config.plant.name
+
+    def controller_bytes(self) -> bytes | None:
+        """What a worker needs to build the controller (:func:`controller_bytes`)."""
+        return controller_bytes(self.controller, self.plant, self.policy)
+
+
+def _policy(spec_path: Path, controller: str, value: Any) -> Path | None:
+    """The perfect-policy controller's policy file, relative to the spec's folder: naming one
+    keeps a calibration reproducible when the shipped policy is retrained."""
+    if value is None:
+        return None
+    if controller != "perfect-policy":
+        raise SpecError(f"{spec_path}: policy is for controller = 'perfect-policy' only")
+    if not isinstance(value, str) or not value.strip():
+        raise SpecError(f"{spec_path}: policy must be a policy file name, got {value!r}")
+    path = spec_path.parent / value
+    if not path.is_file():
+        raise SpecError(f"{spec_path}: policy: policy file {str(path)!r} does not exist")
+    return path
 
 
 # --- reading ------------------------------------------------------------------------------------
@@ -228,6 +256,7 @@ def load_calibration_spec(path: str | Path) -> CalibrationSpec:
         parameters=_parameters(where, data.get("parameters")),
         targets=_targets(where, data.get("targets")),
         controller=controller,
+        policy=_policy(path, controller, data.get("policy")),
         runs=_count(where, "runs", data.get("runs", 200), low=1),
         eval_seed=_count(where, "eval_seed", data.get("eval_seed", 1000), low=0),
         trials=_count(where, "trials", data.get("trials", 100), low=1),
@@ -387,7 +416,7 @@ def _check_configs(spec: CalibrationSpec) -> None:
                 f"{', '.join(metrics)}"
             )
     try:
-        policy = controller_bytes(spec.controller, config.plant.name)
+        policy = spec.controller_bytes()
         for scheme in spec.schemes:
             make_controller(scheme, config, policy)
     except ValueError as err:
