@@ -45,9 +45,7 @@ and the config with every parameter at its low, and at its high.
 from __future__ import annotations
 
 import copy
-import difflib
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,7 +65,9 @@ from reverb_twin.experiments.sweep.spec import (
     _base,
     _count,
     _fields,
+    check_keys,
     plant_features,
+    read_toml,
 )
 from reverb_twin.schemes import scheme_names
 
@@ -235,15 +235,8 @@ def load_calibration_spec(path: str | Path) -> CalibrationSpec:
     """Read and check the spec at ``path``. Raises :class:`SpecError`."""
     path = Path(path)
     where = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"calibration spec {where!r} does not exist") from None
-    except OSError as err:
-        raise SpecError(f"calibration spec {where!r} cannot be read: {err.strerror}") from None
-    except ValueError as err:  # TOMLDecodeError, not UTF-8
-        raise SpecError(f"calibration spec {where!r} is not valid TOML: {err}") from None
-    _known(where, "", data, KEYS)
+    data = read_toml(path, "calibration spec")
+    check_keys(where, "", data, KEYS)
     controller = data.get("controller", "perfect-policy")
     if controller not in CONTROLLERS:
         raise SpecError(
@@ -268,16 +261,6 @@ def load_calibration_spec(path: str | Path) -> CalibrationSpec:
     )
     _check_configs(spec)
     return spec
-
-
-def _known(where: str, name: str, table: Mapping[str, Any], keys: tuple[str, ...]) -> None:
-    for key in table:
-        if key not in keys:
-            close = difflib.get_close_matches(key, keys, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise SpecError(
-                f"{where}: unknown key '{name}{key}'{hint} Allowed keys: {', '.join(keys)}"
-            )
 
 
 def _finite(number: float) -> bool:
@@ -313,7 +296,7 @@ def _parameters(where: str, table: Any) -> tuple[Parameter, ...]:
         at = f"{where}: parameters.{name}"
         if not isinstance(entry, dict):
             raise SpecError(f"{at} must be a table with low and high")
-        _known(where, f"parameters.{name}.", entry, PARAMETER_KEYS)
+        check_keys(where, f"parameters.{name}.", entry, PARAMETER_KEYS)
         parts = name.split(".")
         if len(parts) < 2 or not all(p.isdigit() for p in parts[2:]):
             raise SpecError(
@@ -348,7 +331,7 @@ def _targets(where: str, value: Any) -> tuple[Target, ...]:
     targets = []
     for i, entry in enumerate(value):
         at = f"{where}: targets[{i}]"
-        _known(where, f"targets[{i}].", entry, TARGET_KEYS)
+        check_keys(where, f"targets[{i}].", entry, TARGET_KEYS)
         for key in ("scheme", "relative_to"):
             scheme = entry.get(key)
             if key == "relative_to" and scheme is None:

@@ -160,24 +160,39 @@ def _sha256(path: Path) -> str:
 
 
 # --- reading ------------------------------------------------------------------------------------
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The TOML table of the spec file at ``path`` (``what``: "sweep spec", ...), or a
+    :class:`SpecError` naming it."""
+    where = str(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError(f"{what} {where!r} does not exist") from None
+    except OSError as err:
+        raise SpecError(f"{what} {where!r} cannot be read: {err.strerror}") from None
+    except ValueError as err:  # TOMLDecodeError, not UTF-8
+        raise SpecError(f"{what} {where!r} is not valid TOML: {err}") from None
+
+
+def check_keys(where: str, prefix: str, table: Mapping[str, Any], keys: Sequence[str]) -> None:
+    """Refuse a key of ``table`` not in ``keys``, naming it (as ``prefix`` + key) and the
+    closest allowed one."""
+    for key in table:
+        if key not in keys:
+            close = difflib.get_close_matches(key, keys, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise SpecError(
+                f"{where}: unknown key '{prefix}{key}'{hint} Allowed keys: {', '.join(keys)}"
+            )
+
+
 def load_spec(path: str | Path) -> SweepSpec:
     """Read, check and expand the spec at ``path``; imports its ``imports`` modules first (so
     that its schemes and plants are known). Raises :class:`SpecError`."""
     path = Path(path)
     where = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"sweep spec {where!r} does not exist") from None
-    except OSError as err:
-        raise SpecError(f"sweep spec {where!r} cannot be read: {err.strerror}") from None
-    except ValueError as err:  # TOMLDecodeError, not UTF-8
-        raise SpecError(f"sweep spec {where!r} is not valid TOML: {err}") from None
-    for key in data:
-        if key not in KEYS:
-            close = difflib.get_close_matches(key, KEYS, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise SpecError(f"{where}: unknown key {key!r}{hint} Allowed keys: {', '.join(KEYS)}")
+    data = read_toml(path, "sweep spec")
+    check_keys(where, "", data, KEYS)
     imports = tuple(_strings(where, "imports", data.get("imports", []), empty=True))
     try:
         import_modules(imports)
