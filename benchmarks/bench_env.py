@@ -29,7 +29,7 @@ import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from reverb_twin.agents.ppo import make_model
-from reverb_twin.config import load_config
+from reverb_twin.core.loading import load_config
 from reverb_twin.envs import TwinEnv, TwinVecEnv, TwinVectorEnv
 
 SCHEME = "reverb"

@@ -87,11 +87,11 @@ def _memory(pid: int) -> int:
 def measure(runs: int, backend_name: str, workers: int, scheme: str, chunk_runs: int) -> dict:
     """One Monte Carlo job of ``runs`` runs, streamed as reproduce streams it; its figures."""
     from reverb_twin.agents import load_policy, shipped_policy_path
-    from reverb_twin.config import load_config
-    from reverb_twin.experiments import storage
-    from reverb_twin.experiments.backends import make_backend
-    from reverb_twin.experiments.metrics import RunningSummary
-    from reverb_twin.experiments.montecarlo import run_monte_carlo
+    from reverb_twin.core.loading import load_config
+    from reverb_twin.results import storage
+    from reverb_twin.simulation.backends import make_backend
+    from reverb_twin.simulation.montecarlo import run_monte_carlo
+    from reverb_twin.stats.metrics import RunningSummary
 
     with MemorySampler() as memory:
         config = load_config()

@@ -18,14 +18,14 @@ import time
 
 import numpy as np
 
-from reverb_twin import ekf
-from reverb_twin.config import load_config
-from reverb_twin.energy import energy_schedule
-from reverb_twin.optimal import optimal_schedule
-from reverb_twin.plants import noisy_step
-from reverb_twin.scheduling import voi_schedule
-from reverb_twin.twin import DigitalTwin
-from reverb_twin.world import World
+from reverb_twin.core import ekf
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import noisy_step
+from reverb_twin.core.scheduling.energy import energy_schedule
+from reverb_twin.core.scheduling.optimal import optimal_schedule
+from reverb_twin.core.scheduling.voi import voi_schedule
+from reverb_twin.core.twin import DigitalTwin
+from reverb_twin.core.world import World
 
 B = 1000
 

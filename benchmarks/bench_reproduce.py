@@ -15,9 +15,9 @@ import time
 import torch
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
-from reverb_twin.config import load_config
+from reverb_twin.core.loading import load_config
 from reverb_twin.envs import TwinEnv
-from reverb_twin.experiments.montecarlo import run_generator, run_monte_carlo
+from reverb_twin.simulation.montecarlo import run_generator, run_monte_carlo
 
 
 def one_at_a_time(scheme, controller, config, runs: int, seed: int) -> list[int]:

@@ -19,10 +19,10 @@ import numpy as np
 import torch
 
 from reverb_twin.agents import load_policy, shipped_policy_path
-from reverb_twin.config import load_config
-from reverb_twin.experiments import montecarlo
-from reverb_twin.experiments.metrics import summarize_columns
-from reverb_twin.gaussian import EpisodeStreams
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.simulation import montecarlo
+from reverb_twin.stats.metrics import summarize_columns
 
 
 class LoopStreams(EpisodeStreams):

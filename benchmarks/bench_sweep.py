@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from reverb_twin.experiments.sweep import run_sweep
+from reverb_twin.studies.sweep import run_sweep
 
 SPEC = """schemes = ["reverb", "error"]
 seeds = [0]

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from reverb_twin.agents.ppo import train
-from reverb_twin.config import load_config, parse_override
-from reverb_twin.experiments.evaluation import evaluate
-from reverb_twin.schemes import PAPER_SCHEMES
+from reverb_twin.core.loading import load_config, parse_override
+from reverb_twin.core.schemes import PAPER_SCHEMES
+from reverb_twin.studies.evaluation import evaluate
 
 MIN_SUCCESS = 0.95
 MAX_TRAIN_SECONDS = 180.0

@@ -20,10 +20,11 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy import linalg
 
-from reverb_twin.config import Config, load_config
-from reverb_twin.plants import noisy_step
-from reverb_twin.twin import DigitalTwin
-from reverb_twin.world import World
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import noisy_step
+from reverb_twin.core.twin import DigitalTwin
+from reverb_twin.core.world import World
 
 B = 1000
 

@@ -13,9 +13,9 @@ import argparse
 import time
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
-from reverb_twin.experiments.evaluation import compare_schemes, comparison_table
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.studies.evaluation import compare_schemes, comparison_table
 
 
 def main() -> None:

@@ -1,12 +1,14 @@
 """Energy-aware VoI scheduling: REVERB against the package's `energy` and `optimal` schemes.
 
 Algorithm 1 (REVERB) meets the requirement with the least-noisy SAs, whatever their distance.
-The `energy` scheme (reverb_twin.energy) greedily minimizes the paper's weighted objective,
+The `energy` scheme (reverb_twin.core.scheduling.energy) greedily minimizes the paper's weighted
+objective,
 eq. scheduling_problema,
 
     (1 - alpha) * sum_k max(Psi_kk / xi_bar_k^2 - 1, 0)  +  alpha * sum_{m in Q} p_m / p_ref,
 
-with alpha the config's twin.energy_weight (--alpha here), and `optimal` (reverb_twin.optimal)
+with alpha the config's twin.energy_weight (--alpha here), and `optimal`
+(reverb_twin.core.scheduling.optimal)
 meets the requirement at the least total Lemma 1 power there is. All three run the same runs,
 driven by the energy-pumping controller asking for eta = --eta right of position -0.3:
 
@@ -18,8 +20,8 @@ from __future__ import annotations
 import argparse
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
-from reverb_twin.experiments.evaluation import compare_schemes, comparison_table
+from reverb_twin.core.loading import load_config
+from reverb_twin.studies.evaluation import compare_schemes, comparison_table
 
 
 def main() -> None:

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-from reverb_twin.config import Config, load_config
-from reverb_twin.plants import MountainCar
-from reverb_twin.sensors import SensorNetwork, random_network
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import MountainCar
+from reverb_twin.core.radio.sensors import SensorNetwork, random_network
 
 # Hypothesis draws its examples from a fixed seed, so a run is reproducible like the rest.
 settings.register_profile(
@@ -66,7 +67,7 @@ def correlated_network(rng: np.random.Generator, m: int, k: int = 2, d: int = 2)
 def qi(twin, true_state, action, eta, rng, index=None):
     """One QI of ``twin`` with the true world in ``true_state``: the world's SAs are read with
     ``rng``, which the scheduler draws from too (as the engine does)."""
-    from reverb_twin.world import World
+    from reverb_twin.core.world import World
 
     observe = World(twin.plant, twin.network).observer(np.asarray(true_state, float), rng)
     return twin.step(action, eta, observe, rng, index=index)

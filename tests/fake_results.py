@@ -2,7 +2,7 @@
 
 ``make_fake_results(tmp_path, rng)`` writes ``manifest.json``, ``episodes/<scheme>.parquet``,
 ``trajectories/<scheme>.npz`` and ``state_space.npz`` as the Monte Carlo runner does (see
-``reverb_twin.experiments.storage``). The episode rows come from per-scheme profiles chosen so
+``reverb_twin.results.storage``). The episode rows come from per-scheme profiles chosen so
 that the report's acceptance checks pass (``passing=True``) or fail (``passing=False``) with a
 wide margin; the trajectories come from a small simulation of the mountain car with a
 bang-bang controller and a scalar Kalman filter per feature, so the figures look like real ones.
@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reverb_twin.config import load_config
-from reverb_twin.experiments.accumulator import episode_columns
-from reverb_twin.experiments.metrics import episodes_path
-from reverb_twin.experiments.storage import (
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.results.storage import (
     STATE_SPACE,
     TRAJECTORIES,
     atomic_save_npz,
@@ -29,8 +28,9 @@ from reverb_twin.experiments.storage import (
     write_episodes,
     write_manifest,
 )
-from reverb_twin.experiments.tables import read_table, write_table
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.results.summaries import episodes_path
+from reverb_twin.results.tables import read_table, write_table
+from reverb_twin.stats.columns import episode_columns
 
 XI2 = np.array([0.01, 0.001])
 FEATURES = np.array(["position", "velocity"])

@@ -1,8 +1,8 @@
 """A user's module, as a test fixture: importing it registers the scheme ``two_nearest``
 (REVERB's eta action, but the two SAs nearest the AP every QI)."""
 
-from reverb_twin.scheduling import cost_schedule
-from reverb_twin.schemes import register_scheme
+from reverb_twin.core.scheduling.baselines import cost_schedule
+from reverb_twin.core.schemes import register_scheme
 
 
 def two_nearest(prior_cov, network, xi2_bar, max_sensors, rng=None):

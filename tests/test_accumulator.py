@@ -8,20 +8,19 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
-from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.experiments.accumulator import (
-    EpisodeAccumulator,
-    ShadowAccumulator,
+from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import MountainCar
+from reverb_twin.core.plants.pendulum import Pendulum
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.simulation.accumulator import EpisodeAccumulator, ShadowAccumulator
+from reverb_twin.simulation.montecarlo import run_generator
+from reverb_twin.stats.columns import (
     compared_schedulers,
     episode_columns,
     shadow_columns,
     shadows_of,
 )
-from reverb_twin.experiments.montecarlo import run_generator
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.plants import MountainCar
-from reverb_twin.plants.pendulum import Pendulum
 
 
 def test_columns_equal_a_literal_loop_over_a_real_run():

@@ -21,9 +21,9 @@ from reverb_twin.agents import (
     ppo,
 )
 from reverb_twin.agents.ppo import train
-from reverb_twin.config import load_config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import TwinEnv, TwinVectorEnv
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 SMALL_PPO = {"ppo.n_envs": 4, "ppo.n_steps": 128, "ppo.batch_size": 128, "ppo.n_epochs": 2}
 TIMESTEPS = 2048

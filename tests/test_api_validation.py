@@ -11,7 +11,13 @@ import pytest
 
 from conftest import qi
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import MountainCar, noisy_step
+from reverb_twin.core.radio.sensors import SensorNetwork
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.core.twin import DigitalTwin
+from reverb_twin.core.world import Readings
 from reverb_twin.envs import (
     NonFiniteError,
     TwinEngine,
@@ -19,12 +25,6 @@ from reverb_twin.envs import (
     TwinVecEnv,
     TwinVectorEnv,
 )
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.plants import MountainCar, noisy_step
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
-from reverb_twin.sensors import SensorNetwork
-from reverb_twin.twin import DigitalTwin
-from reverb_twin.world import Readings
 
 B = 4
 M = load_config().network.n_sensors  # the default network's SAs

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
-from reverb_twin.config import load_config
-from reverb_twin.experiments.backends import WorkerLostError, make_backend
-from reverb_twin.experiments.evaluation import evaluate
-from reverb_twin.experiments.montecarlo import MonteCarloResult, run_monte_carlo
+from reverb_twin.core.loading import load_config
+from reverb_twin.simulation.backends import WorkerLostError, make_backend
+from reverb_twin.simulation.montecarlo import MonteCarloResult, run_monte_carlo
+from reverb_twin.studies.evaluation import evaluate
 
 RUNS, CHUNK, RECORD = 200, 48, (0, 97, 199)  # five chunks, the last one short
 

@@ -18,12 +18,12 @@ import pytest
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
 from reverb_twin.cli import main
-from reverb_twin.config import load_config
-from reverb_twin.experiments.calibration import load_calibration_spec, run_calibration
-from reverb_twin.experiments.calibration.controller import StateOnlyPolicy, make_controller
-from reverb_twin.experiments.calibration.study import STUDY_NAME, open_storage
-from reverb_twin.experiments.montecarlo import run_monte_carlo
-from reverb_twin.experiments.tables import read_table
+from reverb_twin.core.loading import load_config
+from reverb_twin.results.tables import read_table
+from reverb_twin.simulation.montecarlo import run_monte_carlo
+from reverb_twin.studies.calibration import load_calibration_spec, run_calibration
+from reverb_twin.studies.calibration.controller import StateOnlyPolicy, make_controller
+from reverb_twin.studies.calibration.study import STUDY_NAME, open_storage
 
 STEPS = {"plant.max_episode_steps": 30}
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy import integrate, special, stats
 
-from reverb_twin.channel import (
+from reverb_twin.core.config.schema import ChannelConfig
+from reverb_twin.core.radio.channel import (
     marcum_q1,
     outage_probability,
     required_power,
@@ -17,7 +18,6 @@ from reverb_twin.channel import (
     y_q_azari,
     y_q_exact,
 )
-from reverb_twin.config import ChannelConfig
 
 DISTANCES = np.array([1.0, 10.0, 20.0])
 

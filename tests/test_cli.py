@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController, load_policy
-from reverb_twin.channel import required_power
 from reverb_twin.cli import main
-from reverb_twin.config import load_config
-from reverb_twin.experiments.evaluation import evaluate
-from reverb_twin.lock import LOCK_FILE
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.radio.channel import required_power
+from reverb_twin.results.lock import LOCK_FILE
+from reverb_twin.studies.evaluation import evaluate
 
 NUMBER = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 

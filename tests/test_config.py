@@ -13,9 +13,9 @@ import pytest
 from scipy import stats
 
 from conftest import LOW_NOISE
-from reverb_twin import ekf
-from reverb_twin.channel import required_power, y_q_exact
-from reverb_twin.config import (
+from reverb_twin.core import ekf
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.schema import (
     BANDWIDTH,
     DISTANCE,
     NOISE_POWER_DBM,
@@ -28,15 +28,13 @@ from reverb_twin.config import (
     VARIANCE,
     ChannelConfig,
     Config,
-    ConfigError,
-    check_power,
-    load_config,
-    paper_config_path,
-    parse_override,
 )
-from reverb_twin.plants import make_plant
-from reverb_twin.schemes import SCHEME_REGISTRY
-from reverb_twin.sensors import SensorNetwork, network_from_config
+from reverb_twin.core.loading import load_config, paper_config_path, parse_override
+from reverb_twin.core.plants import make_plant
+from reverb_twin.core.radio.channel import required_power, y_q_exact
+from reverb_twin.core.radio.sensors import SensorNetwork, network_from_config
+from reverb_twin.core.schemes import SCHEME_REGISTRY
+from reverb_twin.core.validation import check_power
 
 
 def test_packaged_paper_config_equals_the_defaults():
@@ -477,7 +475,7 @@ def test_the_spectral_efficiency_limit_holds_at_40_bits_per_hz_and_not_beyond():
 )
 def test_a_power_that_rounds_to_zero_is_refused_naming_the_fields(overrides):
     with pytest.raises(ConfigError) as err:
-        load_config().with_overrides(overrides)
+        load_config(overrides=overrides)
     message = str(err.value)
     assert "Lemma 1 gives no finite positive power" in message and "[0. 0.] W" in message
     for name in [f"channel.{f.name}" for f in dataclasses.fields(ChannelConfig)]:
@@ -488,7 +486,7 @@ def test_a_power_that_rounds_to_zero_is_refused_naming_the_fields(overrides):
 def test_azari_outside_its_validity_is_refused_up_front():
     overrides = {"channel.power_method": "azari", "channel.rician_factor_db": 0.0}
     with pytest.raises(ConfigError, match=r"Lemma 1 .*Azari's approximation needs a strong line"):
-        load_config().with_overrides(overrides)
+        load_config(overrides=overrides)
     assert load_config().with_overrides({"channel.rician_factor_db": 0.0})  # the exact method works
 
 
@@ -506,7 +504,7 @@ def test_check_power_names_the_explicit_sensors_at_the_extremes(monkeypatch):
 # --- types and registries ----------------------------------------------------------------------
 def test_scheme_timesteps_follow_the_scheme_registry(monkeypatch):
     with pytest.raises(ConfigError, match=r"ppo\.scheme_timesteps\.energy_voi names an unknown"):
-        load_config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
+        load_config(overrides={"ppo.scheme_timesteps": {"energy_voi": 5}})
     monkeypatch.setitem(SCHEME_REGISTRY, "energy_voi", SCHEME_REGISTRY["reverb"])
     cfg = load_config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})
     assert cfg.ppo.timesteps_for("energy_voi") == 5
@@ -577,7 +575,7 @@ def test_the_cli_layers_repeated_config_files(tmp_path, capsys):
 
 # --- plant.process_noise_scale: one scalar on C_u, applied in the world and the twin alike ------
 def test_process_noise_scale_multiplies_c_u_in_the_world_and_the_twin():
-    from reverb_twin.envs.engine import TwinEngine
+    from reverb_twin.core.engine import TwinEngine
 
     config = load_config()
     c_u = np.array(config.plant.process_noise_cov)
@@ -603,8 +601,8 @@ def test_process_noise_scale_multiplies_c_u_in_the_world_and_the_twin():
 
 def test_process_noise_scale_one_runs_the_episodes_of_the_unscaled_c_u(monkeypatch):
     from reverb_twin.agents import EnergyPumpingController
-    from reverb_twin.config import PlantConfig
-    from reverb_twin.experiments.montecarlo import run_monte_carlo
+    from reverb_twin.core.config.schema import PlantConfig
+    from reverb_twin.simulation.montecarlo import run_monte_carlo
 
     config = load_config(overrides={"plant.max_episode_steps": 30, "plant.process_noise_scale": 1})
 

@@ -15,26 +15,23 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from reverb_twin import ekf
-from reverb_twin.channel import required_power
-from reverb_twin.config import (
+from reverb_twin.core import ekf
+from reverb_twin.core.config.checks import POSITIVE, ConfigError, Range
+from reverb_twin.core.config.schema import (
     BANDWIDTH,
     DISTANCE,
     NOISE_POWER_DBM,
     OUTAGE_PROBABILITY,
     PATH_LOSS_EXPONENT,
-    POSITIVE,
     RICIAN_FACTOR_DB,
     SYSTEM_GAIN,
     Config,
-    ConfigError,
-    Range,
-    load_config,
-    parse_override,
 )
-from reverb_twin.plants import make_plant
-from reverb_twin.plants.base import action_dim
-from reverb_twin.sensors import network_from_config
+from reverb_twin.core.loading import load_config, parse_override
+from reverb_twin.core.plants import make_plant
+from reverb_twin.core.plants.base import action_dim
+from reverb_twin.core.radio.channel import required_power
+from reverb_twin.core.radio.sensors import network_from_config
 
 SECTIONS = {s.name: getattr(load_config(), s.name) for s in dataclasses.fields(Config)}
 REAL_FIELDS = [

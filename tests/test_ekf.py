@@ -8,11 +8,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import correlated_network, qi, random_psd
-from reverb_twin import ekf
-from reverb_twin.config import load_config
-from reverb_twin.plants import MountainCar, noisy_step
-from reverb_twin.sensors import SensorNetwork
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.core import ekf
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import MountainCar, noisy_step
+from reverb_twin.core.radio.sensors import SensorNetwork
+from reverb_twin.core.twin import DigitalTwin
 
 
 def _filterpy_update(mean, cov, H, R, z, mask):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from conftest import correlated_network
-from reverb_twin.config import load_config
-from reverb_twin.energy import energy_schedule
-from reverb_twin.schemes import get_scheme
-from reverb_twin.sensors import SensorNetwork, random_network
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.radio.sensors import SensorNetwork, random_network
+from reverb_twin.core.scheduling.energy import energy_schedule
+from reverb_twin.core.schemes import get_scheme
+from reverb_twin.core.twin import DigitalTwin
 from test_scheduling import one_shot_posterior, random_episodes
 
 

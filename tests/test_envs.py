@@ -15,13 +15,15 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import RecordVideo, RenderCollection, TimeLimit
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config, ConfigError, load_config
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import PLANTS, MountainCar
+from reverb_twin.core.plants.base import Feature
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import ENV_ID, TwinEngine, TwinEnv
 from reverb_twin.envs.render import SCHEDULED, FrameRenderer
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.plants import PLANTS, MountainCar
-from reverb_twin.plants.base import Feature
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 INFO_KEYS = ("true_state", "belief_mean", "belief_variance", "mask", "power", "xi2_bar")
 
@@ -347,7 +349,7 @@ def test_an_angle_is_observed_as_cos_and_sin_in_its_place(angle_car, scheme):
 
 
 def test_state_columns_keep_each_feature_in_its_place():
-    from reverb_twin.envs.engine import _state_columns
+    from reverb_twin.core.engine import _state_columns
 
     # K = 4 with angles 1 and 3: [s0 .. s3, cos1, cos3, sin1, sin3] is reordered to
     # [s0, cos1, sin1, s2, cos3, sin3]

@@ -7,10 +7,10 @@ import pytest
 
 from reverb_twin import cli
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
-from reverb_twin.experiments import montecarlo
-from reverb_twin.experiments.evaluation import compare_schemes, comparison_table, evaluate
-from reverb_twin.experiments.montecarlo import run_monte_carlo
+from reverb_twin.core.loading import load_config
+from reverb_twin.simulation import montecarlo
+from reverb_twin.simulation.montecarlo import run_monte_carlo
+from reverb_twin.studies.evaluation import compare_schemes, comparison_table, evaluate
 
 
 def _heuristic(scheme: str) -> EnergyPumpingController:

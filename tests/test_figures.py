@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fake_results import make_fake_results
-from reverb_twin.experiments import figures
-from reverb_twin.experiments.figures import (
+from reverb_twin.reporting import figures
+from reverb_twin.reporting.figures import (
     MissingDataError,
     draw_all,
     fig3_state_space,
@@ -21,7 +21,7 @@ from reverb_twin.experiments.figures import (
     load_trajectory,
     trajectory_runs,
 )
-from reverb_twin.experiments.metrics import write_summary
+from reverb_twin.results.summaries import write_summary
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ALL = [

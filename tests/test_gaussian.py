@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from reverb_twin.gaussian import EpisodeStreams, standard_normal, uniform
+from reverb_twin.core.random_streams import EpisodeStreams, standard_normal, uniform
 
 
 class ReferenceStream:

@@ -26,10 +26,10 @@ import pytest
 from reverb_twin.agents import PolicyError, load_policy, shipped_policy_path
 from reverb_twin.agents.ppo import train
 from reverb_twin.cli import main
-from reverb_twin.config import load_config
-from reverb_twin.experiments import storage
+from reverb_twin.core.loading import load_config
+from reverb_twin.results import storage
 
-reproduce_module = importlib.import_module("reverb_twin.experiments.reproduce")
+reproduce_module = importlib.import_module("reverb_twin.studies.reproduce")
 
 TINY_PPO = {
     "ppo.total_timesteps": 256,

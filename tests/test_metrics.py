@@ -10,28 +10,25 @@ import pytest
 from scipy import stats
 
 from fake_results import EPISODE_COLUMNS, make_fake_results, rewrite_episodes
-from reverb_twin.experiments import storage
-from reverb_twin.experiments.metrics import (
+from reverb_twin.results import storage
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.storage import read_csv, read_manifest, scheme_records, write_episodes
+from reverb_twin.results.summaries import (
     check_scheme_results,
-    mean_ci,
-    proportion_ci,
     read_episodes,
     read_summary,
+    write_summary,
+)
+from reverb_twin.results.tables import read_table
+from reverb_twin.stats.metrics import (
+    mean_ci,
+    proportion_ci,
     summarize,
     summarize_columns,
     summary_columns,
     summary_metrics,
     summary_rows,
-    write_summary,
 )
-from reverb_twin.experiments.storage import (
-    ResultsDamagedError,
-    read_csv,
-    read_manifest,
-    scheme_records,
-    write_episodes,
-)
-from reverb_twin.experiments.tables import read_table
 
 
 @pytest.mark.parametrize("n", [2, 5, 30, 1000])

@@ -6,15 +6,16 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import Config, load_config
-from reverb_twin.experiments.accumulator import SHADOW_SCHEMES
-from reverb_twin.experiments.montecarlo import (
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.simulation.montecarlo import (
     check_memory,
     chunk_tasks,
     in_run_order,
     run_generator,
     run_monte_carlo,
 )
+from reverb_twin.stats.columns import SHADOW_SCHEMES
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +124,7 @@ def test_chunks_give_the_result_of_one_batch(config):
 
 def test_a_non_finite_state_names_the_run_and_the_qi(config, monkeypatch):
     """Run 5's plant state turns infinite at its third QI: the error names run 5 and QI 3."""
-    from reverb_twin.world import World
+    from reverb_twin.core.world import World
 
     real = World.advance
     qi = {"n": 0}

@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reverb_twin import optimal
-from reverb_twin.config import load_config
-from reverb_twin.optimal import TIE_RTOL, optimal_schedule
-from reverb_twin.scheduling import meets_requirement, voi_schedule
-from reverb_twin.sensors import SensorNetwork, random_network
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.radio.sensors import SensorNetwork, random_network
+from reverb_twin.core.scheduling import optimal
+from reverb_twin.core.scheduling.base import meets_requirement
+from reverb_twin.core.scheduling.optimal import TIE_RTOL, optimal_schedule
+from reverb_twin.core.scheduling.voi import voi_schedule
 
 EPISODES = 8  # per random network and C
 GROUPS = 260  # 2080 cases

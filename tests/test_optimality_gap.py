@@ -12,18 +12,19 @@ import pytest
 
 from fake_results import rewrite_episodes
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
-from reverb_twin.energy import energy_schedule
-from reverb_twin.experiments import figures, report, reproduce
-from reverb_twin.experiments.accumulator import SHADOW_SCHEMES, episode_columns, shadow_columns
-from reverb_twin.experiments.backends import make_backend
-from reverb_twin.experiments.markdown import g
-from reverb_twin.experiments.montecarlo import run_monte_carlo
-from reverb_twin.experiments.storage import ResultsDamagedError
-from reverb_twin.experiments.tables import read_table
-from reverb_twin.optimal import optimal_schedule
-from reverb_twin.sensors import network_from_config
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.radio.sensors import network_from_config
+from reverb_twin.core.scheduling.energy import energy_schedule
+from reverb_twin.core.scheduling.optimal import optimal_schedule
+from reverb_twin.core.twin import DigitalTwin
+from reverb_twin.reporting import figures, report
+from reverb_twin.reporting.markdown import g
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.tables import read_table
+from reverb_twin.simulation.backends import make_backend
+from reverb_twin.simulation.montecarlo import run_monte_carlo
+from reverb_twin.stats.columns import SHADOW_SCHEMES, episode_columns, shadow_columns
+from reverb_twin.studies import reproduce
 
 RUNS = 6
 

@@ -7,16 +7,17 @@ import numpy as np
 import pytest
 
 from fake_results import make_fake_results
-from reverb_twin.experiments.montecarlo import StateSpaceGrid
-from reverb_twin.experiments.paper.checks import (
+from reverb_twin.reporting.paper.checks import (
     FAR_FROM_GOAL_POSITION,
     NEAR_GOAL_POSITION,
     evaluate_checks,
     paper_comparison,
     sensors_near_far,
 )
-from reverb_twin.experiments.results_folder import ResultsFolder
-from reverb_twin.experiments.storage import STATE_SPACE, ResultsDamagedError, atomic_save_npz
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.folder import ResultsFolder
+from reverb_twin.results.storage import STATE_SPACE, atomic_save_npz
+from reverb_twin.stats.state_space import StateSpaceGrid
 
 # binary-exact values, so that the boundaries hold in floats too: 0.75 = 1.5 x 0.5 and
 # 0.75**2 = 0.5625

@@ -13,10 +13,10 @@ import pytest
 from gymnasium.envs.classic_control.pendulum import angle_normalize
 from scipy import stats
 
-from reverb_twin.config import Config
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.plants import PLANTS, Pendulum, Plant, make_plant, noisy_step
-from reverb_twin.plants.base import action_dim, periodic, state_dim, wrap_residual
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.plants import PLANTS, Pendulum, Plant, make_plant, noisy_step
+from reverb_twin.core.plants.base import action_dim, periodic, state_dim, wrap_residual
+from reverb_twin.core.random_streams import EpisodeStreams
 
 N = 10_000
 

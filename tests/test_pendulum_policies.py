@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from reverb_twin.agents import load_policy, shipped_policy_path
-from reverb_twin.config import Config, load_config
-from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.experiments.evaluation import evaluate
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.studies.evaluation import evaluate
 
 EPISODES = 20  # of Pendulum-v1's 200 QIs each
 SEED = 7  # not the evaluation seed of the training runs (1000) nor reproduce's (0)

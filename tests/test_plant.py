@@ -6,8 +6,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-from reverb_twin.gaussian import EpisodeStreams, psd_factor
-from reverb_twin.plants import MountainCar, make_plant, noisy_step
+from reverb_twin.core.plants import MountainCar, make_plant, noisy_step
+from reverb_twin.core.random_streams import EpisodeStreams, psd_factor
 
 N = 10_000
 

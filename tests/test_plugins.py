@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from reverb_twin import plugins, schemes
+from reverb_twin import plugins
+from reverb_twin.core import schemes
 
 HERE = Path(__file__).resolve().parent
 TINY = ["--set", "ppo.n_envs=2", "--set", "ppo.n_steps=64", "--set", "ppo.batch_size=64"]
@@ -86,9 +87,9 @@ def test_a_users_scheme_end_to_end_through_the_python_api(tmp_path, monkeypatch)
     """Register, train, save, load, evaluate and reproduce, all in this process."""
     from reverb_twin.agents import load_policy
     from reverb_twin.agents.ppo import train
-    from reverb_twin.config import load_config
-    from reverb_twin.experiments.evaluation import evaluate
-    from reverb_twin.experiments.reproduce import reproduce
+    from reverb_twin.core.loading import load_config
+    from reverb_twin.studies.evaluation import evaluate
+    from reverb_twin.studies.reproduce import reproduce
 
     monkeypatch.syspath_prepend(str(HERE))
     import plugin_scheme  # noqa: F401  (registers two_nearest)

@@ -25,9 +25,10 @@ from reverb_twin.agents import (
     shipped_policy_path,
 )
 from reverb_twin.agents.ppo import make_model
-from reverb_twin.config import Config, load_config
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import TwinVecEnv
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 
 def make_policy(scheme: str, config: Config, seed: int = 0) -> TrainedPolicy:

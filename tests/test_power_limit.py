@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 
 from conftest import qi
-from reverb_twin.config import ConfigError, load_config
-from reverb_twin.plants import noisy_step
-from reverb_twin.scheduling import meets_requirement, voi_schedule
-from reverb_twin.schemes import scheme_names
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import noisy_step
+from reverb_twin.core.scheduling.base import meets_requirement
+from reverb_twin.core.scheduling.voi import voi_schedule
+from reverb_twin.core.schemes import scheme_names
+from reverb_twin.core.twin import DigitalTwin
 
 B = 16
 LIMIT = 0.006  # W: under the default channel, 10 of the 20 SAs need less (those within ~13 m)

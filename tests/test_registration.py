@@ -36,7 +36,8 @@ SCRIPT = textwrap.dedent(
     first = gym.make("reverb_twin.envs:reverb_twin/MountainCarTwin-v0", scheme="reverb")
     envs = sys.modules["reverb_twin.envs"]
     report["ids"] = sorted(i for i in gym.registry if i.startswith("reverb_twin/"))
-    report["expected_ids"] = {{p: envs.env_id(p) for p in sys.modules["reverb_twin.plants"].PLANTS}}
+    plants = sys.modules["reverb_twin.core.plants"].PLANTS
+    report["expected_ids"] = {{p: envs.env_id(p) for p in plants}}
     report["unavailable"] = envs.registration.unavailable
 
 

@@ -6,23 +6,19 @@ import numpy as np
 import pytest
 
 from fake_results import make_fake_results
-from reverb_twin.config import load_config
-from reverb_twin.experiments.metrics import read_summary, write_summary
-from reverb_twin.experiments.paper.checks import PAPER_OVERHEAD, paper_comparison
-from reverb_twin.experiments.paper.parameters import parameters_table
-from reverb_twin.experiments.report import (
+from reverb_twin.core.loading import load_config
+from reverb_twin.reporting.paper.checks import PAPER_OVERHEAD, paper_comparison
+from reverb_twin.reporting.paper.parameters import parameters_table
+from reverb_twin.reporting.report import (
     GapTotals,
     gap_section,
     render_report,
     write_outputs,
     write_report,
 )
-from reverb_twin.experiments.storage import (
-    ResultsDamagedError,
-    make_manifest,
-    read_manifest,
-    write_manifest,
-)
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.storage import make_manifest, read_manifest, write_manifest
+from reverb_twin.results.summaries import read_summary, write_summary
 
 
 @pytest.fixture(scope="module")

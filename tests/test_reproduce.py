@@ -10,11 +10,13 @@ import pytest
 
 from reverb_twin import cli
 from reverb_twin.agents import load_policy, shipped_policy_path
-from reverb_twin.config import load_config
-from reverb_twin.experiments import montecarlo, reproduce
-from reverb_twin.experiments.metrics import read_summary
-from reverb_twin.experiments.storage import ResultsConflictError, read_manifest, scheme_records
-from reverb_twin.experiments.tables import read_table
+from reverb_twin.core.loading import load_config
+from reverb_twin.results.errors import ResultsConflictError
+from reverb_twin.results.storage import read_manifest, scheme_records
+from reverb_twin.results.summaries import read_summary
+from reverb_twin.results.tables import read_table
+from reverb_twin.simulation import montecarlo
+from reverb_twin.studies import reproduce
 
 RUNS = 12
 SCHEMES = reproduce.REPRODUCE_SCHEMES  # the paper's five, optimal and energy
@@ -269,7 +271,7 @@ def test_episodes_too_large_for_the_disk_are_refused_before_anything_is_written(
 
 
 def test_default_schemes_are_those_shipped_for_the_plant():
-    from reverb_twin.schemes import PAPER_SCHEMES, REPRODUCE_SCHEMES
+    from reverb_twin.core.schemes import PAPER_SCHEMES, REPRODUCE_SCHEMES
 
     said = []
     assert reproduce.default_schemes("mountain_car", log=said.append) == list(REPRODUCE_SCHEMES)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from fake_results import make_fake_results
-from reverb_twin.experiments.results_folder import ResultsFolder
-from reverb_twin.experiments.storage import ResultsDamagedError
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.folder import ResultsFolder
 
 
 def test_a_folder_reports_its_plant_requirement_capacity_and_schemes(tmp_path):

@@ -22,10 +22,11 @@ import pytest
 
 from fake_results import rewrite_episodes
 from reverb_twin import cli
-from reverb_twin.config import load_config
-from reverb_twin.experiments import metrics, montecarlo
-from reverb_twin.experiments.storage import read_manifest, scheme_records, write_manifest
-from reverb_twin.lock import LOCK_FILE, folder_lock
+from reverb_twin.core.loading import load_config
+from reverb_twin.results import summaries
+from reverb_twin.results.lock import LOCK_FILE, folder_lock
+from reverb_twin.results.storage import read_manifest, scheme_records, write_manifest
+from reverb_twin.simulation import montecarlo
 
 RUNS = 8
 SCHEMES = ["perfect", "error", "cost"]
@@ -51,7 +52,7 @@ def folder(pristine, tmp_path) -> Path:
 
 
 def _verified_rows(out: Path) -> dict[str, int]:
-    columns = metrics.read_episodes(out)  # raises unless every scheme is proven complete
+    columns = summaries.read_episodes(out)  # raises unless every scheme is proven complete
     schemes, counts = np.unique(columns["scheme"], return_counts=True)
     return dict(zip(schemes.tolist(), counts.tolist(), strict=True))
 
@@ -205,7 +206,7 @@ def test_resume_refuses_a_change_of_controller(tmp_path, monkeypatch, capsys):
             raise KeyboardInterrupt
         return real(scheme, *args, **kwargs)
 
-    from reverb_twin.experiments import reproduce
+    from reverb_twin.studies import reproduce
 
     monkeypatch.setattr(reproduce, "run_monte_carlo", killed_after_three)
     out = tmp_path / "mixed"
@@ -245,7 +246,7 @@ HELD_RUN = """
 import sys, time
 from pathlib import Path
 from reverb_twin import cli
-from reverb_twin.experiments import reproduce
+from reverb_twin.studies import reproduce
 real = reproduce.run_monte_carlo
 def waiting(*args, **kwargs):
     while not Path(sys.argv[1]).exists():
@@ -296,7 +297,7 @@ def _read(path: Path) -> str:
 # --- impossible sizes and non-finite numbers ------------------------------------------------
 def test_a_billion_runs_are_refused_before_anything_is_written(tmp_path, monkeypatch, capsys):
     # Memory does not grow with the runs (they stream to disk); the disk's free space decides.
-    from reverb_twin.experiments import reproduce
+    from reverb_twin.studies import reproduce
 
     usage = reproduce.shutil.disk_usage(tmp_path)
     monkeypatch.setattr(reproduce.shutil, "disk_usage", lambda _: usage._replace(free=100 * 2**30))
@@ -307,7 +308,7 @@ def test_a_billion_runs_are_refused_before_anything_is_written(tmp_path, monkeyp
 
 
 def test_non_finite_power_is_never_marked_complete(tmp_path, monkeypatch, capsys):
-    from reverb_twin import twin
+    from reverb_twin.core import twin
 
     def nan_power(distance, channel, method=None):
         return np.full(np.shape(distance), np.nan)
@@ -333,8 +334,8 @@ def test_out_at_a_file_or_under_a_file(tmp_path, capsys):
 @pytest.mark.parametrize(
     "target, code, names_path",
     [
-        ("reverb_twin.lock.os.open", errno.EROFS, True),  # open() names its path itself
-        ("reverb_twin.atomic.os.fsync", errno.ENOSPC, False),  # fsync(fd) does not
+        ("reverb_twin.results.lock.os.open", errno.EROFS, True),  # open() names its path itself
+        ("reverb_twin.results.atomic.os.fsync", errno.ENOSPC, False),  # fsync(fd) does not
     ],
 )
 def test_read_only_mounts_and_full_disks_name_the_path(

@@ -11,13 +11,12 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from fake_results import EPISODE_COLUMNS, make_fake_results
-from reverb_twin.experiments import storage
-from reverb_twin.experiments.metrics import (
+from reverb_twin.results import storage
+from reverb_twin.results.summaries import read_episodes, summarize_folder
+from reverb_twin.stats.metrics import (
     RunningSummary,
     metric_range,
-    read_episodes,
     summarize_columns,
-    summarize_folder,
     summary_metrics,
 )
 

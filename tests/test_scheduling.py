@@ -9,12 +9,12 @@ from hypothesis import strategies as st
 from scipy import linalg, stats
 
 from conftest import correlated_network
-from reverb_twin import scheduling
-from reverb_twin.config import load_config
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.scheduling import voi_schedule
-from reverb_twin.schemes import SCHEME_REGISTRY, get_scheme
-from reverb_twin.sensors import SensorNetwork, random_network
+from reverb_twin.core import scheduling
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.radio.sensors import SensorNetwork, random_network
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.scheduling.voi import voi_schedule
+from reverb_twin.core.schemes import SCHEME_REGISTRY, get_scheme
 
 
 # --------------------------------------------------------------------------------------------

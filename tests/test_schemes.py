@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from reverb_twin import schemes
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.beliefs import KalmanBelief, LeastSquaresBelief, OracleBelief
-from reverb_twin.config import load_config
+from reverb_twin.core import schemes
+from reverb_twin.core.beliefs import KalmanBelief, LeastSquaresBelief, OracleBelief
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.scheduling.baselines import cost_schedule
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import TwinEnv
-from reverb_twin.experiments.montecarlo import run_monte_carlo
-from reverb_twin.scheduling import cost_schedule
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
+from reverb_twin.simulation.montecarlo import run_monte_carlo
 
 
 def two_nearest(prior_cov, network, xi2_bar, max_sensors, rng=None):

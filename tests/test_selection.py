@@ -10,7 +10,8 @@ from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.agents.policy_file import policy_from_bytes
 from reverb_twin.agents.ppo import train
 from reverb_twin.agents.selection import attempt_seed, score
-from reverb_twin.config import ConfigError, load_config
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.loading import load_config
 from reverb_twin.envs import TwinEnv
 
 TINY = {

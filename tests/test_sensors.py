@@ -7,9 +7,10 @@ import pytest
 from scipy import stats
 
 from conftest import correlated_network
-from reverb_twin.config import ConfigError, load_config
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.sensors import SensorNetwork, network_from_config, random_network
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.radio.sensors import SensorNetwork, network_from_config, random_network
+from reverb_twin.core.random_streams import EpisodeStreams
 
 
 def test_default_network_layout(cfg, network):

@@ -10,15 +10,12 @@ import subprocess
 import numpy as np
 import pytest
 
-from reverb_twin.atomic import atomic_write
-from reverb_twin.config import load_config
-from reverb_twin.experiments import storage
-from reverb_twin.experiments.storage import (
-    ResultsConflictError,
-    ResultsDamagedError,
+from reverb_twin.core.loading import load_config
+from reverb_twin.results import storage
+from reverb_twin.results.atomic import atomic_write, atomic_write_bytes, atomic_write_text
+from reverb_twin.results.errors import ResultsConflictError, ResultsDamagedError
+from reverb_twin.results.storage import (
     atomic_save_npz,
-    atomic_write_bytes,
-    atomic_write_text,
     check_compatible,
     episode_writer,
     git_revision,
@@ -32,7 +29,7 @@ from reverb_twin.experiments.storage import (
     write_episodes,
     write_manifest,
 )
-from reverb_twin.experiments.tables import iter_row_groups, read_table
+from reverb_twin.results.tables import iter_row_groups, read_table
 
 
 def _leftovers(folder):

@@ -22,12 +22,12 @@ from scipy import stats
 from reverb_twin.agents import load_policy
 from reverb_twin.agents.policy_file import policy_from_bytes
 from reverb_twin.cli import main
-from reverb_twin.config import load_config
-from reverb_twin.experiments import storage
-from reverb_twin.experiments.evaluation import evaluate
-from reverb_twin.experiments.sweep import load_spec, run_sweep
-from reverb_twin.experiments.sweep import tasks as sweep_tasks
-from reverb_twin.experiments.sweep.cache import policy_fingerprint
+from reverb_twin.core.loading import load_config
+from reverb_twin.results import storage
+from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.sweep import load_spec, run_sweep
+from reverb_twin.studies.sweep import tasks as sweep_tasks
+from reverb_twin.studies.sweep.cache import policy_fingerprint
 
 TINY = {
     "ppo.total_timesteps": 512,
@@ -385,8 +385,8 @@ def test_controllers_without_training_equal_evaluate(controller, tmp_path, monke
 
 def test_a_reverb_sweep_carries_the_optimality_gap(tmp_path):
     from reverb_twin.agents import shipped_policy_path
-    from reverb_twin.experiments.accumulator import shadow_columns
-    from reverb_twin.experiments.montecarlo import default_shadow, run_monte_carlo
+    from reverb_twin.simulation.montecarlo import default_shadow, run_monte_carlo
+    from reverb_twin.stats.columns import shadow_columns
 
     spec = tmp_path / "spec.toml"
     spec.write_text(

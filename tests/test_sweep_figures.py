@@ -11,9 +11,9 @@ import struct
 import numpy as np
 import pytest
 
-from reverb_twin.experiments.storage import ResultsDamagedError
-from reverb_twin.experiments.sweep import figures
-from reverb_twin.experiments.sweep.figures import (
+from reverb_twin.core.schemes import display_name
+from reverb_twin.reporting import sweep_figures as figures
+from reverb_twin.reporting.sweep_figures import (
     draw_sweep_figures,
     load_sweep_summary,
     metrics_figure,
@@ -21,8 +21,8 @@ from reverb_twin.experiments.sweep.figures import (
     power_ratio_figure,
     power_ratios,
 )
-from reverb_twin.experiments.tables import write_table
-from reverb_twin.schemes import display_name
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.tables import write_table
 
 FEATURES = ("position", "velocity")
 METRICS = (

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from reverb_twin.cli import main
-from reverb_twin.config import load_config
-from reverb_twin.experiments.sweep import SpecError, load_spec, run_sweep
+from reverb_twin.core.loading import load_config
+from reverb_twin.studies.sweep import SpecError, load_spec, run_sweep
 
 VALID = 'schemes = ["reverb", "error"]\n'
 
@@ -210,7 +210,7 @@ def test_the_command_line_exits_2_with_the_message(tmp_path, capsys):
 
 
 def test_policy_fingerprints_keep_what_the_agent_sees_of_the_channel():
-    from reverb_twin.experiments.sweep.cache import policy_fingerprint
+    from reverb_twin.studies.sweep.cache import policy_fingerprint
 
     base = load_config()
     path_loss = load_config(overrides={"channel.path_loss_exponent": 3.5})

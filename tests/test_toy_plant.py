@@ -12,11 +12,11 @@ from gymnasium.utils.env_checker import check_env
 import toy_plant  # noqa: F401  (registers the plant "toy3")
 from conftest import qi
 from reverb_twin.agents import EnergyPumpingController
-from reverb_twin.config import load_config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.twin import DigitalTwin
 from reverb_twin.envs import TwinEnv, TwinVectorEnv
-from reverb_twin.experiments.reproduce import reproduce
-from reverb_twin.experiments.tables import read_table
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.results.tables import read_table
+from reverb_twin.studies.reproduce import reproduce
 
 FEATURES = ("place", "speed", "push")
 
@@ -80,7 +80,7 @@ def test_the_mountain_car_heuristic_refuses_another_plant(config):
 
 def test_the_state_space_grid_bins_any_two_chosen_features(config):
     from reverb_twin.agents.ppo import train
-    from reverb_twin.experiments.montecarlo import run_monte_carlo
+    from reverb_twin.simulation.montecarlo import run_monte_carlo
 
     policy = train("reverb", config, total_timesteps=128, progress=False)
     result = run_monte_carlo("reverb", policy, config, 3, progress=False, state_space=(2, 0))

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from conftest import qi
-from reverb_twin import ekf
-from reverb_twin.channel import required_power
-from reverb_twin.config import load_config
-from reverb_twin.plants import noisy_step
-from reverb_twin.scheduling import voi_schedule
-from reverb_twin.twin import DigitalTwin
+from reverb_twin.core import ekf
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.plants import noisy_step
+from reverb_twin.core.radio.channel import required_power
+from reverb_twin.core.scheduling.voi import voi_schedule
+from reverb_twin.core.twin import DigitalTwin
 
 SCHEMES = ("reverb", "cost", "error", "traditional", "perfect")
 B = 64

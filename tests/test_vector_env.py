@@ -24,8 +24,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from reverb_twin.agents import EnergyPumpingController
+from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import TwinEnv, TwinVecEnv, TwinVectorEnv
-from reverb_twin.schemes import PAPER_SCHEMES as SCHEMES
 
 SHORT = {"plant.max_episode_steps": 25}  # many autoresets in a few steps
 N, STEPS, SEED = 4, 80, 123

@@ -13,9 +13,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from reverb_twin.gaussian import RandomSource, uniform
-from reverb_twin.plants import PLANTS
-from reverb_twin.plants.base import Feature
+from reverb_twin.core.plants import PLANTS
+from reverb_twin.core.plants.base import Feature
+from reverb_twin.core.random_streams import RandomSource, uniform
 
 
 class ToyLinear:

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from reverb_twin.config import load_config
-from reverb_twin.experiments.evaluation import evaluate
+from reverb_twin.core.loading import load_config
+from reverb_twin.studies.evaluation import evaluate
 
 HERE = Path(__file__).parent
 FIELD = "plant.process_noise_scale"

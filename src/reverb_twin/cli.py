@@ -14,11 +14,12 @@ import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from reverb_twin.config import DISTANCE, Config, load_config, parse_override
-from reverb_twin.experiments.backends import Backend, WorkerLostError
-from reverb_twin.lock import folder_lock
+from reverb_twin.core.config.schema import DISTANCE, Config
+from reverb_twin.core.loading import load_config, parse_override
+from reverb_twin.core.schemes import REPRODUCE_SCHEMES, scheme_names
 from reverb_twin.plugins import import_modules, load_entry_points
-from reverb_twin.schemes import REPRODUCE_SCHEMES, scheme_names
+from reverb_twin.results.lock import folder_lock
+from reverb_twin.simulation.backends import Backend, WorkerLostError
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +43,7 @@ def _config_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _backend_arguments(parser: argparse.ArgumentParser) -> None:
-    from reverb_twin.experiments.backends import BACKENDS
+    from reverb_twin.simulation.backends import BACKENDS
 
     parser.add_argument(
         "--backend",
@@ -66,7 +67,7 @@ def _backend_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _backend(args: argparse.Namespace):  # -> Backend, imported lazily (Dask is optional)
-    from reverb_twin.experiments.backends import make_backend
+    from reverb_twin.simulation.backends import make_backend
 
     return make_backend(args.backend, args.workers, args.scheduler, args.modules)
 
@@ -76,7 +77,7 @@ def _monte_carlo_backend(args: argparse.Namespace, runs: int) -> Iterator[Backen
     """The backend of a Monte Carlo job of ``runs`` runs per scheme, closed at the end; None
     (this process, torch settings untouched) for a local job of one worker or of one chunk, where
     a pool would only add its start-up. The results are the same on every backend."""
-    from reverb_twin.experiments import montecarlo
+    from reverb_twin.simulation import montecarlo
 
     if args.backend == "local" and (args.workers == 1 or runs <= montecarlo.CHUNK_RUNS):
         yield None
@@ -150,7 +151,7 @@ def _non_negative_int(text: str) -> int:
 
 # --- commands ---------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from reverb_twin.experiments.reproduce import reproduce
+    from reverb_twin.studies.reproduce import reproduce
 
     controller = "train" if args.train else ("heuristic" if args.heuristic else "shipped")
     config = _load(args)
@@ -189,8 +190,8 @@ def _folder_run(args: argparse.Namespace) -> dict:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from reverb_twin.experiments.sweep import run_sweep
-    from reverb_twin.experiments.sweep.results import EPISODES_FILE, SUMMARY_FILE
+    from reverb_twin.studies.sweep import run_sweep
+    from reverb_twin.studies.sweep.results import EPISODES_FILE, SUMMARY_FILE
 
     out = run_sweep(args.spec, args.out, **_folder_run(args))
     print(f"summary: {out / SUMMARY_FILE} (a row per point, scheme and metric)")
@@ -205,8 +206,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             "reverb-twin calibrate needs Optuna: pip install 'reverb-twin[optuna]' "
             "(with -c constraints.txt)"
         )
-    from reverb_twin.experiments.calibration import run_calibration
-    from reverb_twin.experiments.calibration.outputs import CALIBRATION_JSON, REPORT_FILE
+    from reverb_twin.studies.calibration import run_calibration
+    from reverb_twin.studies.calibration.outputs import CALIBRATION_JSON, REPORT_FILE
 
     out = run_calibration(args.spec, args.out, trials=args.trials, **_folder_run(args))
     print(f"fitted: {out / CALIBRATION_JSON}")
@@ -215,8 +216,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from reverb_twin.experiments import report, storage
-    from reverb_twin.experiments.sweep import manifest as sweep_manifest
+    from reverb_twin.reporting import report
+    from reverb_twin.results import storage
+    from reverb_twin.studies.sweep import manifest as sweep_manifest
 
     if (args.results / sweep_manifest.MANIFEST).is_file():
         return _plot_sweep(args)
@@ -228,8 +230,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _plot_sweep(args: argparse.Namespace) -> int:
-    from reverb_twin.experiments.sweep.figures import draw_sweep_figures
-    from reverb_twin.experiments.sweep.manifest import read_manifest
+    from reverb_twin.reporting.sweep_figures import draw_sweep_figures
+    from reverb_twin.studies.sweep.manifest import read_manifest
 
     read_manifest(args.results)  # a clear error for a damaged sweep.json
     notes: list[str] = []
@@ -250,7 +252,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _train_into(args: argparse.Namespace, config: Config) -> int:
     from reverb_twin.agents.ppo import train
     from reverb_twin.agents.selection import selection_lines
-    from reverb_twin.experiments.evaluation import print_evaluation
+    from reverb_twin.studies.evaluation import print_evaluation
 
     policy = train(
         args.scheme,
@@ -284,7 +286,7 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
-    from reverb_twin.experiments.evaluation import print_evaluation
+    from reverb_twin.studies.evaluation import print_evaluation
 
     config = _load(args)
     if args.policy == "heuristic":
@@ -306,7 +308,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_power(args: argparse.Namespace) -> int:
-    from reverb_twin.channel import required_power
+    from reverb_twin.core.radio.channel import required_power
 
     channel = _load(args).channel
     print(

@@ -1,7 +1,8 @@
 """A user's own schemes and plants, registered by importing their module.
 
 A module registers what it adds when it is imported (``register_scheme``, or an entry in
-``reverb_twin.plants.PLANTS``). The command line imports the modules named by ``--import MODULE``
+``reverb_twin.core.plants.PLANTS``). The command line imports the modules named by ``--import
+MODULE``
 and every module or callable of the ``reverb_twin.plugins`` entry-point group of the installed
 packages (a callable is called once loaded), so a package can plug in with one line of its
 ``pyproject.toml``::

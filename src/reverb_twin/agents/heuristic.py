@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from reverb_twin.config import Config
-from reverb_twin.envs.engine import check_scheme
-from reverb_twin.plants import make_plant
-from reverb_twin.plants.base import state_dim
-from reverb_twin.schemes import get_scheme
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import check_scheme
+from reverb_twin.core.plants import make_plant
+from reverb_twin.core.plants.base import state_dim
+from reverb_twin.core.schemes import get_scheme
 
 
 class EnergyPumpingController:

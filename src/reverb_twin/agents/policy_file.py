@@ -29,9 +29,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from reverb_twin.atomic import atomic_write_bytes
-from reverb_twin.config import Config, ConfigError, config_from_dict
-from reverb_twin.schemes import scheme_names
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.schema import Config, config_from_dict
+from reverb_twin.core.schemes import scheme_names
+from reverb_twin.core.validation import validate
+from reverb_twin.results.atomic import atomic_write_bytes
 
 if TYPE_CHECKING:
     from stable_baselines3.common.policies import ActorCriticPolicy
@@ -161,7 +163,7 @@ def build_actor_critic(
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from reverb_twin.envs.engine import TwinEngine  # local: gymnasium only when one is built
+    from reverb_twin.core.engine import TwinEngine  # local: gymnasium only when one is built
 
     engine = TwinEngine(config, scheme, 1)
     with torch.random.fork_rng(devices=[]):
@@ -373,7 +375,7 @@ def policy_from_bytes(
             "`reverb-twin --import MODULE`"
         )
     try:
-        trained_config = config_from_dict(meta["config"])
+        trained_config = validate(config_from_dict(meta["config"]))
     except (ConfigError, KeyError, TypeError, ValueError, AttributeError) as err:
         raise PolicyError(f"{name} holds an invalid config ({type(err).__name__}: {err})") from None
     if scheme is not None and meta["scheme"] != scheme:

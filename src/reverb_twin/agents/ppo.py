@@ -23,9 +23,9 @@ from tqdm.auto import tqdm
 
 from reverb_twin.agents.policy_file import TrainedPolicy
 from reverb_twin.agents.selection import Attempt, SelectBest, attempt_seed, score
-from reverb_twin.config import Config
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import check_scheme
 from reverb_twin.envs import TwinVecEnv
-from reverb_twin.envs.engine import check_scheme
 
 
 class _ProgressBar(BaseCallback):

@@ -22,7 +22,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
-from reverb_twin.envs.engine import TwinEngine
+from reverb_twin.core.engine import TwinEngine
 from reverb_twin.envs.vector import episode_streams
 
 

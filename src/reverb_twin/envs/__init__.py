@@ -25,17 +25,17 @@ from typing import TYPE_CHECKING, Any
 from reverb_twin.envs.registration import ENV_ID, env_id, register_envs
 
 if TYPE_CHECKING:
-    from reverb_twin.envs.engine import TwinEngine
+    from reverb_twin.core.engine import TwinEngine
+    from reverb_twin.core.twin import NonFiniteError
     from reverb_twin.envs.sb3 import TwinVecEnv
     from reverb_twin.envs.twin_env import TwinEnv
     from reverb_twin.envs.vector import TwinVectorEnv, episode_streams
-    from reverb_twin.twin import NonFiniteError
 
 register_envs()
 
 _LAZY = {
-    "NonFiniteError": "reverb_twin.twin",
-    "TwinEngine": "reverb_twin.envs.engine",
+    "NonFiniteError": "reverb_twin.core.twin",
+    "TwinEngine": "reverb_twin.core.engine",
     "TwinEnv": "reverb_twin.envs.twin_env",
     "TwinVecEnv": "reverb_twin.envs.sb3",
     "TwinVectorEnv": "reverb_twin.envs.vector",

@@ -10,7 +10,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from reverb_twin.config import Config, ConfigError, load_config
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.validation import validate
 
 
 def default_config(plant: str | None = None) -> Config:
@@ -35,4 +38,4 @@ def resolve_config(
             f"plant={plant!r} but the config's plant.name is {config.plant.name!r}; "
             "pass one of them, or a config of that plant"
         )
-    return config.with_overrides(overrides) if overrides else config
+    return validate(config.with_overrides(overrides)) if overrides else config

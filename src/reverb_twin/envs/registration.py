@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from reverb_twin.core.plants import PLANTS
 from reverb_twin.envs.defaults import default_config
-from reverb_twin.plants import PLANTS
 
 NAMESPACE = "reverb_twin"
 
@@ -39,7 +39,8 @@ ENV_ID = env_id("mountain_car")
 
 
 def register_envs() -> tuple[str, ...]:
-    """Register one ID per plant in :data:`reverb_twin.plants.PLANTS`; return the IDs registered.
+    """Register one ID per plant in :data:`reverb_twin.core.plants.PLANTS`; return the IDs
+    registered.
 
     Idempotent: call it again after adding a plant. A plant whose default config cannot be loaded
     yet is skipped without error (its reason is kept in :data:`unavailable`), so one unfinished

@@ -22,8 +22,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.plants.base import Feature
+from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.plants.base import Feature
 
 SIZE_INCHES, DPI = (8.0, 6.0), 80  # 640 x 480 pixels, the same for every frame of a video
 BELIEF, TRUTH, SCHEDULED, IDLE = "tab:blue", "black", "tab:orange", "0.6"

@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from reverb_twin.config import Config
+from reverb_twin.core.config.schema import Config
 from reverb_twin.envs.vector import episode_streams, make_engine
 
 

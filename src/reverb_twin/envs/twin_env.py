@@ -6,7 +6,7 @@ component, and for REVERB also the requested accuracy eta per feature, mapped lo
 minus kappa * mean(eta) (DESIGN.md explains why the paper's '+' must be a cost). The episode
 truncates by itself at ``config.plant.max_episode_steps``. As Gymnasium's own envs do, a finite
 action outside [-1, 1] is clipped; an action of another shape raises ValueError, and a
-non-finite one :class:`~reverb_twin.twin.NonFiniteError` (a ValueError).
+non-finite one :class:`~reverb_twin.core.twin.NonFiniteError` (a ValueError).
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from reverb_twin.config import Config
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.twin import check_shape
 from reverb_twin.envs.defaults import resolve_config
-from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.twin import check_shape
 
 
 def check_render_mode(render_mode: str | None, allowed: list[str]) -> str | None:
@@ -39,14 +39,15 @@ class TwinEnv(gym.Env):
     ----------
     scheme:
         ``reverb``, ``perfect``, ``cost``, ``error``, ``traditional`` (DESIGN.md, 'Schemes'), or
-        one registered with :func:`reverb_twin.schemes.register_scheme`.
+        one registered with :func:`reverb_twin.core.schemes.register_scheme`.
     config:
-        The experiment's :class:`~reverb_twin.config.Config`; by default the default config of
+        The experiment's :class:`~reverb_twin.core.config.schema.Config`; by default the default
+        config of
         ``plant`` (the paper's Mountain Car set-up when no plant is named).
     overrides:
         Dotted config fields to change, e.g. ``{"plant.max_episode_steps": 2000}``.
     plant:
-        A plant name of :data:`reverb_twin.plants.PLANTS`; with ``config``, it must be the
+        A plant name of :data:`reverb_twin.core.plants.PLANTS`; with ``config``, it must be the
         config's plant. Each registered Gymnasium ID passes its own.
     render_mode:
         ``None`` or ``"rgb_array"``: :meth:`render` draws the true state, the DT's belief

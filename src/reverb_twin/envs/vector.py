@@ -17,11 +17,11 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from reverb_twin.config import Config
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.twin import check_count, check_shape
 from reverb_twin.envs.defaults import resolve_config
-from reverb_twin.envs.engine import TwinEngine
-from reverb_twin.gaussian import EpisodeStreams
-from reverb_twin.twin import check_count, check_shape
 
 
 def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> EpisodeStreams:

@@ -1,0 +1,192 @@
+"""The one range and type checker of every input: config fields, CLI arguments, spec entries.
+
+Each check raises :class:`ConfigError` naming the field and the allowed range or the expected
+type, so a bad value never reaches the model."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import reprlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of its allowed range."""
+
+
+# --------------------------------------------------------------------------------------------
+# Allowed ranges. Each says why its ends are where they are. The model's limits were found by
+# test: tests/test_config.py computes Lemma 1's power at the ends of the channel's ranges and
+# refuses just beyond them, and shows where the inverse Marcum Q and the EKF stop being finite.
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Range:
+    """The allowed values of a numeric field, and the reason for its ends."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+    reason: str = ""
+
+    def __contains__(self, value: float) -> bool:
+        above = self.low < value if self.low_open else self.low <= value
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+    def __str__(self) -> str:
+        ends = ", ".join(str(x) if isinstance(x, int) else f"{x:g}" for x in (self.low, self.high))
+        text = "([("[not self.low_open] + ends + ")]"[not self.high_open]
+        return f"{text} ({self.reason})" if self.reason else text
+
+
+REAL = Range(-math.inf, math.inf, True, True)
+POSITIVE = Range(0, math.inf, True, True)
+NON_NEGATIVE = Range(0, math.inf, high_open=True)
+COUNT = Range(1, math.inf, high_open=True)
+UNIT = Range(0, 1, low_open=True)
+VARIANCE = Range(
+    1e-100,
+    1e100,
+    reason="a variance: the EKF's predict overflows above about 4e307, and a reading whose noise "
+    "variance is below about 1e-308 has infinite information; these ends leave a wide margin",
+)
+VARIANCE_OR_ZERO = dataclasses.replace(VARIANCE, low=0)
+COVARIANCE_ENTRY = dataclasses.replace(VARIANCE, low=-VARIANCE.high)
+
+
+# --------------------------------------------------------------------------------------------
+# Small validators: each names the field and the expected type or the allowed range.
+# --------------------------------------------------------------------------------------------
+SHORT_REPR = reprlib.Repr()
+SHORT_REPR.maxstring = SHORT_REPR.maxother = 60
+SHORT_REPR.maxlong = 40
+
+
+def show(value: Any) -> str:
+    """A value as an error message shows it: its repr, shortened."""
+    return SHORT_REPR.repr(value)
+
+
+def out_of_range(name: str, value: Any, allowed: Range | str) -> ConfigError:
+    return ConfigError(f"{name} = {show(value)} is out of range: allowed {allowed}")
+
+
+def check_number(name: str, value: Any, allowed: Range = REAL) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{name} must be a number, got {show(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond float64
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(f"{name} must be finite, got {show(value)}")
+    if number not in allowed:
+        raise out_of_range(name, value, allowed)
+    return number
+
+
+def check_integer(name: str, value: Any, allowed: Range) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} must be an integer, got {show(value)}")
+    if value not in allowed:
+        raise out_of_range(name, value, allowed)
+    return value
+
+
+def check_boolean(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{name} must be a boolean (true or false), got {show(value)}")
+    return value
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{name} must be a string, got {show(value)}")
+    if value not in choices:
+        raise ConfigError(f"{name} = {value!r} is unknown: allowed {', '.join(map(repr, choices))}")
+    return value
+
+
+def check_table(name: str, value: Any, example: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{name} must be a table such as {example}, got {show(value)}")
+    return value
+
+
+def check_list(name: str, value: Any, of: str) -> Sequence:
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        raise ConfigError(f"{name} must be a list of {of}, got {show(value)}")
+    return value
+
+
+def check_integers(name: str, value: Any, allowed: Range) -> tuple[int, ...]:
+    items = check_list(name, value, "integers")
+    return tuple(check_integer(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
+
+
+def check_vector(
+    name: str, value: Any, length: int | None = None, allowed: Range = REAL
+) -> tuple[float, ...]:
+    items = check_list(name, value, "numbers")
+    out = tuple(check_number(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
+    if length is not None and len(out) != length:
+        raise ConfigError(
+            f"{name} must have {length} entries (one per state feature), got {len(out)}"
+        )
+    return out
+
+
+def check_matrix(name: str, value: Any, allowed: Range = REAL) -> Matrix:
+    if not check_list(name, value, "rows"):
+        raise ConfigError(f"{name} must be a non-empty list of rows, got {show(value)}")
+    rows = tuple(check_vector(f"{name}[{i}]", row, allowed=allowed) for i, row in enumerate(value))
+    if len({len(r) for r in rows}) != 1:
+        raise ConfigError(f"{name} must be rectangular, got row lengths {[len(r) for r in rows]}")
+    return rows
+
+
+def check_covariance(name: str, matrix: Any, size: int | None = None) -> np.ndarray:
+    """Validate a covariance: square, symmetric and positive semi-definite, with entries in
+    :data:`COVARIANCE_ENTRY`."""
+    rows = check_matrix(name, matrix, allowed=COVARIANCE_ENTRY)
+    cov = np.array(rows, dtype=np.float64)
+    n = cov.shape[0]
+    if cov.shape != (n, n) or (size is not None and n != size):
+        want = f"({size}, {size})" if size is not None else "square"
+        raise ConfigError(f"{name} has shape {cov.shape}, expected {want}")
+    scale = max(float(np.max(np.abs(cov))), np.finfo(float).tiny)
+    if not np.allclose(cov, cov.T, rtol=0.0, atol=1e-12 * scale):
+        raise ConfigError(f"{name} must be symmetric, got {show(rows)}")
+    smallest = float(np.linalg.eigvalsh(cov).min())
+    if smallest < -1e-12 * scale:
+        raise ConfigError(
+            f"{name} must be positive semi-definite: its smallest eigenvalue is {smallest:.3g} "
+            "(allowed >= 0)"
+        )
+    return cov
+
+
+def reject_unknown(where: str, data: Mapping[str, Any], allowed: set[str]) -> None:
+    for key in data:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"unknown field {where}.{key}{hint} Allowed fields: {', '.join(sorted(allowed))}"
+            )
+
+
+def as_tuples(value: Any) -> Any:
+    """TOML gives lists; the frozen dataclasses hold tuples so that they hash and compare."""
+    if isinstance(value, list | tuple):
+        return tuple(as_tuples(v) for v in value)
+    return value

@@ -1,0 +1,166 @@
+"""The batched extended Kalman filter of the twin (paper Sec. IV-B). Arrays carry a batch axis B.
+
+Prediction (eq. prior_error, mu_prior):
+    s_pr = f(s_{t-1}) + B a_{t-1},        Psi_pr = P Psi_{t-1} P^T + C_u,   P = J_f(s_{t-1}).
+Update with the scheduled set Q (eq. H_compute, Cw_compute, pos_variance, pos_update):
+    H_t = [H_m; m in Q],  C_w = blkdiag(C_w_m; m in Q),
+    K_t = Psi_pr H_t^T (C_w + H_t Psi_pr H_t^T)^{-1},
+    s_pos = s_pr + K_t (o_t - H_t s_pr),
+    Psi_pos = (I - K_t H_t) Psi_pr (I - K_t H_t)^T + K_t C_w K_t^T    (Joseph form).
+The Joseph form equals eq. pos_variance in exact arithmetic and stays symmetric PSD in floating
+point. An episode with nobody scheduled keeps its prior. Since C_w is block-diagonal, the SAs of
+Q are folded in one at a time, which is the same update (the sequential form of the Kalman filter).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reverb_twin.core.plants import Plant
+from reverb_twin.core.plants.base import wrap_residual
+from reverb_twin.core.random_streams import symmetrize
+
+
+def predict(
+    mean: np.ndarray, cov: np.ndarray, plant: Plant, action: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """EKF prior (eq. mu_prior, prior_error): (B, K) mean and (B, K, K) covariance, after the
+    plant's ``action`` (B, A)."""
+    jac = batch_last(plant.jacobian(mean, action))
+    # Batch last (see below): numpy's matmul over B tiny matrices is several times slower.
+    prior_cov = _mm(_mm(jac, batch_last(cov)), _t(jac)) + plant.process_noise_cov[..., None]
+    return plant.step(mean, action), symmetrize(batch_first(prior_cov))
+
+
+# The kernels below hold the batch on the LAST axis: a covariance is (K, K, B). For the tiny
+# matrices of a twin, numpy's matmul loops over the batch one small matrix at a time; contracting
+# over the small axis instead makes every term one vector operation over the whole batch
+# (3-5x faster at B = 1000, benchmarks/bench_twin.py). Public functions take and return (B, ...).
+def batch_last(array: np.ndarray) -> np.ndarray:
+    """(B, ...) -> (..., B), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(array, 0, -1))
+
+
+def batch_first(array: np.ndarray) -> np.ndarray:
+    """(..., B) -> (B, ...), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(array, -1, 0))
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batch-last matrix product: (I, L, B) x (L, J, B) -> (I, J, B)."""
+    out = a[:, 0, None] * b[None, 0]
+    for j in range(1, a.shape[1]):
+        out = out + a[:, j, None] * b[None, j]
+    return out
+
+
+def _t(a: np.ndarray) -> np.ndarray:
+    """Batch-last transpose."""
+    return a.swapaxes(0, 1)
+
+
+def joseph_step(
+    mean: np.ndarray | None, cov: np.ndarray, H: np.ndarray, R: np.ndarray, z: np.ndarray | None
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Fold one reading per episode into the belief, batch last: mean (K, B), cov (K, K, B),
+    H (D, K, B), R (D, D, B), z (D, B). Joseph form of eq. pos_variance, eq. pos_update.
+
+    A padding entry with H = 0 leaves mean and covariance exactly as they were (zero gain).
+    """
+    HP = _mm(H, cov)
+    S = _mm(HP, _t(H)) + R
+    if S.shape[0] == 1:  # K = P H^T S^{-1}; for D = 1 the inverse is a division
+        gain = _t(HP / S)
+    else:
+        gain = _t(
+            np.moveaxis(np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(HP, -1, 0)), 0, -1)
+        )
+    I_KH = np.eye(cov.shape[0])[..., None] - _mm(gain, H)
+    post = _mm(_mm(I_KH, cov), _t(I_KH)) + _mm(_mm(gain, R), _t(gain))
+    if mean is not None:
+        innovation = z - _mm(H, mean[:, None])[:, 0]
+        mean = mean + _mm(gain, innovation[:, None])[:, 0]
+    return mean, 0.5 * (post + _t(post))
+
+
+def _fold_selected(
+    mean: np.ndarray | None,
+    cov: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+    z: np.ndarray | None,
+    mask: np.ndarray,
+):
+    """Fold in each episode's scheduled SAs one at a time, in index order.
+
+    Because C_w is block-diagonal (eq. Cw_compute), this sequential form gives the same posterior
+    as one update with the stacked H_t and C_w, without solving a (|Q| D)-sized system.
+    Episodes with fewer SAs than the largest |Q| are padded with H = 0, R = I (no-op steps).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    n = int(mask.sum(axis=1).max(initial=0))
+    index = np.argsort(~mask, axis=1, kind="stable")[:, :n]  # scheduled first, in index order
+    valid = np.take_along_axis(mask, index, axis=1)
+    rows = np.arange(len(mask))
+    H_t, R_t = batch_last(H), batch_last(R)  # (D, K, M), (D, D, M)
+    eye = np.eye(H.shape[1])[..., None]
+    mean = None if mean is None else batch_last(mean)
+    cov = batch_last(cov)
+    for j in range(n):
+        ok, m = valid[:, j], index[:, j]
+        # take() keeps the batch-last layout contiguous, which [..., m] does not.
+        H_j, R_j = H_t.take(m, axis=-1), R_t.take(m, axis=-1)
+        z_j = None if z is None else z[rows, m].T
+        if not ok.all():  # padding where an episode has fewer SAs
+            H_j, R_j = np.where(ok, H_j, 0.0), np.where(ok, R_j, eye)
+            z_j = None if z is None else np.where(ok, z_j, 0.0)
+        mean, cov = joseph_step(mean, cov, H_j, R_j, z_j)
+    return (None if mean is None else batch_first(mean)), batch_first(cov)
+
+
+def update(
+    mean: np.ndarray, cov: np.ndarray, H: np.ndarray, R: np.ndarray, z: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """EKF posterior (eq. pos_update, Joseph form of eq. pos_variance) for any subset per episode.
+
+    mean (B, K), cov (B, K, K); H (M, D, K) and R (M, D, D) of the SA network; readings z
+    (B, M, D) (unscheduled entries are ignored, NaN allowed); mask (B, M) of the scheduled SAs.
+    """
+    return _fold_selected(mean, cov, H, R, z, mask)
+
+
+def update_covariance(
+    cov: np.ndarray, H: np.ndarray, R: np.ndarray, mask: np.ndarray
+) -> np.ndarray:
+    """The posterior covariance alone (eq. pos_variance), which a scheduler needs to plan."""
+    return _fold_selected(None, cov, H, R, None, mask)[1]
+
+
+def update_mean(
+    mean: np.ndarray,
+    posterior_cov: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+    z: np.ndarray,
+    mask: np.ndarray,
+    weight: np.ndarray | None = None,
+    wrapped: np.ndarray | None = None,
+) -> np.ndarray:
+    """The posterior mean (eq. pos_update) when the posterior covariance is already known.
+
+    The Kalman gain is K_t = Psi_pos H_t^T C_w^{-1} (information form), and since C_w is
+    block-diagonal, K_t (o_t - H_t s_pr) = Psi_pos sum_{m in Q} H_m^T C_w_m^{-1} (o_m - H_m s_pr).
+    The twin uses this with the posterior that the scheduler computed while choosing, so the
+    covariance is not folded a second time. ``weight`` is H_m^T C_w_m^{-1} (M, K, D) if cached.
+    ``wrapped`` (M, D) marks the readings of an angle, whose innovations wrap to [-pi, pi).
+    """
+    if weight is None:
+        weight = np.linalg.solve(R, H).swapaxes(1, 2)
+    m, d, k = H.shape
+    # The M readings of D values side by side: (B, M D) innovations against (M D, K) matrices.
+    innovation = z.reshape(len(z), m * d) - mean @ H.reshape(m * d, k).T
+    if wrapped is not None:
+        innovation = wrap_residual(innovation, wrapped.reshape(m * d))
+    innovation = np.where(np.repeat(np.asarray(mask, dtype=bool), d, axis=1), innovation, 0.0)
+    info = innovation @ weight.swapaxes(1, 2).reshape(m * d, k)
+    return mean + (posterior_cov @ info[:, :, None])[:, :, 0]

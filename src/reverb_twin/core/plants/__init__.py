@@ -1,0 +1,17 @@
+"""Plant models. Register a new plant in :data:`PLANTS` to use it by name in a config."""
+
+from reverb_twin.core.plants.base import Plant, noisy_step
+from reverb_twin.core.plants.mountain_car import MountainCar
+from reverb_twin.core.plants.pendulum import Pendulum
+
+PLANTS: dict[str, type] = {"mountain_car": MountainCar, "pendulum": Pendulum}
+
+
+def make_plant(name: str, process_noise_cov=None) -> Plant:
+    """Instantiate a registered plant by name, with process noise C_u."""
+    if name not in PLANTS:
+        raise ValueError(f"plant {name!r} is unknown: allowed {sorted(PLANTS)}")
+    return PLANTS[name](process_noise_cov)
+
+
+__all__ = ["PLANTS", "MountainCar", "Pendulum", "Plant", "make_plant", "noisy_step"]

@@ -1,0 +1,147 @@
+"""The plant protocol: what the twin, the envs and the experiments need to know about a process.
+
+The paper writes the process as s_t = f(s_{t-1}) + B a_{t-1} + u_t, u_t ~ N(0, C_u)
+(eq. dynamic_model). A plant supplies the deterministic part and its Jacobian for the EKF, its
+features (names, units, which are angles), its action bounds, its state bounds, its success rule
+and its reward, and a default config; the process noise is added by :func:`noisy_step`.
+
+Nothing above the plant holds a plant's numbers: the envs scale actions from the action bounds,
+the metrics are named after the features, the figures take their labels and units from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from reverb_twin.core.random_streams import RandomSource, psd_factor, standard_normal
+
+
+@dataclass(frozen=True)
+class Feature:
+    """One state feature s_k: its name, its unit, and whether it is an angle.
+
+    An angle's differences wrap to [-pi, pi) (:func:`wrap_residual`): the EKF's innovation and
+    the estimation error of an angle are never larger than half a turn.
+    """
+
+    name: str
+    unit: str
+    periodic: bool = False
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """A batched, deterministic plant model. Arrays carry a leading batch axis B.
+
+    Actions are (B, A) in the plant's own units, within ``action_low`` .. ``action_high``.
+    """
+
+    name: ClassVar[str]
+    """The registry key (``plant.name`` in a config)."""
+    features: ClassVar[tuple[Feature, ...]]
+    action_low: ClassVar[tuple[float, ...]]
+    action_high: ClassVar[tuple[float, ...]]
+    max_episode_steps: ClassVar[int]
+    """The default episode length (``plant.max_episode_steps`` overrides it)."""
+    terminates_at_goal: ClassVar[bool]
+    """True: an episode ends when :meth:`at_goal` holds (Mountain Car). False: it runs to the step
+    limit and success is the share of its last ``success_window`` QIs at the goal (Pendulum)."""
+    success_window: ClassVar[int]
+    default_config: ClassVar[str]
+    """File name of the plant's default TOML under ``reverb_twin/configs``."""
+    process_noise_cov: np.ndarray
+    """C_u (K, K), the covariance of the additive process noise u_t."""
+
+    def step(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """f(s) + B a: next state (B, K) from state (B, K) and action (B, A)."""
+        ...
+
+    def jacobian(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """d step / d state, shape (B, K, K): the matrix P of eq. prior_error."""
+        ...
+
+    def clip(self, state: np.ndarray) -> np.ndarray:
+        """Project a state onto the plant's bounds (and wrap its angles)."""
+        ...
+
+    def at_goal(self, state: np.ndarray) -> np.ndarray:
+        """Boolean (B,): whether each state meets the plant's success rule."""
+        ...
+
+    def initial_state(self, n: int, rng: RandomSource) -> np.ndarray:
+        """Draw n initial states (n, K)."""
+        ...
+
+    def reward(self, state: np.ndarray, action: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """The plant's own per-step reward r_t (B,) for ``action`` taken in ``previous`` that led
+        to ``state`` (Mountain Car rewards the arrival, Pendulum the state it acted in)."""
+        ...
+
+    @property
+    def low(self) -> np.ndarray:
+        """Lower state bounds (K,)."""
+        ...
+
+    @property
+    def high(self) -> np.ndarray:
+        """Upper state bounds (K,)."""
+        ...
+
+
+def state_dim(plant: Plant | type) -> int:
+    """K, the number of state features."""
+    return len(plant.features)
+
+
+def action_dim(plant: Plant | type) -> int:
+    """A, the number of action components."""
+    return len(plant.action_low)
+
+
+def feature_names(plant: Plant | type) -> tuple[str, ...]:
+    return tuple(f.name for f in plant.features)
+
+
+def periodic(plant: Plant | type) -> np.ndarray:
+    """Boolean (K,): which features are angles."""
+    return np.array([f.periodic for f in plant.features], dtype=bool)
+
+
+def process_noise(given: np.ndarray | None, default: np.ndarray) -> np.ndarray:
+    """C_u: ``given`` if any (checked against the default's shape), else ``default``."""
+    cov = default if given is None else np.asarray(given, dtype=float)
+    if cov.shape != default.shape:
+        raise ValueError(f"process_noise_cov must have shape {default.shape}, got {cov.shape}")
+    return cov
+
+
+def scalar_action(action: np.ndarray, batch: int) -> np.ndarray:
+    """The one component, (B,), of an action of shape (B, 1) or (B,)."""
+    return np.asarray(action, dtype=np.float64).reshape(batch, -1)[:, 0]
+
+
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    """An angle mapped onto [-pi, pi)."""
+    return (np.asarray(x) + np.pi) % (2 * np.pi) - np.pi
+
+
+def wrap_residual(difference: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """A difference of states (..., K) with its angle features (``angles``, (K,)) wrapped."""
+    if not angles.any():
+        return difference
+    return np.where(angles, wrap_angle(difference), difference)
+
+
+def noisy_step(
+    plant: Plant, state: np.ndarray, action: np.ndarray, rng: RandomSource
+) -> np.ndarray:
+    """The physical world: s_t = clip(f(s_{t-1}) + B a_{t-1} + u_t), u_t ~ N(0, C_u).
+
+    The clip keeps the noisy state inside the plant's bounds, as the real process would.
+    """
+    mean = plant.step(state, action)
+    noise = standard_normal(rng, len(mean), mean.shape[1:]) @ psd_factor(plant.process_noise_cov).T
+    return plant.clip(mean + noise)

@@ -1,0 +1,154 @@
+"""Schemes: who is queried each QI, what the DT believes, and whether the agent asks for accuracy.
+
+The paper's five (DESIGN.md, 'Schemes'), ``all``, and two of ours are registered here: ``optimal``
+(REVERB with the exact minimum-power schedule in place of Algorithm 1,
+:mod:`reverb_twin.core.scheduling.optimal`) and ``energy`` (the paper's alpha-weighted objective,
+:mod:`reverb_twin.core.scheduling.energy`). This registry is the one list of scheme names: the
+config, policy files, the CLI, training, the runner, the
+figures and the report all look a scheme up here. An extension is a new scheme beside them:
+:func:`register_scheme` makes it usable everywhere a scheme name is. A user's module registers
+its schemes when imported (``reverb-twin --import MODULE``, or the ``reverb_twin.plugins``
+entry-point group).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from reverb_twin.core import scheduling
+from reverb_twin.core.beliefs import Belief, KalmanBelief, LeastSquaresBelief, OracleBelief
+from reverb_twin.core.scheduling import energy, optimal
+from reverb_twin.core.scheduling.base import Scheduler
+
+if TYPE_CHECKING:
+    from reverb_twin.core.config.schema import Config
+
+Options = Callable[["Config"], Mapping[str, Any]]
+"""A scheduler's keyword options read from the config, e.g. the energy scheme's weight."""
+
+PAPER_SCHEMES = ("reverb", "perfect", "cost", "error", "traditional")
+"""The five schemes of the paper's Section V, in its order."""
+
+REPRODUCE_SCHEMES = (*PAPER_SCHEMES, "optimal", "energy")
+"""What ``reproduce`` runs by default: the paper's five, then the exact minimum-power scheduler
+and the energy-weighted one, each with its own policy."""
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """How one scheme runs, and how it is shown."""
+
+    scheduler: Scheduler
+    belief: type[Belief] = KalmanBelief
+    requests_accuracy: bool = False  # the agent's action carries eta (REVERB)
+    display_name: str = ""
+    color: str | None = None  # a matplotlib colour; None: the next of the default cycle
+    options: Options | None = None  # the scheduler's keyword options from the config
+    chooses_by_power: bool = False  # its scheduler weighs the SAs' powers: the channel matters
+
+    def scheduler_for(self, config: Config) -> Scheduler:
+        """The scheduler with its options from ``config`` bound (the twin calls this)."""
+        if self.options is None:
+            return self.scheduler
+        return functools.partial(self.scheduler, **self.options(config))
+
+
+def energy_options(config: Config) -> dict[str, float]:
+    """The energy scheme's alpha: ``twin.energy_weight``."""
+    return {"weight": config.twin.energy_weight}
+
+
+SCHEME_REGISTRY: dict[str, Scheme] = {
+    "reverb": Scheme(
+        scheduling.voi_schedule, KalmanBelief, True, display_name="REVERB", color="tab:blue"
+    ),
+    "perfect": Scheme(
+        scheduling.perfect_schedule, OracleBelief, display_name="Perfect", color="tab:green"
+    ),
+    "cost": Scheme(
+        scheduling.cost_schedule, KalmanBelief, display_name="Cost-based", color="tab:orange"
+    ),
+    "error": Scheme(
+        scheduling.error_schedule, KalmanBelief, display_name="Error-based", color="tab:red"
+    ),
+    "traditional": Scheme(
+        scheduling.traditional_schedule,
+        LeastSquaresBelief,
+        display_name="Traditional",
+        color="tab:purple",
+    ),
+    "all": Scheme(scheduling.all_schedule, KalmanBelief, display_name="All SAs", color="tab:gray"),
+    "optimal": Scheme(
+        optimal.optimal_schedule,
+        KalmanBelief,
+        True,
+        display_name="Optimal",
+        color="tab:cyan",
+        chooses_by_power=True,
+    ),
+    "energy": Scheme(
+        energy.energy_schedule,
+        KalmanBelief,
+        True,
+        display_name="Energy-weighted",
+        color="tab:olive",
+        options=energy_options,
+        chooses_by_power=True,
+    ),
+}
+
+
+def get_scheme(name: str) -> Scheme:
+    """The registered scheme ``name``, with a clear error for an unknown one."""
+    if name not in SCHEME_REGISTRY:
+        raise ValueError(f"scheme {name!r} is unknown: allowed {', '.join(SCHEME_REGISTRY)}")
+    return SCHEME_REGISTRY[name]
+
+
+def scheme_names() -> tuple[str, ...]:
+    """Every registered scheme, the paper's first."""
+    return tuple(SCHEME_REGISTRY)
+
+
+def display_name(name: str) -> str:
+    """How a scheme is named in tables and figures (its registered name if it gave none)."""
+    scheme = SCHEME_REGISTRY.get(name)
+    return scheme.display_name if scheme and scheme.display_name else name
+
+
+BELIEFS: tuple[type[Belief], ...] = (KalmanBelief, OracleBelief, LeastSquaresBelief)
+
+
+def register_scheme(
+    name: str,
+    scheduler: Scheduler,
+    belief: type[Belief] = KalmanBelief,
+    requests_accuracy: bool = False,
+    display_name: str = "",
+    color: str | None = None,
+    options: Options | None = None,
+    chooses_by_power: bool = False,
+) -> Scheme:
+    """Add a scheme. ``scheduler`` has the signature of :func:`scheduling.voi_schedule`;
+    ``belief`` is one of :data:`BELIEFS` (or a class of your own with their interface);
+    ``options(config)`` gives keyword arguments for the scheduler read from the config;
+    ``chooses_by_power`` says the scheduler weighs the SAs' powers (``network.power_w``), so a
+    sweep trains its policy anew for every channel."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"scheme name {name!r} must be a plain identifier, e.g. 'energy_voi'")
+    if name in SCHEME_REGISTRY:
+        raise ValueError(f"scheme {name!r} is already registered")
+    if not (isinstance(belief, type) and hasattr(belief, "update") and hasattr(belief, "check")):
+        names = ", ".join(b.__name__ for b in BELIEFS)
+        raise ValueError(f"belief = {belief!r} is not a belief class: allowed {names}, or yours")
+    if not callable(scheduler):
+        raise TypeError(f"scheduler must be callable, got {type(scheduler).__name__}")
+    if options is not None and not callable(options):
+        raise TypeError(f"options must be callable, got {type(options).__name__}")
+    SCHEME_REGISTRY[name] = Scheme(
+        scheduler, belief, requests_accuracy, display_name, color, options, chooses_by_power
+    )
+    return SCHEME_REGISTRY[name]

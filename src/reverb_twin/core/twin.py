@@ -1,0 +1,328 @@
+"""The digital twin: one query interval (QI) for a whole batch of episodes (DESIGN.md cycle).
+
+Order of a QI, for every episode at once:
+    1. predict   the EKF prior from the last belief and the applied action (eq. prior_error);
+    2. require   xi_bar^2 = min(xi^2, 1 / eta_t) (eq. glob_qos);
+    3. schedule  a scheduler picks at most C SAs (Algorithm 1 for REVERB) among the SAs whose
+                 Lemma 1 power is within channel.max_power_w (all of them without a limit);
+    4. observe   the true world returns the scheduled SAs' readings (:mod:`reverb_twin.core.world`);
+    5. update    the EKF posterior with those readings (eq. pos_update);
+    6. power     each scheduled SA transmits at its Lemma 1 power (eq. power_require).
+
+How the twin turns readings into a belief is the scheme's belief type
+(:mod:`reverb_twin.core.beliefs`): the EKF (the schemes with a filter), the oracle (Perfect: the DT
+knows the true state) or least squares (Traditional: no filter, this QI's readings alone).
+
+The twin checks what it is given (batch size, shapes, index ranges) and raises ValueError naming
+the argument and the expected shape. Every QI it checks that its inputs and what it produced are
+finite, and raises :class:`NonFiniteError` (a ValueError) naming the episode, the QI and the
+quantity, before the belief or the QI count change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from reverb_twin.core import ekf
+from reverb_twin.core.beliefs import Belief, Evidence
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.plants import Plant, make_plant
+from reverb_twin.core.plants.base import action_dim, periodic, state_dim
+from reverb_twin.core.radio.channel import required_power
+from reverb_twin.core.radio.sensors import SensorNetwork, network_from_config
+from reverb_twin.core.random_streams import RandomSource
+from reverb_twin.core.scheduling.base import Schedule, meets_requirement
+from reverb_twin.core.schemes import get_scheme
+from reverb_twin.core.validation import validate
+from reverb_twin.core.world import Observer
+
+
+class NonFiniteError(ValueError):
+    """A quantity of one QI is NaN or infinite; nothing of that QI was kept.
+
+    Attributes, for a caller that words the error its own way:
+
+    ``episode``
+        The batch row (0 .. B-1) of the first episode affected. A Monte Carlo runner whose batch
+        holds runs ``run_offset .. run_offset + B - 1`` names run ``run_offset + episode``.
+    ``qi``
+        That episode's QI: 1 for its first, in general ``qi[episode] + 1`` (the QIs it had
+        completed, plus this one); 0 for the initial state given to ``reset``.
+    ``quantity``
+        An input (``true_state``, ``action``, ``eta``) or what the twin computed
+        (``observations``, ``belief covariance``, ``belief mean``, ``power``: the first of them
+        that is not finite, since each may make the next one so).
+    """
+
+    def __init__(self, episode: int, qi: int, quantity: str) -> None:
+        self.episode, self.qi, self.quantity = episode, qi, quantity
+        super().__init__(f"non-finite {quantity} in episode {episode} at QI {qi}")
+
+
+def check_count(value: object, name: str) -> int:
+    """``value`` as an int >= 1 (a batch size), or a ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer in [1, inf), got {value!r}")
+    return int(value)
+
+
+def check_index(index: object, size: int, name: str = "index") -> np.ndarray:
+    """Episode indices (1-D integers in [0, size), none repeated) or a boolean mask of length
+    ``size``, as int64 indices; a ValueError naming ``name`` otherwise."""
+    index = np.asarray(index)
+    if index.dtype == bool:
+        if index.shape != (size,):
+            raise ValueError(
+                f"a boolean {name} must have shape (B,) = ({size},), got {index.shape}"
+            )
+        return np.flatnonzero(index)
+    if index.ndim != 1 or (index.size and index.dtype.kind not in "iu"):
+        raise ValueError(
+            f"{name} must be 1-D episode indices or a boolean mask of shape (B,) = ({size},), "
+            f"got {index.dtype} of shape {index.shape}"
+        )
+    index = index.astype(np.int64, copy=False)
+    if index.size and (index.min() < 0 or index.max() >= size):
+        bad = index[(index < 0) | (index >= size)][0]
+        raise ValueError(f"{name} must hold episodes in [0, {size}), got {bad}")
+    repeated = np.flatnonzero(np.bincount(index, minlength=size) > 1)
+    if repeated.size:
+        raise ValueError(f"{name} must not repeat an episode, got {repeated[0]} more than once")
+    return index
+
+
+def check_shape(value: object, name: str, shape: tuple[int, ...], symbols: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``, or a ValueError naming ``name`` and the shape,
+    both in ``symbols`` (e.g. "(B, K)") and in numbers."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape {symbols} = {shape}") from None
+    if array.shape != shape:
+        raise ValueError(f"{name} must have shape {symbols} = {shape}, got {array.shape}")
+    return array
+
+
+def check_finite(finite: dict[str, np.ndarray], episodes: np.ndarray, qi: np.ndarray) -> None:
+    """Raise :class:`NonFiniteError` unless every entry of ``finite`` is all True.
+
+    ``finite`` maps each quantity to a boolean array (n, ...), True where its value is finite,
+    for n episodes with batch rows ``episodes`` (n,) in QIs ``qi`` (n,). The check is one
+    ``all()`` per quantity; only when one fails is the first episode (then quantity) looked for.
+    """
+    if all(ok.all() for ok in finite.values()):
+        return
+    bad = np.array([~ok.reshape(len(ok), -1).all(axis=1) for ok in finite.values()])
+    pos = np.flatnonzero(bad.any(axis=0))[0]
+    quantity = list(finite)[np.flatnonzero(bad[:, pos])[0]]
+    raise NonFiniteError(int(episodes[pos]), int(qi[pos]), quantity)
+
+
+@dataclass(frozen=True)
+class TwinStep:
+    """What one QI produced, per episode."""
+
+    mean: np.ndarray  # (B, K) belief mean after the update
+    cov: np.ndarray  # (B, K, K) belief covariance after the update
+    mask: np.ndarray  # (B, M) scheduled SAs
+    order: np.ndarray  # (B, C) order of choice, -1 padded
+    power: np.ndarray  # (B,) sum of the scheduled SAs' transmit powers [W]
+    xi2_bar: np.ndarray  # (B, K) the requirement of this QI
+    readings: np.ndarray  # (B, M, D) the SAs' readings, NaN where not scheduled
+    requirement_met: np.ndarray  # (B,) bool: the belief's variances are within xi2_bar
+    prior_cov: np.ndarray  # (B, K, K) the EKF prior the scheduler planned with: another
+    # scheduler can be scored on the same problem (DigitalTwin.schedule of another scheme's twin)
+
+
+class DigitalTwin:
+    """The DT of one scheme over a batch of B episodes.
+
+    >>> twin = DigitalTwin(load_config(), scheme="reverb", batch_size=8)
+    >>> world = World(twin.plant, twin.network)
+    >>> out = twin.step(action, eta, world.observer(true_state, rng), rng)  # one QI, 8 episodes
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        scheme: str = "reverb",
+        batch_size: int = 1,
+        network: SensorNetwork | None = None,
+        plant: Plant | None = None,
+    ) -> None:
+        spec = get_scheme(scheme)
+        self.config = validate(config)
+        self.scheme = scheme
+        self.scheduler = spec.scheduler_for(config)
+        self.plant = plant or make_plant(config.plant.name, config.plant.scaled_process_noise_cov)
+        network = network or network_from_config(config)
+        if network.state_dim != state_dim(self.plant):
+            raise ValueError(
+                f"the network measures K = {network.state_dim} features but "
+                f"the plant has K = {state_dim(self.plant)}"
+            )
+        # The twin's channel decides each SA's power; schedulers read it from the network.
+        self.sensor_power = required_power(network.distance, config.channel)  # (M,) [W]
+        self.network = network.with_power(self.sensor_power)
+        self.belief: Belief = spec.belief(self.network, periodic(self.plant))
+        self.belief.check(self.network)
+        self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)
+        # C, capped at M: a scheduler sizes its (B, C) order by it, and C > M picks as C = M.
+        self.max_sensors = min(config.twin.max_sensors, self.network.n_sensors)
+        self.schedulable = self._schedulable(config.channel.max_power_w)  # (M,) bool
+        self.batch_size = check_count(batch_size, "batch_size")
+        self.reset()
+
+    def _schedulable(self, limit: float | None) -> np.ndarray:
+        """(M,) bool: the SAs whose Lemma 1 power is within ``limit`` [W] (None: all), the only
+        ones any scheduler is shown. Refuses a limit that leaves the belief unable to work."""
+        allowed = np.ones(self.network.n_sensors, dtype=bool)
+        if limit is None:
+            return allowed
+        allowed = self.sensor_power <= limit
+        if not allowed.any():
+            raise ValueError(
+                f"channel.max_power_w = {limit:g} W is below every SA's Lemma 1 power (the "
+                f"least is {self.sensor_power.min():.4g} W): allowed "
+                f"[{self.sensor_power.min():.4g}, inf) W, so that some SA can report"
+            )
+        try:
+            self.belief.check(self.network.subset(np.flatnonzero(allowed)))
+        except ValueError as err:
+            raise ValueError(
+                f"channel.max_power_w = {limit:g} W leaves {int(allowed.sum())} of "
+                f"{len(allowed)} SAs schedulable, too few for scheme {self.scheme!r}: {err}"
+            ) from None
+        return allowed
+
+    def schedule(self, prior_cov: np.ndarray, xi2_bar: np.ndarray, rng: RandomSource) -> Schedule:
+        """The scheme's schedule for priors (B, K, K) and requirements (B, K), chosen among the
+        schedulable SAs only; SA indices and the order are the whole network's."""
+        if self.schedulable.all():
+            return self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
+        index = np.flatnonzero(self.schedulable)
+        reachable = self.network.subset(index)
+        c = min(self.max_sensors, len(index))
+        chosen = self.scheduler(prior_cov, reachable, xi2_bar, c, rng)
+        return chosen.embedded(index, self.network, self.max_sensors)
+
+    def scheduled_power(self, mask: np.ndarray) -> np.ndarray:
+        """(B,) eq. power_require summed over each episode's scheduled SAs, ``mask`` (B, M), in
+        [W]. Row by row, so an episode's sum is the same in a batch of any size (a BLAS
+        mask @ power rounds differently with the batch size)."""
+        return np.where(mask, self.sensor_power, 0.0).sum(axis=1)
+
+    # ---------------------------------------------------------------------------------------
+    def initial_belief(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The configured initial belief, repeated n times."""
+        mean = np.tile(np.asarray(self.config.twin.initial_mean, dtype=np.float64), (n, 1))
+        cov = np.tile(np.diag(self.config.twin.initial_variance).astype(np.float64), (n, 1, 1))
+        return mean, cov
+
+    def reset(self, index: np.ndarray | None = None, exact_state: np.ndarray | None = None) -> None:
+        """Start episodes ``index`` (all by default) afresh: initial belief, QI count 0.
+
+        ``index`` holds episode indices or a boolean mask (B,) of the episodes to restart.
+        Perfect's oracle belief starts at ``exact_state`` (len(index), K), the initial states
+        its perfect sensor reads, when it is given.
+        """
+        k = state_dim(self.plant)
+        rows = np.arange(self.batch_size) if index is None else check_index(index, self.batch_size)
+        if exact_state is not None:  # checked before anything changes
+            exact_state = check_shape(exact_state, "exact_state", (len(rows), k), "(len(index), K)")
+            check_finite({"exact state": np.isfinite(exact_state)}, rows, np.zeros_like(rows))
+        if index is None:
+            self.mean, self.cov = self.initial_belief(self.batch_size)
+            self.qi = np.zeros(self.batch_size, np.int64)
+        else:
+            self.mean[rows], self.cov[rows] = self.initial_belief(len(rows))
+            self.qi[rows] = 0
+        if self.belief.starts_exact and exact_state is not None:
+            self.mean[rows] = exact_state
+            self.cov[rows] = 0.0
+
+    def requirement(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
+        """eq. glob_qos: xi_bar^2 = min(xi^2, 1 / eta), per episode and feature (B, K).
+
+        ``eta`` (batch, K) must be positive and finite; ``batch`` defaults to B.
+        """
+        xi2 = np.broadcast_to(self.xi2, (batch or self.batch_size, len(self.xi2)))
+        if eta is None:
+            return xi2.copy()
+        eta = check_shape(eta, "eta", xi2.shape, "(B, K)")
+        if not ((eta > 0) & (eta < np.inf)).all():
+            raise ValueError("eta must be positive and finite: allowed (0, inf)")
+        return np.minimum(xi2, 1.0 / eta)
+
+    def step(
+        self,
+        action: np.ndarray,
+        eta: np.ndarray | None,
+        observe: Observer,
+        rng: RandomSource,
+        index: np.ndarray | None = None,
+    ) -> TwinStep:
+        """Run one QI for the batch: predict, require, schedule, observe, update, power.
+
+        ``action`` (B, A) is the plant's action a_{t-1} since the last QI (for a plant with one
+        action component, (B,) will do); ``eta`` (B, K) is the agent's requested accuracy (None
+        for the schemes without it). ``observe(mask, exact)`` returns the readings of the
+        scheduled SAs from the true world (:meth:`reverb_twin.core.world.World.observer`): the twin
+        never sees the true state, except through a perfect sensor (Perfect's oracle).
+        ``rng`` is the scheduler's random source. With ``index``, only those episodes take the
+        QI (the arrays then hold just them): an episode that has ended, or waits to be reset,
+        neither changes nor draws random numbers. A non-finite input or result raises
+        :class:`NonFiniteError`, and the QI is not kept.
+        """
+        if index is None:
+            rows, batch, b = slice(None), self.batch_size, "B"
+            episodes = np.arange(batch)
+        else:
+            rows = episodes = check_index(index, self.batch_size)
+            batch, b = len(rows), "len(index)"
+        k, a = state_dim(self.plant), action_dim(self.plant)
+        if a == 1 and np.ndim(action) == 1:
+            action = np.asarray(action)[:, None]
+        action = check_shape(action, "action", (batch, a), f"({b}, A)")
+        finite = {"action": np.isfinite(action)}
+        if eta is not None:
+            eta = check_shape(eta, "eta", (batch, k), f"({b}, K)")
+            finite["eta"] = np.isfinite(eta)
+        qi = self.qi[rows] + 1
+        check_finite(finite, episodes, qi)
+        prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
+        xi2_bar = self.requirement(eta, batch)
+        schedule = self.schedule(prior_cov, xi2_bar, rng)
+        seen = observe(schedule.mask, self.belief.starts_exact)
+        m, d = self.network.n_sensors, self.network.H.shape[1]
+        readings = check_shape(seen.values, "readings", (batch, m, d), f"({b}, M, D)")
+        finite = {"observations": np.isfinite(readings) | ~schedule.mask[..., None]}
+        if self.belief.starts_exact:
+            exact = check_shape(seen.exact_state, "exact_state", (batch, k), f"({b}, K)")
+            finite["exact state"] = np.isfinite(exact)
+        check_finite(finite, episodes, qi)
+        mean, cov = self.belief.update(
+            Evidence(prior_mean, prior_cov, schedule, readings, exact_state=seen.exact_state)
+        )
+        power = self.scheduled_power(schedule.mask)
+        finite = {
+            "belief covariance": np.isfinite(cov),  # before the mean, which it makes non-finite
+            "belief mean": np.isfinite(mean),
+            "power": np.isfinite(power),
+        }
+        check_finite(finite, episodes, qi)
+        self.mean[rows], self.cov[rows] = mean, cov
+        self.qi[rows] = qi
+        return TwinStep(
+            mean=mean,
+            cov=cov,
+            mask=schedule.mask,
+            order=schedule.order,
+            power=power,
+            xi2_bar=xi2_bar,
+            readings=readings,
+            requirement_met=meets_requirement(cov, xi2_bar),
+            prior_cov=prior_cov,
+        )

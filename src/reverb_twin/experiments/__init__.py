@@ -1,1 +1,0 @@
-"""Experiments: the Monte Carlo runner, result storage, metrics, figures and the report."""

@@ -1,4 +1,0 @@
-"""What belongs to the paper rather than to REVERB in general: its reported numbers, its
-acceptance checks and its parameter table (:mod:`.checks`, :mod:`.parameters`). The generic
-report (:mod:`reverb_twin.experiments.report`) adds these sections to results of the paper's
-scenario."""

@@ -1,0 +1,1 @@
+"""Figures, markdown and reports drawn from results folders."""

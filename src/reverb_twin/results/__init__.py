@@ -1,0 +1,1 @@
+"""Results on disk: atomic writes, folder locks, Parquet tables, manifests and their readers."""

@@ -1,0 +1,418 @@
+"""Writing and reading a results folder safely.
+
+Every file is written atomically (:mod:`reverb_twin.results.atomic`): a crash or a full disk leaves
+either the old file or the new one, never half of one (DESIGN.md, 'Conventions').
+
+A results folder holds ``manifest.json`` (what was run: config, fingerprint, runs, seed,
+controller, schemes), ``episodes/<scheme>.parquet`` (one row per run, in run order),
+``trajectories/<scheme>.npz`` and ``state_space.npz``; :mod:`reverb_twin.stats.metrics`,
+``figures`` and ``report`` add the summary, the figures and ``report.md``.
+
+Completeness is proven by the data, not by a flag: for each finished scheme the manifest records
+its row count, its run indices and the sha256 of every file it wrote (:class:`SchemeRecord`).
+Resume and every reader check them (:func:`verify_files`)."""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import hashlib
+import io
+import json
+import os
+import subprocess
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from reverb_twin.results.atomic import (
+    atomic_write,
+    atomic_write_text,  # re-exported
+)
+
+if TYPE_CHECKING:
+    from reverb_twin.results.tables import TableWriter
+from reverb_twin.results.errors import ResultsConflictError, ResultsDamagedError
+from reverb_twin.stats.state_space import STATE_SPACE_ARRAYS as STATE_SPACE_ARRAYS  # re-exported
+
+MANIFEST = "manifest.json"
+MANIFEST_VERSION = 3
+"""3: episode tables in Parquet; 2: in CSV; 1 (reverb-twin 0.1.0): no checksums."""
+EPISODES = "episodes"
+"""Folder of ``<scheme>.parquet`` episode tables, one per finished scheme."""
+EPISODE_ROW_GROUP = 65536
+"""Rows per Parquet row group of an episode table written at once, so that a reader streaming
+it row group by row group holds at most this many rows."""
+TRAJECTORIES = "trajectories"
+STATE_SPACE = "state_space.npz"
+
+
+# --------------------------------------------------------------------------------------------
+# Atomic writes (the writer itself lives in reverb_twin.results.atomic, shared with policy files)
+# --------------------------------------------------------------------------------------------
+def atomic_save_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
+    """``numpy.savez_compressed`` to ``path`` atomically (``path`` should end in ``.npz``)."""
+    if not arrays:
+        raise ValueError("atomic_save_npz needs at least one array")
+    return atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
+
+
+# --------------------------------------------------------------------------------------------
+# Episode tables (Parquet) and the CSV summary for people
+# --------------------------------------------------------------------------------------------
+def episode_writer(path: str | os.PathLike[str]) -> TableWriter:
+    """A writer of one scheme's episode table, chunk by chunk (one Parquet row group each):
+
+    >>> with episode_writer(episodes_path(folder, scheme)) as writer:  # doctest: +SKIP
+    ...     for chunk in chunks_in_run_order:
+    ...         writer.write(chunk)
+
+    Memory holds one chunk; the file appears, atomically, only when the block ends without
+    error. Chunks must come in run order: readers verify ``run`` against the recorded range.
+    """
+    # Imported here: tables imports this module's ResultsDamagedError.
+    from reverb_twin.results.tables import TableWriter
+
+    return TableWriter(path)
+
+
+def write_episodes(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
+    """Write one scheme's episode table (one row per run, in run order) atomically, in row
+    groups of :data:`EPISODE_ROW_GROUP` rows; returns the path."""
+    n = len(next(iter(columns.values()), ()))
+    with episode_writer(path) as writer:
+        for start in range(0, n, EPISODE_ROW_GROUP):
+            writer.write({k: v[start : start + EPISODE_ROW_GROUP] for k, v in columns.items()})
+    return Path(path)
+
+
+def _cell(value: Any) -> Any:
+    # numpy scalars print as 'np.float64(...)' under repr and booleans as 'True'; the CSV
+    # holds plain numbers, 0/1 for flags, and floats at full (round-trip) precision.
+    if isinstance(value, bool | np.bool_):
+        return int(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return repr(float(value))
+    if isinstance(value, float):
+        return repr(value)
+    return value
+
+
+def write_csv(
+    path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]], columns: Sequence[str]
+) -> Path:
+    """Write ``rows`` (dicts) with exactly ``columns``, in that order, atomically.
+
+    A row that lacks a column or has one not in ``columns`` is an error, raised before anything
+    is written, so a typo in a key cannot silently drop or blank a column.
+    """
+    columns = list(columns)
+    if len(set(columns)) != len(columns):
+        raise ValueError(f"write_csv: duplicate column names in {columns}")
+    rows = list(rows)
+    wanted = set(columns)
+    for i, row in enumerate(rows):
+        missing = [c for c in columns if c not in row]
+        extra = [k for k in row if k not in wanted]
+        if missing or extra:
+            raise ValueError(
+                f"write_csv: row {i} does not match the columns: missing {missing}, "
+                f"unexpected {extra}"
+            )
+    buffer = io.StringIO(newline="")
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([_cell(row[c]) for c in columns])
+    return atomic_write_text(path, buffer.getvalue())
+
+
+def _number(text: str) -> Any:
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_csv(path: str | os.PathLike[str], numeric: bool = True) -> list[dict[str, Any]]:
+    """Read a CSV with a header into dicts; with ``numeric``, numbers become int or float."""
+    path = Path(path)
+    with path.open(newline="", encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        rows = list(reader)
+    if numeric:
+        rows = [{k: _number(v) for k, v in row.items()} for row in rows]
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Manifest: what was run, and what each finished scheme wrote (with checksums)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SchemeRecord:
+    """What a finished scheme wrote: the proof that its results are complete.
+
+    ``files`` maps each data file (relative to the folder) to its sha256; ``rows`` and
+    ``run_range`` (first, stop) say which episode rows ``episodes/<scheme>.parquet`` must hold.
+    """
+
+    rows: int
+    run_range: tuple[int, int]
+    files: dict[str, str]
+    controller: str
+    command: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "rows": self.rows,
+            "run_range": list(self.run_range),
+            "files": dict(self.files),
+            "controller": self.controller,
+            "command": self.command,
+        }
+
+    @classmethod
+    def from_json(cls, where: str, data: Any) -> SchemeRecord:
+        """Parse a record; :class:`ResultsDamagedError` naming ``where`` and the field if bad."""
+        if not isinstance(data, Mapping):
+            raise ResultsDamagedError(f"{where} is not an object")
+        try:
+            rows, (first, stop) = data["rows"], data["run_range"]
+            files, controller = data["files"], data["controller"]
+            command = data.get("command")
+        except (KeyError, TypeError, ValueError) as err:
+            raise ResultsDamagedError(f"{where} lacks or garbles {err}") from None
+        if not all(_is_int(v) for v in (rows, first, stop)) or rows != stop - first:
+            raise ResultsDamagedError(f"{where}: rows {rows!r} and run_range do not agree")
+        if not isinstance(files, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in files.items()
+        ):
+            raise ResultsDamagedError(f"{where}.files must map file names to sha256 digests")
+        if not isinstance(controller, str) or not isinstance(command, str | None):
+            raise ResultsDamagedError(f"{where}: controller and command must be strings")
+        return cls(rows, (first, stop), dict(files), controller, command)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """The sha256 hex digest of a file, read in blocks."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def make_manifest(
+    config: Any,
+    runs: int,
+    seed: int,
+    schemes: Sequence[str],
+    controller: str,
+    completed: Mapping[str, SchemeRecord] | None = None,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """A manifest dict for a :class:`reverb_twin.core.config.schema.Config` (see the module
+    docstring)."""
+    return {
+        "format_version": MANIFEST_VERSION,
+        "config": config.to_dict(),
+        "config_fingerprint": config.fingerprint(),
+        "git_revision": git_revision(),
+        "runs": int(runs),
+        "seed": int(seed),
+        "schemes": list(schemes),
+        "controller": controller,
+        "completed": {s: r.to_json() for s, r in (completed or {}).items()},
+        "command": command,
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
+
+
+OLD_FORMATS: dict[Any, str] = {
+    1: "it was written without checksums (reverb-twin 0.1.0), so its completeness cannot be "
+    "verified",
+    2: "its episode tables are CSV files, which this version no longer reads (they are Parquet "
+    "now)",
+}
+"""Why a manifest of an older format is refused."""
+
+_MANIFEST_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "format_version": int,
+    "config": dict,
+    "config_fingerprint": str,
+    "runs": int,
+    "seed": int,
+    "schemes": list,
+    "controller": str,
+    "completed": dict,
+}
+
+
+def write_manifest(folder: str | os.PathLike[str], manifest: Mapping[str, Any]) -> Path:
+    """Write ``manifest.json`` into ``folder`` atomically."""
+    missing = sorted(set(_MANIFEST_FIELDS) - set(manifest))
+    if missing:
+        raise ValueError(f"manifest is missing {missing}")
+    text = json.dumps(manifest, indent=2, sort_keys=False, allow_nan=False)
+    return atomic_write_text(Path(folder) / MANIFEST, text + "\n")
+
+
+def load_json(path: Path) -> Any:
+    """The JSON document at ``path``; :class:`ResultsDamagedError` naming it if it is not one."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
+
+
+def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read and check ``manifest.json``; :class:`ResultsDamagedError` naming what is wrong.
+
+    A manifest of an older format is refused too (:data:`OLD_FORMATS` says why): its results
+    cannot be read or proven complete here; ``reproduce --resume`` reruns every scheme.
+    """
+    path = Path(folder) / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist: {folder} is not a results folder")
+    manifest = load_json(path)
+    if not isinstance(manifest, dict):
+        raise ResultsDamagedError(f"{path} holds a {type(manifest).__name__}, not an object")
+    version = manifest.get("format_version")
+    if version != MANIFEST_VERSION:
+        why = OLD_FORMATS.get(version, "this version of reverb-twin does not read it")
+        raise ResultsDamagedError(
+            f"{path} has format version {version!r}, not {MANIFEST_VERSION}: {why}; rerun "
+            "reproduce (with --resume into this folder, or into a new folder)"
+        )
+    for name, kind in _MANIFEST_FIELDS.items():
+        value = manifest.get(name)
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise ResultsDamagedError(f"{path}: field {name!r} is missing or not a {kind.__name__}")
+    for scheme, record in manifest["completed"].items():
+        SchemeRecord.from_json(f"{path}: completed.{scheme}", record)
+    return manifest
+
+
+def scheme_records(manifest: Mapping[str, Any]) -> dict[str, SchemeRecord]:
+    """The manifest's finished schemes, in the order they finished."""
+    return {
+        scheme: SchemeRecord.from_json(f"completed.{scheme}", record)
+        for scheme, record in manifest["completed"].items()
+    }
+
+
+def record_scheme(
+    folder: str | os.PathLike[str],
+    scheme: str,
+    files: Sequence[Path],
+    run_range: tuple[int, int],
+    controller: str,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Mark ``scheme`` finished, with the checksums of ``files``; returns the new manifest."""
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    record = SchemeRecord(
+        rows=run_range[1] - run_range[0],
+        run_range=run_range,
+        files={p.relative_to(folder).as_posix(): sha256_file(p) for p in files},
+        controller=controller,
+        command=command,
+    )
+    manifest["completed"].pop(scheme, None)
+    manifest["completed"][scheme] = record.to_json()
+    write_manifest(folder, manifest)
+    return manifest
+
+
+def verify_files(folder: str | os.PathLike[str], record: SchemeRecord) -> list[str]:
+    """What is wrong with a finished scheme's files (missing, or changed since written)."""
+    folder = Path(folder)
+    problems = []
+    for name, digest in record.files.items():
+        path = folder / name
+        if not path.is_file():
+            problems.append(f"{path} is missing")
+        elif sha256_file(path) != digest:
+            problems.append(f"{path} has changed since it was written (sha256 differs)")
+    return problems
+
+
+def check_compatible(
+    folder: str | os.PathLike[str],
+    manifest: Mapping[str, Any],
+    force: bool = False,
+) -> list[str]:
+    """Check that ``folder`` holds nothing, or results of the same experiment as ``manifest``.
+
+    The same experiment means the same config, runs, seed and controller. Returns the list of
+    differences (empty when compatible or when there is no manifest). Raises
+    :class:`ResultsConflictError` when there are differences, unless ``force``; with ``force``
+    the caller should start afresh rather than resume, since the old results belong to another
+    experiment. A damaged or old-format manifest holds nothing verifiable: no differences.
+    """
+    if not (Path(folder) / MANIFEST).is_file():
+        return []
+    try:
+        old = read_manifest(folder)
+    except ResultsDamagedError:
+        return []  # nothing in the folder can be verified, so nothing of value is lost
+    differences = [
+        f"{name}: folder has {old.get(name)!r}, this run has {manifest[name]!r}"
+        for name in ("config_fingerprint", "runs", "seed", "controller")
+        if old.get(name) != manifest[name]
+    ]
+    if differences and not force:
+        raise ResultsConflictError(
+            f"{folder} already holds results of a different experiment ("
+            + "; ".join(differences)
+            + "). Choose another output folder, or pass force to overwrite them."
+        )
+    return differences
+
+
+# --------------------------------------------------------------------------------------------
+# Provenance
+# --------------------------------------------------------------------------------------------
+def git_revision() -> str:
+    """Short git revision of the package's repository, or 'unknown'.
+
+    '-dirty' marks edits to tracked files; untracked ones (such as the results being written
+    into a checkout) do not count.
+
+    Never raises: results must be written even without git or outside a checkout.
+    """
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        done = subprocess.run(
+            ["git", "-C", str(here), *args],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return done.stdout.strip()
+
+    try:
+        revision = git("rev-parse", "--short", "HEAD")
+        if not revision:
+            return "unknown"
+        if git("status", "--porcelain", "--untracked-files=no"):
+            revision += "-dirty"
+        return revision
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return "unknown"

@@ -1,0 +1,188 @@
+"""Reading a results folder's episodes chunk by chunk, and writing and reading its summary."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from reverb_twin.results.atomic import atomic_write_text
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.storage import (
+    EPISODES,
+    SchemeRecord,
+    read_manifest,
+    scheme_records,
+    verify_files,
+    write_csv,
+)
+from reverb_twin.results.tables import iter_row_groups
+from reverb_twin.stats.columns import episode_columns, shadows_of
+from reverb_twin.stats.metrics import (
+    CONFIDENCE,
+    RunningSummary,
+    features_of,
+    summarize_columns,
+    summary_columns,
+    summary_rows,
+)
+
+SUMMARY_JSON = "summary.json"
+SUMMARY_CSV = "summary.csv"
+
+
+def episodes_path(folder: str | os.PathLike[str], scheme: str) -> Path:
+    """Where a scheme's episode table lives: ``episodes/<scheme>.parquet``."""
+    return Path(folder) / EPISODES / f"{scheme}.parquet"
+
+
+def scheme_chunks(
+    folder: str | os.PathLike[str],
+    scheme: str,
+    record: SchemeRecord,
+    columns: Sequence[str] | None = None,
+) -> Iterator[dict[str, np.ndarray]]:
+    """A finished scheme's episode columns (all, or only ``columns``), row group by row group
+    in run order, each chunk verified whole before it is yielded (memory: one row group).
+
+    Its files must be those written (sha256), and its episode table must hold one row per run
+    of ``record.run_range``, in order, with the expected columns and finite numbers. Anything
+    else is a :class:`ResultsDamagedError` naming the file and what is wrong, raised at the
+    first chunk that shows it (so a consumer must not act on the chunks before the end).
+    """
+    path = episodes_path(folder, scheme)
+    if path.relative_to(Path(folder)).as_posix() not in record.files:
+        raise ResultsDamagedError(f"the manifest records no checksum of {path}")
+    problems = verify_files(folder, record)
+    if problems:
+        raise ResultsDamagedError(problems[0])
+    first, stop = record.run_range
+    done = first  # the next run expected
+    for chunk in iter_row_groups(path):
+        expected = episode_columns(features_of(chunk), shadows_of(chunk))
+        if list(chunk) != expected:
+            raise ResultsDamagedError(f"{path} has columns {list(chunk)}, expected {expected}")
+        runs = chunk["run"]
+        want = np.arange(done, min(done + runs.size, stop))
+        if runs.dtype.kind != "i" or not np.array_equal(runs, want):
+            raise ResultsDamagedError(
+                f"{path} does not hold one row per run {first}..{stop - 1} in order (from "
+                f"row {done - first} on)"
+            )
+        if not (chunk["scheme"] == scheme).all():
+            raise ResultsDamagedError(f"{path} holds rows of another scheme than {scheme!r}")
+        for column in expected[3:]:
+            values = chunk[column]
+            if values.dtype.kind not in "if" or not np.isfinite(values).all():
+                raise ResultsDamagedError(
+                    f"{path}, column {column!r}: not all values are finite numbers"
+                )
+        done += runs.size
+        yield chunk if columns is None else {c: chunk[c] for c in columns}
+    if done != stop:
+        raise ResultsDamagedError(
+            f"{path} holds {done - first} rows, not one per run {first}..{stop - 1}"
+        )
+
+
+def load_scheme_episodes(
+    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
+) -> dict[str, np.ndarray]:
+    """A finished scheme's episode columns, once they are proven complete
+    (:func:`scheme_chunks` says how)."""
+    parts = list(scheme_chunks(folder, scheme, record))
+    return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+
+
+def check_scheme_results(
+    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
+) -> str | None:
+    """What is wrong with a finished scheme's results, or None when they are proven complete.
+
+    Streams the table (memory: one row group), keeping nothing."""
+    try:
+        for _ in scheme_chunks(folder, scheme, record):
+            pass
+    except ResultsDamagedError as err:
+        return str(err)
+    return None
+
+
+def folder_chunks(
+    folder: str | os.PathLike[str], columns: Sequence[str] | None = None
+) -> Iterator[dict[str, np.ndarray]]:
+    """The verified episode chunks (all columns, or only ``columns``) of every finished
+    scheme, in the order they finished.
+
+    :class:`ResultsDamagedError` naming the file and what is wrong (and that ``--resume``
+    reruns the scheme) when a scheme's results are not proven complete; FileNotFoundError when
+    no scheme has finished.
+    """
+    records = scheme_records(read_manifest(folder))
+    if not records:
+        raise FileNotFoundError(f"{folder}: no scheme has finished, so no episodes are recorded")
+    for scheme, record in records.items():
+        try:
+            yield from scheme_chunks(folder, scheme, record, columns)
+        except ResultsDamagedError as err:
+            raise ResultsDamagedError(
+                f"{err}; `reverb-twin reproduce --resume` reruns {scheme!r}"
+            ) from None
+
+
+def read_episodes(
+    folder: str | os.PathLike[str], columns: Sequence[str] | None = None
+) -> dict[str, np.ndarray]:
+    """The episode columns (all, or only ``columns``) of every finished scheme, verified, in
+    the order they finished. They are all in memory: stream :func:`folder_chunks` instead
+    where that matters."""
+    parts = list(folder_chunks(folder, columns))
+    return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+
+
+def summarize_folder(
+    folder: str | os.PathLike[str], confidence: float = CONFIDENCE
+) -> dict[str, dict[str, Any]]:
+    """:func:`summarize_columns` of a folder's verified episodes, streamed row group by row
+    group through :class:`RunningSummary`: memory does not grow with the number of runs."""
+    summary = RunningSummary(confidence)
+    for chunk in folder_chunks(folder):
+        summary.add(chunk)
+    return summary.result()
+
+
+def write_summary(
+    folder: str | os.PathLike[str],
+    columns: Mapping[str, np.ndarray] | None = None,
+    confidence: float = CONFIDENCE,
+) -> dict[str, dict[str, Any]]:
+    """Summarize the episode ``columns`` (default: the folder's verified episodes, streamed by
+    :func:`summarize_folder`) into ``summary.csv`` and ``summary.json``, both written
+    atomically; returns the summary."""
+    folder = Path(folder)
+    if columns is None:
+        summary = summarize_folder(folder, confidence)
+    else:
+        summary = summarize_columns(columns, confidence)
+    metrics = [m for m in next(iter(summary.values())) if m != "n_runs"]
+    write_csv(folder / SUMMARY_CSV, summary_rows(summary), summary_columns(metrics))
+    document = {
+        "confidence": confidence,
+        "intervals": "Student t for means, clipped to the metric's range; Wilson score for "
+        "success_rate",
+        "schemes": summary,
+    }
+    atomic_write_text(folder / SUMMARY_JSON, json.dumps(document, indent=2, allow_nan=False) + "\n")
+    return summary
+
+
+def read_summary(folder: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """The per-scheme summary from ``folder/summary.json``."""
+    path = Path(folder) / SUMMARY_JSON
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist: run write_summary({str(folder)!r}) first")
+    return json.loads(path.read_text(encoding="utf-8"))["schemes"]

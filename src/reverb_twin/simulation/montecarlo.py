@@ -1,0 +1,513 @@
+"""Monte Carlo runs of one scheme and controller, in chunks of runs (paper Sec. V).
+
+R episodes run through the batched engine in chunks of at most ``chunk_runs`` side by side. Run
+r of base seed S draws from its own Generator, ``SeedSequence(S, spawn_key=(r,))``, so a run is
+reproducible by its index and every scheme starts run r from the same initial state. A run of a
+plant whose episodes end at the goal stops there (and stops being stepped); the others run to
+the step limit. Per-episode metrics follow DESIGN.md
+(:mod:`reverb_twin.simulation.accumulator`); chosen runs also keep their full trajectory, and
+for the schemes whose agent asks for accuracy (REVERB) the requested accuracy and the number of
+SAs are binned over two features (:class:`StateSpaceGrid`).
+
+With ``shadow``, every QI's problem (the run's EKF prior, xi_bar^2, C and the schedulable SAs) is
+solved again by other schedulers (``optimal``, ``energy``) whose choice is never acted on, so the
+run is also scored against them under its own policy: the optimality gap of its scheduler
+(:func:`reverb_twin.stats.columns.shadow_columns`).
+
+A chunk is a picklable task (:class:`ChunkTask` -> :func:`run_chunk`), so the chunks of one job
+can run on any backend (:mod:`reverb_twin.simulation.backends`); a PPO policy travels as the
+bytes of its safe policy file (:class:`PolicyBytes`). The driver takes them as they
+finish but hands them on strictly in run order, so the result is the same, bit for bit, on every
+backend and worker count. A caller that streams the chunks (``on_chunk``) holds one chunk's
+columns at a time, whatever the number of runs."""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from reverb_twin.agents.base import Controller
+from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
+from reverb_twin.core.beliefs import KalmanBelief
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.plants.base import state_dim
+from reverb_twin.core.radio.sensors import network_from_config
+from reverb_twin.core.random_streams import EpisodeStreams
+from reverb_twin.core.scheduling.base import meets_requirement
+from reverb_twin.core.schemes import get_scheme
+from reverb_twin.core.twin import DigitalTwin, NonFiniteError
+from reverb_twin.simulation.accumulator import EpisodeAccumulator, ShadowAccumulator
+from reverb_twin.simulation.backends import Backend
+from reverb_twin.stats.columns import SHADOW_SCHEMES, shadow_columns
+from reverb_twin.stats.state_space import StateSpaceGrid
+
+
+def check_runs(runs: int) -> int:
+    """A clear error for a run count that is not a positive integer."""
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
+    return runs
+
+
+def check_shadow(scheme: str, shadow: Iterable[str]) -> tuple[str, ...]:
+    """The shadow schedulers, in :data:`SHADOW_SCHEMES` order, each once; a clear error for an
+    unknown one, or for a scheme whose scheduler does not plan with an EKF prior."""
+    if isinstance(shadow, str):  # a name where a tuple of names belongs
+        shadow = (shadow,)
+    shadow = tuple(shadow)
+    unknown = [s for s in shadow if s not in SHADOW_SCHEMES]
+    if unknown:
+        raise ValueError(f"shadow = {shadow!r} is out of range: allowed any of {SHADOW_SCHEMES}")
+    if shadow and get_scheme(scheme).belief is not KalmanBelief:
+        raise ValueError(
+            f"shadow = {shadow!r} needs a scheme whose twin plans with the EKF prior; "
+            f"{scheme!r} does not: allowed () for it"
+        )
+    return tuple(s for s in SHADOW_SCHEMES if s in shadow)
+
+
+def default_shadow(scheme: str) -> tuple[str, ...]:
+    """The shadows ``reproduce`` scores a scheme against: optimal and energy for REVERB (the
+    optimality gap of Algorithm 1 under REVERB's own policy), none for the others."""
+    return SHADOW_SCHEMES if scheme == "reverb" else ()
+
+
+def run_generator(seed: int, run: int) -> np.random.Generator:
+    """The Generator of run ``run`` under base seed ``seed``."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run,))))
+
+
+@dataclass
+class MonteCarloResult:
+    """Per-episode columns (``accumulator.episode_columns``), recorded trajectories, the
+    state-space grid.
+
+    ``columns`` holds one array per metric with one entry per run (empty when the columns were
+    streamed to ``on_chunk`` instead); ``rows`` gives the same as dicts, for small results.
+    """
+
+    scheme: str
+    columns: dict[str, np.ndarray]
+    trajectories: dict[int, dict[str, np.ndarray]]
+    state_space: StateSpaceGrid | None
+
+    @property
+    def rows(self) -> list[dict]:
+        names = list(self.columns)
+        lists = [self.columns[n].tolist() for n in names]
+        return [dict(zip(names, values, strict=True)) for values in zip(*lists, strict=True)]
+
+
+@dataclass(frozen=True)
+class PolicyBytes:
+    """A PPO policy on its way to a worker: the bytes of its safe policy file
+    (:meth:`TrainedPolicy.to_bytes`). A torch policy that has acted does not pickle (its gSDE
+    noise holds tensors that require grad), and these bytes are the format it is checked in."""
+
+    data: bytes
+    scheme: str
+
+    @classmethod
+    def of(cls, controller: Controller) -> Controller | PolicyBytes:
+        """What carries ``controller`` to a worker: a policy's bytes, any other as it is."""
+        if isinstance(controller, TrainedPolicy):
+            return cls(controller.to_bytes(), controller.scheme)
+        return controller
+
+    def load(self) -> TrainedPolicy:
+        """The policy, loaded once per worker process and reused by its later chunks."""
+        return _policy_from_bytes(self.data, self.scheme)
+
+
+@functools.lru_cache(maxsize=4)
+def _policy_from_bytes(data: bytes, scheme: str) -> TrainedPolicy:
+    return policy_from_bytes(data, scheme=scheme)
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """Runs ``first`` .. ``first + runs - 1`` of one scheme: everything a worker needs.
+
+    ``record`` holds the runs of this chunk whose trajectories are kept; ``state_space`` the two
+    features the grid bins over, or None for no grid; ``shadow`` the schedulers each QI is also
+    solved by (:func:`check_shadow`).
+    """
+
+    scheme: str
+    controller: Controller | PolicyBytes
+    config: Config
+    seed: int
+    first: int
+    runs: int
+    record: tuple[int, ...]
+    state_space: tuple[int, int] | None
+    shadow: tuple[str, ...] = ()
+
+
+@dataclass
+class ChunkResult:
+    """What one chunk returns: its episode columns (one entry per run, in run order), the
+    trajectories of its recorded runs (by run index) and its own state-space grid."""
+
+    first: int
+    runs: int
+    columns: dict[str, np.ndarray]
+    trajectories: dict[int, dict[str, np.ndarray]]
+    state_space: StateSpaceGrid | None
+
+
+CHUNK_RUNS = 4096
+"""Runs stepped side by side at most. Larger batches gain little speed and cost memory in
+proportion; chunks keep the peak memory of any ``runs`` at that of one chunk plus the results."""
+
+_COLUMN_BYTES = 8 * 3  # per column and run: 8 bytes, and copies when merging
+_COLUMNS = 14  # 13 metric columns and the run ids, before any shadow's
+
+
+def _available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes, or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(
+    runs: int,
+    config: Config,
+    chunk_runs: int = CHUNK_RUNS,
+    keep_columns: bool = True,
+    workers: int = 1,
+    shadow: Sequence[str] = (),
+) -> int:
+    """Refuse, before any work, a job whose arrays cannot fit in memory; returns its bytes.
+
+    The largest arrays are one chunk's engine state per worker on this machine (per episode:
+    belief, readings and the scheduler's (M, D) work arrays) and the results: a few columns per
+    run (more with a ``shadow``) when they are kept in memory (``keep_columns``), one chunk's
+    when they are streamed.
+    """
+    m, d, k = network_from_config(config).H.shape
+    per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
+    chunk = min(runs, chunk_runs)
+    engines = min(workers, -(-runs // chunk))
+    kept = runs if keep_columns else chunk
+    per_run = _COLUMN_BYTES * (_COLUMNS + len(shadow_columns(shadow)))
+    needed = kept * per_run + engines * chunk * per_episode
+    available = _available_memory()
+    if available is not None and needed > 0.8 * available:
+        raise ValueError(
+            f"runs = {runs} needs about {needed / 2**30:.1f} GiB, more than this machine has "
+            f"free ({available / 2**30:.1f} GiB): allowed up to about "
+            f"{int(0.8 * available / per_run):,} runs per call kept in memory; stream "
+            "the chunks (on_chunk), or split a larger job with run_offset"
+        )
+    return needed
+
+
+def chunk_tasks(
+    scheme: str,
+    controller: Controller | PolicyBytes,
+    config: Config,
+    runs: int,
+    seed: int = 0,
+    record: Iterable[int] = (0,),
+    run_offset: int = 0,
+    chunk_runs: int = CHUNK_RUNS,
+    state_space: tuple[int, int] | None = (0, 1),
+    shadow: tuple[str, ...] = (),
+) -> list[ChunkTask]:
+    """The chunks of runs run_offset .. run_offset + runs - 1, in run order."""
+    record = sorted(set(record))
+    stop = run_offset + runs
+    return [
+        ChunkTask(
+            scheme,
+            controller,
+            config,
+            seed,
+            first,
+            min(chunk_runs, stop - first),
+            tuple(r for r in record if first <= r < min(first + chunk_runs, stop)),
+            state_space,
+            shadow,
+        )
+        for first in range(run_offset, stop, chunk_runs)
+    ]
+
+
+def run_chunk(task: ChunkTask) -> ChunkResult:
+    """Run one chunk to the end of its episodes, as one batch (a worker's task)."""
+    engine = TwinEngine(task.config, task.scheme, n_episodes=task.runs)
+    grid = None if task.state_space is None else StateSpaceGrid.over(engine.plant, task.state_space)
+    controller = task.controller
+    if isinstance(controller, PolicyBytes):
+        controller = controller.load()
+    columns, trajectories = _run_chunk(
+        engine, controller, task.seed, task.first, task.record, grid, task.shadow
+    )
+    return ChunkResult(task.first, task.runs, columns, trajectories, grid)
+
+
+def in_run_order(results: Iterable[tuple[int, ChunkResult]]) -> Iterator[ChunkResult]:
+    """``(task index, result)`` pairs in any order -> the results in task order.
+
+    A result that arrives before an earlier one waits until that one has arrived.
+    """
+    waiting: dict[int, ChunkResult] = {}
+    following = 0
+    for index, result in results:
+        waiting[index] = result
+        while following in waiting:
+            yield waiting.pop(following)
+            following += 1
+
+
+def monte_carlo_chunks(
+    tasks: Sequence[ChunkTask],
+    backend: Backend | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> Iterator[ChunkResult]:
+    """Run ``tasks`` on ``backend`` (None: one after another in this process) and yield their
+    results in run order, with a progress bar over runs as the chunks finish.
+
+    With ``log``, a job expected to take over a minute says how long, after its first chunk.
+    """
+    runs = sum(t.runs for t in tasks)
+    if backend is None:
+        results = ((i, run_chunk(t)) for i, t in enumerate(tasks))
+        workers = 1
+    else:
+        results = backend.run_unordered(run_chunk, tasks)
+        workers = backend.workers
+    # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
+    bar = tqdm(
+        total=runs,
+        desc=f"{tasks[0].scheme:>11}",
+        unit="run",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=1.0,
+    )
+    started = time.perf_counter()
+
+    def arrived(pairs: Iterable[tuple[int, ChunkResult]]) -> Iterator[tuple[int, ChunkResult]]:
+        for index, result in pairs:
+            if log is not None and bar.n == 0 and result.runs < runs:
+                # Every worker has about one chunk done by now.
+                done = min(runs, workers * result.runs)
+                left = (time.perf_counter() - started) * (runs - done) / done
+                if left > 60:
+                    log(f"{tasks[0].scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
+            bar.update(result.runs)
+            yield index, result
+
+    with bar:
+        yield from in_run_order(arrived(results))
+
+
+def run_monte_carlo(
+    scheme: str,
+    controller: Controller,
+    config: Config,
+    runs: int,
+    seed: int = 0,
+    record: Sequence[int] = (0,),
+    progress: bool = True,
+    run_offset: int = 0,
+    chunk_runs: int | None = None,
+    log: Callable[[str], None] | None = None,
+    state_space: tuple[int, int] = (0, 1),
+    backend: Backend | None = None,
+    on_chunk: Callable[[dict[str, np.ndarray]], None] | None = None,
+    shadow: Sequence[str] = (),
+) -> MonteCarloResult:
+    """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``.
+
+    The runs go in chunks of at most ``chunk_runs`` (default :data:`CHUNK_RUNS`), on
+    ``backend`` (None: in this process); a
+    run's numbers depend only on its index, so the result equals one batch of all runs, and the
+    chunks are merged in run order, so it is the same on every backend (whose workers need a
+    picklable controller: a PPO policy travels as its file's bytes). With ``on_chunk``, each
+    chunk's columns go to it in run order and are not kept (the result's ``columns`` stay
+    empty), so memory holds one chunk's whatever ``runs`` is. With ``log``, a job expected to
+    take over a minute says how long. ``state_space`` names the two features (by index) whose
+    bins the grid of Fig. 3(d)-(f) sums over. ``shadow`` names the schedulers that solve each QI's
+    problem again without acting on it (:func:`check_shadow`; e.g. ``("optimal", "energy")``):
+    the columns of :func:`~reverb_twin.stats.columns.shadow_columns` follow the others,
+    and the recorded trajectories hold each shadow's choice per QI.
+    """
+    check_runs(runs)
+    shadow = check_shadow(scheme, shadow)
+    chunk_runs = check_runs(CHUNK_RUNS if chunk_runs is None else chunk_runs)
+    workers = 1 if backend is None else backend.workers
+    check_memory(
+        runs, config, chunk_runs, keep_columns=on_chunk is None, workers=workers, shadow=shadow
+    )
+    plant = TwinEngine(config, scheme, n_episodes=1).plant  # also refuses a bad scheme or config
+    grid = None
+    if get_scheme(scheme).requests_accuracy and state_dim(plant) >= 2:
+        grid = StateSpaceGrid.over(plant, state_space)
+    tasks = chunk_tasks(
+        scheme,
+        controller if backend is None else PolicyBytes.of(controller),
+        config,
+        runs,
+        seed,
+        record,
+        run_offset,
+        chunk_runs,
+        None if grid is None else grid.features,
+        shadow,
+    )
+    parts: list[dict[str, np.ndarray]] = []
+    trajectories: dict[int, dict[str, np.ndarray]] = {}
+    for chunk in monte_carlo_chunks(tasks, backend, progress, log):
+        if on_chunk is None:
+            parts.append(chunk.columns)
+        else:
+            on_chunk(chunk.columns)
+        trajectories |= chunk.trajectories
+        if grid is not None and chunk.state_space is not None:
+            grid.merge(chunk.state_space)
+    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]} if parts else {}
+    return MonteCarloResult(scheme, columns, trajectories, grid)
+
+
+def _run_chunk(
+    engine: TwinEngine,
+    controller: Controller,
+    seed: int,
+    run_offset: int,
+    record: Sequence[int],
+    grid: StateSpaceGrid | None,
+    shadow: tuple[str, ...] = (),
+) -> tuple[dict[str, np.ndarray], dict[int, dict[str, np.ndarray]]]:
+    """Run episodes run_offset .. run_offset + engine.n - 1 to their end, one batch."""
+    runs = engine.n
+    run_ids = np.arange(run_offset, run_offset + runs)
+    rngs = EpisodeStreams([run_generator(seed, int(r)) for r in run_ids])
+    obs = engine.reset(np.arange(runs), rngs)
+    tally = EpisodeAccumulator(runs, engine.plant, engine.config.channel.max_latency_s)
+    # Each shadow's twin: the same network, channel and power limit, another scheduler.
+    shadows = {
+        s: DigitalTwin(engine.config, s, network=engine.twin.network, plant=engine.plant)
+        for s in shadow
+    }
+    shadow_tally = ShadowAccumulator(runs, shadow)
+    recorded = {int(r) - run_offset for r in record if run_offset <= r < run_offset + runs}
+    traces: dict[int, dict[str, list]] = {i: {} for i in recorded}
+    active = np.arange(runs)
+    while active.size:
+        action = controller.act(obs[active])
+        try:
+            out = engine.step(action, rngs[active], active)
+        except NonFiniteError as err:
+            raise ValueError(
+                f"{engine.scheme}, run {run_offset + err.episode}, QI {err.qi}: the "
+                f"{err.quantity} is not finite; nothing of this scheme is saved (check the "
+                "config's channel and noise values)"
+            ) from None
+        obs[active] = out.observation
+        info = out.info
+        tally.add(active, info, out.reward, out.env_reward)
+        choices = {s: _shadow_choice(twin, info) for s, twin in shadows.items()}
+        if shadows:
+            shadow_tally.add(
+                active,
+                info["power"],
+                info["requirement_met"],
+                {s: c.power for s, c in choices.items()},
+                {s: c.met for s, c in choices.items()},
+            )
+        if grid is not None:
+            grid.add(info["true_state"], info["xi2_bar"], info["mask"].sum(axis=1))
+        positions = np.flatnonzero(np.isin(active, list(recorded)))
+        if positions.size:
+            arrays = _trace_arrays(info, engine, choices)
+            for pos in positions:
+                trace = traces[int(active[pos])]
+                for key, values in arrays.items():
+                    trace.setdefault(key, []).append(values[pos])
+        done = out.terminated | out.truncated
+        active = active[~done]
+    columns = tally.columns(engine.scheme, run_ids, seed) | shadow_tally.columns()
+    _check_finite(engine.scheme, columns)
+    trajectories = {
+        int(run_ids[i]): {k: np.asarray(v) for k, v in t.items()} for i, t in traces.items()
+    }
+    return columns, trajectories
+
+
+@dataclass(frozen=True)
+class ShadowChoice:
+    """What a shadow scheduler chose on one QI of each stepped episode, never acted on."""
+
+    order: np.ndarray  # (n, C) its SAs, -1 padded
+    power: np.ndarray  # (n,) their Lemma 1 power [W]
+    met: np.ndarray  # (n,) bool: its posterior meets xi_bar^2
+
+
+def _shadow_choice(twin: DigitalTwin, info: dict[str, np.ndarray]) -> ShadowChoice:
+    """Schedule the QI the run's twin just planned (its prior and xi_bar^2) with ``twin``."""
+    xi2_bar = info["xi2_bar"]
+    # rng None: the shadow schedulers (SHADOW_SCHEMES) draw nothing.
+    chosen = twin.schedule(info["prior_cov"], xi2_bar, rng=None)
+    met = meets_requirement(chosen.posterior, xi2_bar)
+    return ShadowChoice(chosen.order, twin.scheduled_power(chosen.mask), met)
+
+
+def _trace_arrays(
+    info: dict[str, np.ndarray], engine: TwinEngine, choices: dict[str, ShadowChoice]
+) -> dict[str, np.ndarray]:
+    """What a recorded trajectory keeps of one QI, for every stepped episode (rows).
+
+    Besides the states and the belief: which SAs the scheme chose (``order``, (C,), -1 padded;
+    their features are the network's ``measures`` rows), the power of each (``order_power``,
+    NaN padded), the prior it planned with and whether it met xi_bar^2; and for each shadow s
+    its choice on the same QI (``shadow_<s>_order``, ``shadow_<s>_power``, ``shadow_<s>_met``).
+    """
+    n, k = info["true_state"].shape
+    order = info["order"]
+    sa_power = engine.twin.sensor_power
+    arrays = {
+        "true_state": info["true_state"],
+        "mean": info["belief_mean"],
+        "variance": info["belief_variance"],
+        "xi2_bar": info["xi2_bar"],
+        "action": info["action"],
+        "eta": info["eta"] if "eta" in info else np.full((n, k), np.nan),
+        "mask": info["mask"],
+        "power": info["power"],
+        "order": order,
+        "order_power": np.where(order >= 0, sa_power[np.maximum(order, 0)], np.nan),
+        "prior_cov": info["prior_cov"],
+        "requirement_met": info["requirement_met"],
+    }
+    for s, choice in choices.items():
+        arrays[f"shadow_{s}_order"] = choice.order
+        arrays[f"shadow_{s}_power"] = choice.power
+        arrays[f"shadow_{s}_met"] = choice.met
+    return arrays
+
+
+def _check_finite(scheme: str, columns: dict[str, np.ndarray]) -> None:
+    """Refuse results that hold a non-finite number, before anything is saved."""
+    for name, values in columns.items():
+        if values.dtype.kind == "f" and not np.isfinite(values).all():
+            i = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise ValueError(
+                f"{scheme}, run {int(columns['run'][i])}: {name} is {values[i]}, not finite; "
+                "nothing of this scheme is saved (check the config's channel and noise values)"
+            )

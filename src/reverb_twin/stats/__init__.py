@@ -1,0 +1,1 @@
+"""Statistics of episodes: metric definitions, means and confidence intervals. No I/O."""

@@ -1,0 +1,2 @@
+"""Studies that orchestrate simulation, results and reporting: reproduce, sweep, calibrate,
+quick evaluations."""

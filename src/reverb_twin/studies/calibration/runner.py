@@ -1,0 +1,137 @@
+"""The calibration driver: what ``reverb-twin calibrate SPEC.toml --out DIR`` runs.
+
+Under the folder's lock, the driver
+
+1. checks the spec (and the controller of every scheme it needs) before anything is written;
+2. opens the study in ``DIR/study.journal`` (:mod:`.study`): new, resumed, or refused;
+3. asks Optuna's TPE sampler for trials, as many at once as there are workers, and hands each
+   trial's schemes to the backend as tasks (:mod:`.evaluate`); a trial is told to the study,
+   with its figures, as its last task arrives, so a killed calibration loses only the trials
+   in flight; this goes on until the study holds the requested number of counted trials;
+4. scans each parameter at the best point (:mod:`.sensitivity`);
+5. writes ``calibration.json``, ``trials.parquet``, ``sensitivity.parquet``,
+   ``elasticities.parquet``, the figures and ``report.md`` (:mod:`.outputs`).
+
+Only the driver touches the journal and the files; workers evaluate. Trials are asked in
+batches of the worker count, so a search is reproducible for a given sampler seed and worker
+count, whatever the timing of the workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import optuna
+from tqdm.auto import tqdm
+
+from reverb_twin.results.lock import folder_lock
+from reverb_twin.simulation.backends import Backend, make_backend
+from reverb_twin.studies.calibration import outputs, sensitivity, study
+from reverb_twin.studies.calibration.evaluate import Evaluation, config_or_error, evaluate_configs
+from reverb_twin.studies.calibration.spec import CalibrationSpec, Parameter, load_calibration_spec
+
+
+def run_calibration(
+    spec: str | Path | CalibrationSpec,
+    out: str | Path,
+    trials: int | None = None,
+    backend: str = "local",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    command: str | None = None,
+    imports: Sequence[str] = (),
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Calibrate ``spec`` (a spec file, or a loaded one) into the folder ``out``, to ``trials``
+    counted trials (default: the spec's). Returns ``out``."""
+    spec = spec if isinstance(spec, CalibrationSpec) else load_calibration_spec(spec)
+    if trials is not None:
+        spec = replace(spec, trials=trials)
+    policy = spec.controller_bytes()
+    out = Path(out)
+    started = time.perf_counter()
+    with folder_lock(out, command or "calibrate"), study.quiet_optuna():
+        storage = study.prepare_study(out, spec, resume, force, log)
+        if force:
+            outputs.clear(out)
+        with contextlib.closing(make_backend(backend, workers, scheduler, imports)) as pool:
+            _search(storage, spec, pool, policy, progress)
+            found = study.load(storage, spec)
+            best = _best(found)
+            probes = sensitivity.plan(spec, best)
+            if probes:
+                log(f"sensitivity: {len(probes)} evaluations at the best point")
+            configs = [config_or_error(spec, {**best, p.parameter: p.value}) for p in probes]
+            scanned = evaluate_configs(spec, configs, pool, policy)
+        outputs.write_all(
+            out, spec, found.trials, best, probes, scanned, time.perf_counter() - started, command
+        )
+    return out
+
+
+def _search(
+    storage: optuna.storages.JournalStorage,
+    spec: CalibrationSpec,
+    pool: Backend,
+    policy: bytes | None,
+    progress: bool,
+) -> None:
+    """Ask, evaluate and tell trials until the study has ``spec.trials`` counted ones."""
+    done = len(study.counted(study.load(storage, spec).trials))
+    with tqdm(
+        total=spec.trials,
+        initial=min(done, spec.trials),
+        desc="calibrate",
+        unit="trial",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=1.0,
+    ) as bar:
+        while done < spec.trials:
+            current = study.load(storage, spec)
+            asked = [current.ask() for _ in range(min(spec.trials - done, pool.workers))]
+            values = [{p.name: _suggest(trial, p) for p in spec.parameters} for trial in asked]
+            configs = [config_or_error(spec, v) for v in values]
+
+            def tell(i: int, evaluation: Evaluation, batch=asked, study_=current) -> None:
+                _tell(study_, batch[i], evaluation)
+                bar.update()
+
+            evaluate_configs(spec, configs, pool, policy, tell)
+            done += len(asked)
+
+
+def _suggest(trial: optuna.Trial, parameter: Parameter) -> float:
+    if parameter.integer:
+        return trial.suggest_int(parameter.name, int(parameter.low), int(parameter.high))
+    return trial.suggest_float(parameter.name, parameter.low, parameter.high, log=parameter.log)
+
+
+def _tell(found: optuna.Study, trial: optuna.Trial, evaluation: Evaluation) -> None:
+    """Record a trial's figures, means and timing, then its loss (or its failure)."""
+    trial.set_user_attr("figures", evaluation.figures)
+    trial.set_user_attr("means", evaluation.means)
+    trial.set_user_attr("seconds", round(evaluation.seconds, 3))
+    trial.set_user_attr("pids", evaluation.pids)
+    if evaluation.error is not None:
+        trial.set_user_attr(study.ERROR_ATTR, evaluation.error)
+        found.tell(trial, state=optuna.trial.TrialState.FAIL)
+    else:
+        found.tell(trial, evaluation.loss)
+
+
+def _best(found: optuna.Study) -> dict[str, float]:
+    """The parameters of the trial of least loss; a clear error when no trial completed."""
+    complete = found.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    if not complete:
+        errors = [t.user_attrs.get(study.ERROR_ATTR) for t in found.trials]
+        first = next((e for e in errors if e), "none recorded")
+        raise ValueError(f"no calibration trial completed; the first error: {first}")
+    return dict(found.best_trial.params)

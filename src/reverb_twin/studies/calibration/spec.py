@@ -1,0 +1,408 @@
+"""A calibration's spec (``SPEC.toml``): which config fields to fit, to which paper figures.
+
+::
+
+    base = "scenario.toml"           # optional config file(s), layered as everywhere
+    controller = "perfect-policy"    # or "heuristic" (calibration.controller)
+    runs = 200                       # Monte Carlo runs per scheme per trial
+    eval_seed = 1000                 # every trial runs the same runs (common random numbers)
+    trials = 100                     # trials of the search (--trials overrides it)
+    sampler_seed = 0                 # seeds Optuna's TPE sampler
+    startup_trials = 10              # TPE's random trials before it models (optional)
+    sensitivity_points = 5           # values per parameter in the sensitivity scan (0: none)
+
+    [set]                            # fixed overrides, as a sweep's
+    "plant.max_episode_steps" = 999
+
+    [parameters."channel.path_loss_exponent"]
+    low = 2.0
+    high = 4.0                       # optional: log = true, integer = true
+
+    [parameters."network.noise_std_range.1.0"]   # a list's element: row 1, column 0
+    low = 0.001
+    high = 0.05
+    log = true
+
+    [[targets]]
+    scheme = "traditional"
+    metric = "steps"                 # a summary metric (metrics.summary_metrics)
+    value = 1.932                    # the paper's figure: here 143 / 74
+    relative_to = "perfect"          # optional: the target is the ratio of the two means
+    weight = 1.0                     # optional
+
+A parameter names a config field as ``section.field``, or an element of a list field by its
+indices after it (``network.noise_std_range.1.0`` is row 1, column 0; ``.0`` of a vector is
+its first entry). Two parameters on the ends of one noise range should have ranges that do not
+overlap: a trial whose config is refused (low above high) fails and is recorded as failed.
+
+Everything is checked before any work starts, with one-line errors that name the spec file and
+the field (:class:`~reverb_twin.studies.sweep.spec.SpecError`, exit code 2 on the command
+line): unknown keys, values out of range, an unknown scheme or metric, REVERB as a target (its
+figures are the out-of-sample prediction), a controller that cannot act for a target's scheme,
+and the config with every parameter at its low, and at its high.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.schema import Config
+from reverb_twin.core.loading import load_config
+from reverb_twin.core.schemes import scheme_names
+from reverb_twin.stats.metrics import summary_metrics
+from reverb_twin.studies.calibration.controller import (
+    CONTROLLERS,
+    controller_bytes,
+    make_controller,
+    policy_sha256,
+)
+from reverb_twin.studies.sweep.spec import (
+    MAX_SEED,
+    SpecError,
+    _base,
+    _count,
+    _fields,
+    check_keys,
+    plant_features,
+    read_toml,
+)
+
+KEYS = (
+    "base",
+    "set",
+    "parameters",
+    "targets",
+    "controller",
+    "policy",
+    "runs",
+    "eval_seed",
+    "trials",
+    "sampler_seed",
+    "startup_trials",
+    "sensitivity_points",
+)
+"""The keys a calibration spec may hold."""
+PARAMETER_KEYS = ("low", "high", "log", "integer")
+TARGET_KEYS = ("scheme", "metric", "value", "relative_to", "weight")
+NOT_A_TARGET = "reverb"
+"""REVERB's figures are what the calibrated scenario predicts: never fitted."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One fitted value: the config field (or list element) ``name``, searched over
+    [low, high], on a log scale if ``log``, as an integer if ``integer``."""
+
+    name: str
+    low: float
+    high: float
+    log: bool = False
+    integer: bool = False
+
+    @property
+    def field(self) -> str:
+        """The dotted config field, without element indices."""
+        return ".".join(self.name.split(".")[:2])
+
+    @property
+    def indices(self) -> tuple[int, ...]:
+        """The element's indices in the field's value (() for the whole field)."""
+        return tuple(int(i) for i in self.name.split(".")[2:])
+
+
+@dataclass(frozen=True)
+class Target:
+    """A paper figure: the mean of ``metric`` over ``scheme``'s runs, or its ratio to
+    ``relative_to``'s mean, should be ``value``."""
+
+    scheme: str
+    metric: str
+    value: float
+    relative_to: str | None = None
+    weight: float = 1.0
+
+    @property
+    def label(self) -> str:
+        """How tables and figures name the target, e.g. ``traditional/perfect steps``."""
+        schemes = self.scheme if self.relative_to is None else f"{self.scheme}/{self.relative_to}"
+        return f"{schemes} {self.metric}"
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """A parsed and checked calibration spec."""
+
+    path: Path
+    base: tuple[Path, ...]
+    overrides: dict[str, Any]  # [set]
+    parameters: tuple[Parameter, ...]
+    targets: tuple[Target, ...]
+    controller: str
+    policy: Path | None  # the perfect-policy controller's file; None: the shipped one
+    runs: int
+    eval_seed: int
+    trials: int
+    sampler_seed: int
+    startup_trials: int
+    sensitivity_points: int
+
+    @property
+    def schemes(self) -> tuple[str, ...]:
+        """The schemes the targets need, in the order they first appear."""
+        names = [t.scheme for t in self.targets]
+        names += [t.relative_to for t in self.targets if t.relative_to is not None]
+        return tuple(dict.fromkeys(names))
+
+    @property
+    def base_config(self) -> Config:
+        """The base config with [set]: what every trial starts from."""
+        return load_config(self.base, self.overrides)
+
+    def config_at(self, values: Mapping[str, float]) -> Config:
+        """The config of a trial: the base config with [set], then each parameter's value
+        (``values`` by parameter name; a parameter left out keeps its base value). Raises
+        :class:`~reverb_twin.core.config.checks.ConfigError` for a refused combination."""
+        data = self.base_config.to_dict()
+        overrides: dict[str, Any] = {}
+        for p in self.parameters:
+            if p.name not in values:
+                continue
+            value = int(values[p.name]) if p.integer else float(values[p.name])
+            if not p.indices:
+                overrides[p.field] = value
+                continue
+            section, field = p.field.split(".")
+            whole = overrides.setdefault(p.field, copy.deepcopy(data[section][field]))
+            *outer, last = p.indices
+            for i in outer:
+                whole = whole[i]
+            whole[last] = value
+        return load_config(self.base, {**self.overrides, **overrides})
+
+    def resolved(self) -> dict[str, Any]:
+        """The spec as ``calibration.json`` and the study record it."""
+        return {
+            "path": str(self.path.resolve()),
+            "base": [str(p.resolve()) for p in self.base],
+            "set": self.overrides,
+            "parameters": [vars(p) for p in self.parameters],
+            "targets": [vars(t) for t in self.targets],
+            "controller": self.controller,
+            "policy": None if self.policy is None else str(self.policy.resolve()),
+            "policy_sha256": policy_sha256(self.controller, self.plant, self.policy),
+            "runs": self.runs,
+            "eval_seed": self.eval_seed,
+            "sampler_seed": self.sampler_seed,
+            "startup_trials": self.startup_trials,
+            "sensitivity_points": self.sensitivity_points,
+        }
+
+    def identity(self) -> dict[str, Any]:
+        """What makes two studies the same search (``trials`` may grow on --resume; the
+        spec file may move)."""
+        return {k: v for k, v in self.resolved().items() if k not in ("path", "policy")}
+
+    @property
+    def plant(self) -> str:
+        return self.base_config.plant.name
+
+    def controller_bytes(self) -> bytes | None:
+        """What a worker needs to build the controller (:func:`controller_bytes`)."""
+        return controller_bytes(self.controller, self.plant, self.policy)
+
+
+def _policy(spec_path: Path, controller: str, value: Any) -> Path | None:
+    """The perfect-policy controller's policy file, relative to the spec's folder: naming one
+    keeps a calibration reproducible when the shipped policy is retrained."""
+    if value is None:
+        return None
+    if controller != "perfect-policy":
+        raise SpecError(f"{spec_path}: policy is for controller = 'perfect-policy' only")
+    if not isinstance(value, str) or not value.strip():
+        raise SpecError(f"{spec_path}: policy must be a policy file name, got {value!r}")
+    path = spec_path.parent / value
+    if not path.is_file():
+        raise SpecError(f"{spec_path}: policy: policy file {str(path)!r} does not exist")
+    return path
+
+
+# --- reading ------------------------------------------------------------------------------------
+def load_calibration_spec(path: str | Path) -> CalibrationSpec:
+    """Read and check the spec at ``path``. Raises :class:`SpecError`."""
+    path = Path(path)
+    where = str(path)
+    data = read_toml(path, "calibration spec")
+    check_keys(where, "", data, KEYS)
+    controller = data.get("controller", "perfect-policy")
+    if controller not in CONTROLLERS:
+        raise SpecError(
+            f"{where}: controller = {controller!r} is unknown: allowed {', '.join(CONTROLLERS)}"
+        )
+    spec = CalibrationSpec(
+        path=path,
+        base=_base(path, data.get("base", [])),
+        overrides=_fields(where, "set", data.get("set", {})),
+        parameters=_parameters(where, data.get("parameters")),
+        targets=_targets(where, data.get("targets")),
+        controller=controller,
+        policy=_policy(path, controller, data.get("policy")),
+        runs=_count(where, "runs", data.get("runs", 200), low=1),
+        eval_seed=_count(where, "eval_seed", data.get("eval_seed", 1000), low=0),
+        trials=_count(where, "trials", data.get("trials", 100), low=1),
+        sampler_seed=_count(where, "sampler_seed", data.get("sampler_seed", 0), 0, MAX_SEED),
+        startup_trials=_count(where, "startup_trials", data.get("startup_trials", 10), low=1),
+        sensitivity_points=_count(
+            where, "sensitivity_points", data.get("sensitivity_points", 5), low=0
+        ),
+    )
+    _check_configs(spec)
+    return spec
+
+
+def _finite(number: float) -> bool:
+    """A finite float, or an int within float range (TOML integers have no bound)."""
+    try:
+        return math.isfinite(number)
+    except OverflowError:
+        return False
+
+
+def _leaves(prefix: str, table: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """The parameter tables under ``table`` by dotted name. TOML reads an unquoted
+    ``[parameters.channel.path_loss_exponent]`` as nested tables: a table holding any of
+    :data:`PARAMETER_KEYS` is a parameter, any other is a level of its name."""
+    found = []
+    for key, value in table.items():
+        name = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict) and not set(value) & set(PARAMETER_KEYS):
+            found += _leaves(name, value)
+        else:
+            found.append((name, value))
+    return found
+
+
+def _parameters(where: str, table: Any) -> tuple[Parameter, ...]:
+    if not isinstance(table, dict) or not table:
+        raise SpecError(
+            f"{where}: parameters must be a non-empty table such as "
+            '[parameters."channel.path_loss_exponent"] with low and high'
+        )
+    parameters = []
+    for name, entry in _leaves("", table):
+        at = f"{where}: parameters.{name}"
+        if not isinstance(entry, dict):
+            raise SpecError(f"{at} must be a table with low and high")
+        check_keys(where, f"parameters.{name}.", entry, PARAMETER_KEYS)
+        parts = name.split(".")
+        if len(parts) < 2 or not all(p.isdigit() for p in parts[2:]):
+            raise SpecError(
+                f"{at} must name a field as 'section.field', then any element indices, e.g. "
+                "network.noise_std_range.1.0"
+            )
+        flags = {}
+        for flag in ("log", "integer"):
+            flags[flag] = entry.get(flag, False)
+            if not isinstance(flags[flag], bool):
+                raise SpecError(f"{at}.{flag} must be true or false, got {flags[flag]!r}")
+        ends = []
+        for end in ("low", "high"):
+            value = entry.get(end)
+            kinds = (int,) if flags["integer"] else (int, float)
+            if isinstance(value, bool) or not isinstance(value, kinds) or not _finite(value):
+                kind = "an integer" if flags["integer"] else "a finite number"
+                raise SpecError(f"{at}.{end} must be {kind}, got {value!r}")
+            ends.append(value)
+        low, high = ends
+        if not low < high:
+            raise SpecError(f"{at}: low = {low!r} must be below high = {high!r}")
+        if flags["log"] and low <= 0:
+            raise SpecError(f"{at}.low = {low!r} is out of range: allowed (0, high) with log")
+        parameters.append(Parameter(name, low, high, **flags))
+    return tuple(parameters)
+
+
+def _targets(where: str, value: Any) -> tuple[Target, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(t, dict) for t in value):
+        raise SpecError(f"{where}: targets must be a non-empty array of tables ([[targets]])")
+    targets = []
+    for i, entry in enumerate(value):
+        at = f"{where}: targets[{i}]"
+        check_keys(where, f"targets[{i}].", entry, TARGET_KEYS)
+        for key in ("scheme", "relative_to"):
+            scheme = entry.get(key)
+            if key == "relative_to" and scheme is None:
+                continue
+            if scheme not in scheme_names():
+                raise SpecError(
+                    f"{at}.{key} = {scheme!r} is unknown: allowed {', '.join(scheme_names())}"
+                )
+            if scheme == NOT_A_TARGET:
+                raise SpecError(
+                    f"{at}.{key} = {scheme!r}: REVERB is never a calibration target (its "
+                    "figures are what the calibrated scenario predicts)"
+                )
+        if entry.get("relative_to") == entry["scheme"]:
+            raise SpecError(f"{at}.relative_to must name another scheme than {entry['scheme']!r}")
+        numbers = {}
+        for key, default in (("value", None), ("weight", 1.0)):
+            number = entry.get(key, default)
+            if isinstance(number, bool) or not isinstance(number, int | float):
+                raise SpecError(f"{at}.{key} must be a number, got {number!r}")
+            if not (_finite(number) and number > 0):
+                raise SpecError(f"{at}.{key} = {number!r} is out of range: allowed (0, inf)")
+            numbers[key] = float(number)
+        target = Target(
+            entry["scheme"], entry.get("metric"), **numbers, relative_to=entry.get("relative_to")
+        )
+        if any(t.label == target.label for t in targets):
+            raise SpecError(f"{at} repeats the target {target.label!r}")
+        targets.append(target)
+    return tuple(targets)
+
+
+def _check_configs(spec: CalibrationSpec) -> None:
+    """The base config, each parameter's field, the parameters at both ends of their ranges,
+    the metrics of the base config's plant, and the controller of every scheme the targets
+    need."""
+    where = str(spec.path)
+    try:
+        config = spec.base_config
+    except ConfigError as err:
+        raise SpecError(f"{where}: base and [set]: {err}") from None
+    for p in spec.parameters:
+        if p.field in spec.overrides and not p.indices:
+            raise SpecError(f"{where}: {p.name} is both in [set] and in [parameters]: keep one")
+        section, field = p.field.split(".")
+        value: Any = config.to_dict().get(section, {}).get(field, None)
+        for depth, i in enumerate(p.indices):
+            if not isinstance(value, list) or i >= len(value):
+                shown = ".".join(p.name.split(".")[: 3 + depth])
+                raise SpecError(f"{where}: parameters.{p.name}: {shown} is not an element")
+            value = value[i]
+    # The two corners, every parameter at its low, then at its high: a pair of parameters on
+    # the ends of one noise range is checked together, as the trials will set it.
+    names = ", ".join(p.name for p in spec.parameters)
+    for end in ("low", "high"):
+        try:
+            spec.config_at({p.name: getattr(p, end) for p in spec.parameters})
+        except ConfigError as err:
+            raise SpecError(f"{where}: parameters at their {end} ({names}): {err}") from None
+    metrics = summary_metrics(plant_features(config))
+    for i, target in enumerate(spec.targets):
+        if target.metric not in metrics:
+            raise SpecError(
+                f"{where}: targets[{i}].metric = {target.metric!r} is unknown: allowed "
+                f"{', '.join(metrics)}"
+            )
+    try:
+        policy = spec.controller_bytes()
+        for scheme in spec.schemes:
+            make_controller(scheme, config, policy)
+    except ValueError as err:
+        raise SpecError(f"{where}: {err}") from None

@@ -1,0 +1,158 @@
+"""The calibration's Optuna study, kept in ``DIR/study.journal``.
+
+The journal (``optuna.storages.JournalStorage`` on a ``JournalFileBackend``) records every
+trial as it is asked and told, so a killed calibration loses only the trials in flight and
+``--resume`` continues the same study. The study records the spec it searches for
+(:meth:`CalibrationSpec.identity`); a folder that holds another spec's study is refused unless
+``force``. Only the driver opens the journal; workers evaluate and return.
+
+A trial is *counted* when it is complete, or failed with a recorded ``error`` (its config was
+refused, or its runs gave a non-finite number): either way it was tried. A trial left running
+by a killed calibration is marked failed, without an error, on resume; it is not counted, and
+its place is taken by a new trial.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+from optuna.storages import JournalStorage
+from optuna.storages.journal import JournalFileBackend
+from optuna.trial import FrozenTrial, TrialState
+
+from reverb_twin.results.errors import ResultsConflictError, ResultsDamagedError
+from reverb_twin.studies.calibration.spec import CalibrationSpec
+
+JOURNAL = "study.journal"
+STUDY_NAME = "calibration"
+SPEC_ATTR = "spec"
+ERROR_ATTR = "error"
+
+
+@contextlib.contextmanager
+def quiet_optuna() -> Iterator[None]:
+    """Optuna's info logging and its experimental warnings off for the block, then restored."""
+    verbosity = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            yield
+    finally:
+        optuna.logging.set_verbosity(verbosity)
+
+
+def journal_path(folder: Path) -> Path:
+    return folder / JOURNAL
+
+
+def open_storage(folder: Path) -> JournalStorage:
+    """The journal storage of ``folder`` (created if missing)."""
+    path = journal_path(folder)
+    try:
+        return JournalStorage(JournalFileBackend(str(path)))
+    except Exception as err:  # optuna replays the log: any damage surfaces here
+        raise ResultsDamagedError(f"{path} cannot be read as an Optuna journal ({err})") from None
+
+
+def prepare_study(
+    folder: Path, spec: CalibrationSpec, resume: bool, force: bool, log
+) -> JournalStorage:
+    """The storage holding this spec's study, ready for new trials.
+
+    A new folder gets a new study. A folder whose study is of another spec is refused unless
+    ``force`` (then it starts afresh); one of this spec needs ``resume`` (its stale trials are
+    marked failed) or ``force``.
+    """
+    path = journal_path(folder)
+    if path.exists() and force:
+        path.unlink()
+    had_journal = path.exists() and path.stat().st_size > 0
+    storage = open_storage(folder)
+    try:
+        names = [s.study_name for s in storage.get_all_studies()]
+        if STUDY_NAME not in names and had_journal:
+            # Nothing readable in a non-empty journal: never append to it.
+            raise ValueError("it holds no readable study")
+        if STUDY_NAME not in names:
+            study = optuna.create_study(
+                storage=storage, study_name=STUDY_NAME, direction="minimize"
+            )
+            study.set_user_attr(SPEC_ATTR, spec.identity())
+            return storage
+        study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
+    except Exception as err:  # optuna asserts on a log it cannot replay
+        raise ResultsDamagedError(
+            f"{path} cannot be read as an Optuna journal ({type(err).__name__}: {err}); pass "
+            "--force to start afresh"
+        ) from None
+    recorded = study.user_attrs.get(SPEC_ATTR)
+    differ = differences(recorded, spec.identity())
+    if differ:
+        raise ResultsConflictError(
+            f"{folder} holds a calibration of another spec ({'; '.join(differ)}): choose "
+            "another folder, or pass --force to start afresh"
+        )
+    done = len(counted(study.trials))
+    if not resume:
+        raise ResultsConflictError(
+            f"{folder} holds this spec's calibration with {done} trials: pass --resume to "
+            "continue it, or --force to start afresh"
+        )
+    stale = [t for t in study.trials if t.state == TrialState.RUNNING]
+    study_id = storage.get_study_id_from_name(STUDY_NAME)
+    for trial in stale:
+        trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, trial.number)
+        storage.set_trial_state_values(trial_id, TrialState.FAIL)
+    log(
+        f"resuming in {folder}: {done} of {spec.trials} trials done"
+        + (f"; {len(stale)} interrupted trials marked failed" if stale else "")
+    )
+    return storage
+
+
+def differences(recorded: Any, current: dict[str, Any]) -> list[str]:
+    """How the spec a study recorded differs from ``current``, key by key."""
+    if not isinstance(recorded, dict):
+        return ["the study records no spec"]
+    keys = dict.fromkeys([*recorded, *current])
+    return [
+        f"{k}: folder has {recorded.get(k)!r}, this spec has {current.get(k)!r}"
+        for k in keys
+        if recorded.get(k) != current.get(k)
+    ]
+
+
+def counted(trials: list[FrozenTrial]) -> list[FrozenTrial]:
+    """The trials that count towards the requested number (module doc)."""
+    return [
+        t
+        for t in trials
+        if t.state == TrialState.COMPLETE
+        or (t.state == TrialState.FAIL and ERROR_ATTR in t.user_attrs)
+    ]
+
+
+def sampler(spec: CalibrationSpec, asked: int) -> optuna.samplers.TPESampler:
+    """The TPE sampler for the next trials of a study that has ``asked`` trials so far.
+
+    Its seed is derived from ``sampler_seed`` and ``asked``: a resumed study goes on with fresh
+    draws (a sampler seeded as at the start would propose the first trials again), and a study
+    run in one go or resumed at the same point asks the same trials.
+    """
+    seed = int(np.random.SeedSequence(spec.sampler_seed, spawn_key=(asked,)).generate_state(1)[0])
+    return optuna.samplers.TPESampler(
+        seed=seed, n_startup_trials=spec.startup_trials, multivariate=True, constant_liar=True
+    )
+
+
+def load(storage: JournalStorage, spec: CalibrationSpec) -> optuna.Study:
+    """The study, with the sampler for its next trials."""
+    asked = len(storage.get_all_trials(storage.get_study_id_from_name(STUDY_NAME), deepcopy=False))
+    return optuna.load_study(study_name=STUDY_NAME, storage=storage, sampler=sampler(spec, asked))

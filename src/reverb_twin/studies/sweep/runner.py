@@ -1,0 +1,272 @@
+"""The sweep driver: what ``reverb-twin sweep SPEC.toml --out DIR`` runs.
+
+Under the folder's lock, for the whole run, the driver
+
+1. checks the spec and every controller that needs no training before anything is written;
+2. refuses a folder of another spec unless ``force``; with ``resume`` it keeps the points whose
+   files prove them complete (sha256, rows, columns) and the cached policies whose files match;
+3. trains every policy that the missing points need and the cache lacks, one task per
+   (fingerprint of what the agent sees and learns, scheme, seed); each is written to
+   ``policies/`` and recorded as it arrives;
+4. evaluates the missing points (one task per point, scheme, training seed and range of runs);
+   a point's file is written, and recorded, when its last task arrives;
+5. combines the point files into ``episodes.parquet`` and ``summary.parquet``.
+
+Two phases, all trainings then all evaluations, keep every worker busy but for the tail of
+each. Workers only compute; the driver alone writes, and the manifest is rewritten after every
+finished training and point, so a kill -9 of the driver or a worker loses only the work in
+flight. Results depend on the tasks alone: the same whatever the backend and worker count, and
+whether the sweep ran in one go or was resumed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from reverb_twin.agents import EnergyPumpingController, shipped_policy_path
+from reverb_twin.agents.policy_file import COMPATIBLE_SECTIONS, PolicyError, policy_from_bytes
+from reverb_twin.results.lock import folder_lock
+from reverb_twin.simulation.backends import Backend, make_backend
+from reverb_twin.studies.sweep import cache, manifest, results
+from reverb_twin.studies.sweep.spec import (
+    SpecError,
+    SweepPoint,
+    SweepSpec,
+    load_spec,
+    override_text,
+)
+from reverb_twin.studies.sweep.tasks import (
+    EvalTask,
+    TrainTask,
+    evaluate_runs,
+    run_ranges,
+    train_policy,
+)
+
+FIGURES = "figures"
+
+
+def run_sweep(
+    spec: str | Path | SweepSpec,
+    out: str | Path,
+    backend: str = "local",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    command: str | None = None,
+    imports: Sequence[str] = (),
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Run the sweep of ``spec`` (a spec file, or a loaded one) into the folder ``out``.
+
+    ``backend``, ``workers`` and ``scheduler`` choose where the tasks run
+    (:func:`~reverb_twin.simulation.backends.make_backend`); ``imports`` are modules for the
+    workers to import besides the spec's own. Returns ``out``.
+    """
+    spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
+    shipped = _ready_controllers(spec)
+    out = Path(out)
+    with folder_lock(out, command or "sweep"):
+        state = manifest.make_manifest(spec, command)
+        old = manifest.check_compatible(out, state, force)
+        if resume and old is not None:
+            state["policies"] = old["policies"]
+            state["completed"] = _verified_points(out, spec, old, log)
+            log(f"resuming in {out}: {len(state['completed'])} of {len(spec.points)} points done")
+        else:
+            if resume:
+                log(f"nothing in {out} can be resumed: starting afresh")
+            _clear_outputs(out)
+        manifest.write_manifest(out, state)
+        missing = [p for p in spec.points if str(p.id) not in state["completed"]]
+        started = time.perf_counter()
+        if missing:
+            with contextlib.closing(
+                make_backend(backend, workers, scheduler, [*imports, *spec.imports])
+            ) as pool:
+                _Driver(out, spec, state, shipped, progress, log).run(pool, missing)
+        state["wall_seconds"] = round(time.perf_counter() - started, 2)
+        manifest.write_manifest(out, state)
+        results.combine(out, [p.id for p in spec.points], spec.fields, spec.schemes)
+    return out
+
+
+def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], bytes]:
+    """Every controller that needs no training, checked against every point before any work:
+    the shipped policies' bytes by (scheme, plant); the heuristic is built once per point."""
+    policies: dict[tuple[str, str], bytes] = {}
+    checked = set()
+    for point in spec.points:
+        for scheme in spec.schemes:
+            try:
+                if spec.controller == "heuristic":
+                    EnergyPumpingController(scheme, point.config)
+                elif spec.controller == "shipped":
+                    plant = point.config.plant.name
+                    path = shipped_policy_path(scheme, plant)
+                    if not path.is_file():
+                        raise PolicyError(f"no policy for {scheme!r} on {plant} is shipped")
+                    if (scheme, plant) not in policies:
+                        policies[scheme, plant] = path.read_bytes()
+                    # Loading checks the policy against the config; once per config it sees.
+                    key = (scheme, point.config.fingerprint(COMPATIBLE_SECTIONS))
+                    if key not in checked:
+                        name = f"policy file {str(path)!r}"
+                        policy_from_bytes(policies[scheme, plant], point.config, scheme, name)
+                        checked.add(key)
+            except ValueError as err:
+                raise SpecError(
+                    f"{spec.path}: point {point.id} ({override_text(point.overrides)}), "
+                    f"controller = {spec.controller!r}: {err}"
+                ) from None
+    return policies
+
+
+def _verified_points(
+    out: Path, spec: SweepSpec, old: dict, log: Callable[[str], None]
+) -> dict[str, dict]:
+    """The recorded points whose files prove them complete; the others are said and rerun."""
+    columns = results.episode_table_columns(spec.fields, spec.features, spec.shadow)
+    rows = len(spec.schemes) * len(spec.train_seeds) * spec.runs
+    done = {}
+    for point in spec.points:
+        record = old["completed"].get(str(point.id))
+        if not isinstance(record, dict):
+            continue
+        problem = results.check_point(out, record, columns, rows)
+        if problem:
+            log(f"rerunning point {point.id}: {problem}")
+        else:
+            done[str(point.id)] = record
+    return done
+
+
+def _clear_outputs(out: Path) -> None:
+    """Remove what an earlier sweep left, before starting afresh."""
+    for folder in (results.POINTS, cache.POLICIES, FIGURES):
+        shutil.rmtree(out / folder, ignore_errors=True)
+    for name in (results.EPISODES_FILE, results.SUMMARY_FILE):
+        (out / name).unlink(missing_ok=True)
+
+
+class _Driver:
+    """Hands the tasks of the missing points to a backend and saves what comes back."""
+
+    def __init__(
+        self,
+        out: Path,
+        spec: SweepSpec,
+        state: dict,
+        shipped: dict[tuple[str, str], bytes],
+        progress: bool,
+        log: Callable[[str], None],
+    ) -> None:
+        self.out, self.spec, self.state, self.log = out, spec, state, log
+        self.shipped = shipped
+        self.progress = progress
+        self.fields = spec.field_values()
+
+    def run(self, pool: Backend, missing: list[SweepPoint]) -> None:
+        trainings, policies = self._trainings(missing)
+        evaluations = [
+            (point, scheme, seed, first, runs)
+            for point in missing
+            for scheme in self.spec.schemes
+            for seed in self.spec.train_seeds
+            for first, runs in run_ranges(self.spec.runs)
+        ]
+        with tqdm(
+            total=len(trainings) + len(evaluations),
+            desc="sweep",
+            unit="task",
+            disable=not self.progress,
+            dynamic_ncols=True,
+            mininterval=1.0,
+        ) as bar:
+            for i, data in pool.run_unordered(train_policy, trainings):
+                policies[trainings[i].fingerprint] = data
+                self._save_policy(trainings[i], data)
+                bar.update()
+            tasks = [
+                EvalTask(
+                    *(p.id, scheme, seed, p.config, first, runs, self.spec.eval_seed),
+                    policy=self._policy(p, scheme, seed, policies),
+                    shadow=self.spec.shadow,
+                )
+                for p, scheme, seed, first, runs in evaluations
+            ]
+            self._evaluate(pool, tasks, bar)
+
+    def _policy(
+        self, point: SweepPoint, scheme: str, seed: int, trained: dict[str, bytes]
+    ) -> bytes | None:
+        """The policy file's bytes an evaluation acts with; None for the heuristic."""
+        if self.spec.controller == "train":
+            return trained[cache.policy_fingerprint(point.config, scheme, seed)]
+        if self.spec.controller == "shipped":
+            return self.shipped[scheme, point.config.plant.name]
+        return None
+
+    def _trainings(self, missing: list[SweepPoint]) -> tuple[list[TrainTask], dict[str, bytes]]:
+        """The trainings the missing points need, and the cached policies they reuse.
+
+        A policy is trained under the config of the first point of the whole spec that needs
+        it, so that it is the same policy whichever points are missing.
+        """
+        if self.spec.controller != "train":
+            return [], {}
+        needed: dict[str, TrainTask] = {}
+        for point in self.spec.points:
+            for scheme in self.spec.schemes:
+                for seed in self.spec.train_seeds:
+                    fp = cache.policy_fingerprint(point.config, scheme, seed)
+                    needed.setdefault(fp, TrainTask(fp, scheme, seed, point.config))
+        wanted = {
+            cache.policy_fingerprint(point.config, scheme, seed)
+            for point in missing
+            for scheme in self.spec.schemes
+            for seed in self.spec.train_seeds
+        }
+        trainings, policies = [], {}
+        for fp, task in needed.items():
+            if fp not in wanted:
+                continue
+            data = cache.cached_policy(self.out, fp, self.state["policies"], self.log)
+            if data is None:
+                trainings.append(task)
+            else:
+                policies[fp] = data
+        return trainings, policies
+
+    def _save_policy(self, task: TrainTask, data: bytes) -> None:
+        record = cache.store_policy(self.out, task.fingerprint, data, task.scheme, task.seed)
+        self.state["policies"][task.fingerprint] = record
+        manifest.write_manifest(self.out, self.state)
+
+    def _evaluate(self, pool: Backend, tasks: list[EvalTask], bar: tqdm) -> None:
+        """Run the evaluations; write each point's file when its last task arrives."""
+        left: dict[int, int] = {}
+        for task in tasks:
+            left[task.point] = left.get(task.point, 0) + 1
+        arrived: dict[int, dict[int, dict[str, np.ndarray]]] = {p: {} for p in left}
+        for i, columns in pool.run_unordered(evaluate_runs, tasks):
+            point = tasks[i].point
+            arrived[point][i] = columns
+            bar.update()
+            if len(arrived[point]) == left[point]:
+                done = arrived.pop(point)
+                parts = [(tasks[j].seed, done[j]) for j in sorted(done)]
+                table = results.point_table(
+                    point, self.fields, parts, self.spec.features, self.spec.shadow
+                )
+                self.state["completed"][str(point)] = results.write_point(self.out, point, table)
+                manifest.write_manifest(self.out, self.state)
