@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fake_results import make_fake_results
+from reverb_twin.reporting.paper import is_paper_scenario
 from reverb_twin.results.errors import ResultsDamagedError
 from reverb_twin.results.folder import ResultsFolder
 
@@ -13,7 +14,7 @@ from reverb_twin.results.folder import ResultsFolder
 def test_a_folder_reports_its_plant_requirement_capacity_and_schemes(tmp_path):
     folder = make_fake_results(tmp_path, np.random.default_rng(3), schemes=("reverb", "error"))
     results = ResultsFolder(folder)
-    assert results.has_manifest and results.is_paper_scenario
+    assert results.has_manifest and is_paper_scenario(results)
     assert results.features == ["position", "velocity"]
     assert results.units == {"position": "m", "velocity": "m/QI"}
     assert results.goal_lines == {"position": 0.45}

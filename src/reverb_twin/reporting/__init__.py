@@ -1,1 +1,7 @@
-"""Figures, markdown and reports drawn from results folders."""
+"""Figures, markdown and reports drawn from results folders.
+
+The paper's own sections (:mod:`.paper`) register themselves with the generic report when this
+package is imported.
+"""
+
+from reverb_twin.reporting import paper as paper  # registers the paper's report sections

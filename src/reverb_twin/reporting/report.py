@@ -1,6 +1,7 @@
 """``report.md``: what was run, by which controller and command, the summary, the figures and
 the parameters, for any plant and schemes. Results of the paper's scenario also get the paper's
-checks and numbers beside ours (:mod:`reverb_twin.reporting.paper`). A scheme whose runs were
+checks and numbers beside ours: :mod:`reverb_twin.reporting.paper` registers them here
+(:func:`register_scenario_sections`), so this module knows no scenario. A scheme whose runs were
 scored against other schedulers on its own QIs (shadow scheduling; REVERB in ``reproduce``) gets
 an "Optimality gap" section, from its episode table's gap columns
 (:func:`reverb_twin.stats.columns.shadow_columns`).
@@ -20,8 +21,6 @@ import numpy as np
 from reverb_twin.core.schemes import display_name
 from reverb_twin.reporting import figures
 from reverb_twin.reporting.markdown import ci, g, table
-from reverb_twin.reporting.paper.checks import DIFFERENCES_NOTE, paper_sections
-from reverb_twin.reporting.paper.parameters import parameters_table
 from reverb_twin.results.atomic import atomic_write_text
 from reverb_twin.results.errors import ResultsDamagedError
 from reverb_twin.results.folder import ResultsFolder
@@ -36,6 +35,38 @@ from reverb_twin.results.summaries import (
 from reverb_twin.stats.columns import GAP_REFERENCE, compared_schedulers, shadow_columns, shadows_of
 
 REPORT = "report.md"
+
+
+@dataclass(frozen=True)
+class ScenarioSections:
+    """What a scenario adds to the report of its results (the paper's scenario: its checks,
+    its numbers beside ours and its parameter table).
+
+    :param applies: whether a results folder is of this scenario.
+    :param findings: the sections after the summary, from the folder and its summary.
+    :param parameters: the "Parameters" section's lines, from the config dict and the runs;
+        they replace the config's JSON dump.
+    """
+
+    applies: Callable[[ResultsFolder], bool]
+    findings: Callable[[Path, Mapping[str, Any]], list[str]]
+    parameters: Callable[[Mapping[str, Any], int | None], list[str]]
+
+
+SCENARIO_SECTIONS: list[ScenarioSections] = []
+"""The registered scenarios, first match wins (:func:`register_scenario_sections`)."""
+
+
+def register_scenario_sections(sections: ScenarioSections) -> None:
+    """Add a scenario's sections to every report of its results (once)."""
+    if sections not in SCENARIO_SECTIONS:
+        SCENARIO_SECTIONS.append(sections)
+
+
+def scenario_sections(results: ResultsFolder) -> ScenarioSections | None:
+    """The registered sections for ``results``' scenario, if any."""
+    return next((s for s in SCENARIO_SECTIONS if s.applies(results)), None)
+
 
 FIGURE_CAPTIONS = {
     figures.FIG3_TRAJECTORIES: "Fig. 3(a)-(c): trajectory and applied action of one episode",
@@ -285,8 +316,9 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
         "transmission time.",
     ]
 
-    if results.is_paper_scenario:
-        lines += ["", *paper_sections(folder, summary)]
+    scenario = scenario_sections(results)
+    if scenario is not None:
+        lines += ["", *scenario.findings(folder, summary)]
     for scheme, record in results.records.items():
         totals = gap_totals(folder, scheme, record)
         if totals is not None:
@@ -299,9 +331,8 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
             lines += [f"### {caption}", "", "Not drawn: its data are not in this folder.", ""]
 
     lines += ["## Parameters", ""]
-    if results.is_paper_scenario:
-        lines += parameters_table(config, runs)
-        lines += ["", "## Why the absolute numbers differ from the paper's", "", DIFFERENCES_NOTE]
+    if scenario is not None:
+        lines += scenario.parameters(config, runs)
     else:
         lines += ["```json", json.dumps(config, indent=2), "```"]
     lines.append("")

@@ -59,11 +59,6 @@ class ResultsFolder:
         return PLANTS.get(self.config.get("plant", {}).get("name"))
 
     @property
-    def is_paper_scenario(self) -> bool:
-        """Results of the paper's plant, to which the paper's checks apply."""
-        return self.config.get("plant", {}).get("name") == "mountain_car"
-
-    @property
     def features(self) -> list[str]:
         """The plant's feature names ([] when the plant is unknown)."""
         return list(feature_names(self.plant)) if self.plant is not None else []
