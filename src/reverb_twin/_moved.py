@@ -17,7 +17,8 @@ from typing import Any
 
 MOVED: dict[str, tuple[str, ...]] = {
     "reverb_twin.config": (
-        "reverb_twin.core.config",
+        "reverb_twin.core.config.schema",
+        "reverb_twin.core.config.checks",
         "reverb_twin.core.loading",
         "reverb_twin.core.validation",
     ),
