@@ -18,7 +18,7 @@ from reverb_twin.core.schemes import SCHEME_REGISTRY, get_scheme
 
 
 # --------------------------------------------------------------------------------------------
-# The reference: Algorithm 1 as DESIGN.md states it, one episode at a time, in plain Python.
+# The reference: Algorithm 1 as docs/design.md states it, one episode at a time, in plain Python.
 # --------------------------------------------------------------------------------------------
 def one_shot_posterior(prior, net: SensorNetwork, chosen) -> np.ndarray:
     """The posterior covariance of one update with the stacked H and block-diagonal C_w of

@@ -1,6 +1,6 @@
 """Schemes: who is queried each QI, what the DT believes, and whether the agent asks for accuracy.
 
-The paper's five (DESIGN.md, 'Schemes'), ``all``, and two of ours are registered here: ``optimal``
+The paper's five (docs/design.md, 'Schemes'), ``all`` and two of ours are registered: ``optimal``
 (REVERB with the exact minimum-power schedule in place of Algorithm 1,
 :mod:`reverb_twin.core.scheduling.optimal`) and ``energy`` (the paper's alpha-weighted objective,
 :mod:`reverb_twin.core.scheduling.energy`). This registry is the one list of scheme names: the

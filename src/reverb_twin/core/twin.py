@@ -1,4 +1,4 @@
-"""The digital twin: one query interval (QI) for a whole batch of episodes (DESIGN.md cycle).
+"""The digital twin: one QI for a batch of episodes (docs/design.md, 'The query-interval cycle').
 
 Order of a QI, for every episode at once:
     1. predict   the EKF prior from the last belief and the applied action (eq. prior_error);

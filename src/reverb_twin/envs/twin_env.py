@@ -3,7 +3,7 @@
 The agent acts on the twin's belief. Its action is the plant's action, scaled to [-1, 1] per
 component, and for REVERB also the requested accuracy eta per feature, mapped log-scale onto
 [eta_min, eta_max] (Mountain Car: ``[force, eta_pos, eta_vel]``). The reward is the plant's reward
-minus kappa * mean(eta) (DESIGN.md explains why the paper's '+' must be a cost). The episode
+minus kappa * mean(eta) (docs/design.md, 'Reading the paper': '+' must be a cost). The episode
 truncates by itself at ``config.plant.max_episode_steps``. As Gymnasium's own envs do, a finite
 action outside [-1, 1] is clipped; an action of another shape raises ValueError, and a
 non-finite one :class:`~reverb_twin.core.twin.NonFiniteError` (a ValueError).
@@ -38,7 +38,7 @@ class TwinEnv(gym.Env):
     Parameters
     ----------
     scheme:
-        ``reverb``, ``perfect``, ``cost``, ``error``, ``traditional`` (DESIGN.md, 'Schemes'), or
+        ``reverb``, ``perfect``, ``cost``, ``error``, ``traditional`` (docs/design.md, 'Schemes') or
         one registered with :func:`reverb_twin.core.schemes.register_scheme`.
     config:
         The experiment's :class:`~reverb_twin.core.config.schema.Config`; by default the default

@@ -2,7 +2,7 @@
 
 Every file is written to a temporary file in the same folder, flushed to disk and then renamed
 over the target (``os.replace`` is atomic on POSIX and Windows), so a crash, a kill or a full
-disk leaves either the old file or the new one, never half of one (DESIGN.md, 'Conventions').
+disk leaves either the old file or the new one, never half of one (docs/design.md, 'Conventions').
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Writing and reading a results folder safely.
 
 Every file is written atomically (:mod:`reverb_twin.results.atomic`): a crash or a full disk leaves
-either the old file or the new one, never half of one (DESIGN.md, 'Conventions').
+either the old file or the new one, never half of one (docs/design.md, 'Conventions').
 
 A results folder holds ``manifest.json`` (what was run: config, fingerprint, runs, seed,
 controller, schemes), ``episodes/<scheme>.parquet`` (one row per run, in run order),

@@ -1,4 +1,4 @@
-"""Per-episode tallies of a batch of Monte Carlo runs (DESIGN.md, 'Metrics').
+"""Per-episode tallies of a batch of Monte Carlo runs (docs/design.md, 'Metrics').
 
 The evaluator sees both worlds: the true state from the plant and the DT's belief. It sums, per
 episode, the QIs, the transmit power and energy, the SAs scheduled, the squared estimation error

@@ -4,7 +4,7 @@ R episodes run through the batched engine in chunks of at most ``chunk_runs`` si
 r of base seed S draws from its own Generator, ``SeedSequence(S, spawn_key=(r,))``, so a run is
 reproducible by its index and every scheme starts run r from the same initial state. A run of a
 plant whose episodes end at the goal stops there (and stops being stepped); the others run to
-the step limit. Per-episode metrics follow DESIGN.md
+the step limit. Per-episode metrics follow docs/design.md, 'Metrics'
 (:mod:`reverb_twin.simulation.accumulator`); chosen runs also keep their full trajectory, and
 for the schemes whose agent asks for accuracy (REVERB) the requested accuracy and the number of
 SAs are binned over two features (:class:`StateSpaceGrid`).

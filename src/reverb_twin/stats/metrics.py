@@ -1,4 +1,4 @@
-"""Per-episode metrics, their means and 95% confidence intervals (DESIGN.md, 'Metrics').
+"""Per-episode metrics, their means and 95% confidence intervals (docs/design.md, 'Metrics').
 
 The runner writes one row per run to ``episodes/<scheme>.parquet``, with the columns of
 :func:`reverb_twin.stats.columns.episode_columns`.

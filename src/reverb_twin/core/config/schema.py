@@ -1,6 +1,6 @@
 """Typed, validated configuration of a REVERB experiment.
 
-Every parameter of DESIGN.md's table lives here, in one frozen dataclass per concept. The paper's
+Each parameter (docs/design.md, 'Parameters') is here, one frozen dataclass per concept. The paper's
 set-up is the packaged file ``configs/paper.toml``, where each value carries a comment with its
 source. Bad values raise :class:`ConfigError` naming the field and the allowed range or the
 expected type, before any work starts; an unknown field is an error too, so a typo cannot pass
@@ -128,7 +128,7 @@ NET_DEPTH = 8
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PlantConfig:
-    """The physical process (DESIGN.md table: 'plant', 'process noise C_u'). No defaults here:
+    """The physical process (docs/design.md, 'Parameters': plant, C_u). No defaults here:
     a plant's numbers live in its default config (``load_config``)."""
 
     name: str
@@ -284,7 +284,7 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class ChannelConfig:
-    """Uplink channel and Lemma 1 (paper Table I; path loss is ours, DESIGN.md)."""
+    """Uplink channel and Lemma 1 (paper Table I; path loss: docs/design.md, 'Parameters')."""
 
     bandwidth_hz: float = 5e6
     noise_power_dbm: float = -11.5
@@ -372,7 +372,7 @@ class AgentConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Stable-Baselines3 PPO hyperparameters (rl-baselines3-zoo's block, tuned; DESIGN-NOTES.md).
+    """Stable-Baselines3 PPO hyperparameters (rl-baselines3-zoo's block, tuned; docs/design.md).
 
     What ``PPO.__init__`` would assert (batch_size > 1, n_steps * n_envs > 1) is refused here, and
     so is a batch_size that does not divide n_steps * n_envs, where Stable-Baselines3 only warns
@@ -381,7 +381,7 @@ class PPOConfig:
 
     total_timesteps: int = 60_000
     # Per-scheme budgets that replace total_timesteps; Traditional's raw, noisy readings need
-    # more experience to leave the do-nothing optimum (DESIGN-NOTES.md has the measurements).
+    # more experience to leave the do-nothing optimum (docs/design.md, 'A calibrated scenario').
     scheme_timesteps: dict[str, int] = field(default_factory=lambda: {"traditional": 200_000})
     n_envs: int = 8
     n_steps: int = 128

@@ -2,7 +2,7 @@
 
 The paper's text writes f(s) = [v, -phi cos 3x]; the real plant (and so the twin's model) is
 Gymnasium's:  v' = clip(v + a * power - hill * cos(3x), +-v_max),  x' = clip(x + v', x_min, x_max),
-and v' = 0 when the car sits on the left wall moving left (DESIGN.md, 'inconsistencies').
+and v' = 0 when the car sits on the left wall moving left (docs/design.md, 'Reading the paper').
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ class MountainCar:
     reset_low, reset_high = -0.6, -0.4
 
     def __init__(self, process_noise_cov: np.ndarray | None = None) -> None:
-        """``process_noise_cov`` is C_u (2, 2); default: DESIGN.md's (std 1e-3, 1e-4, rho 0.5)."""
+        """``process_noise_cov`` is C_u (2, 2); default: std 1e-3, 1e-4, rho 0.5
+        (docs/design.md, 'Parameters')."""
         self.process_noise_cov = process_noise(
             process_noise_cov, np.array([[1e-6, 5e-8], [5e-8, 1e-8]])
         )

@@ -131,7 +131,7 @@ class SensorNetwork:
 
 
 def random_network(config: Config, rng: np.random.Generator | None = None) -> SensorNetwork:
-    """The paper's default network (DESIGN.md table): for each feature k, n_k scalar SAs with
+    """The default network (docs/design.md, 'Parameters'): for each feature k, n_k scalar SAs with
     H = e_k^T, placed uniformly over the disc of radius d_max around the AP and at least d_min
     away. SA m, of feature k, at distance d_m, has the noise std
 

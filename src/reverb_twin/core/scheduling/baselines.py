@@ -92,7 +92,7 @@ def traditional_schedule(
     rng: np.random.Generator | None = None,
 ) -> Schedule:
     """Traditional: for each feature, one SA drawn uniformly among those measuring it (the first
-    C features when K > C). DESIGN.md reads the paper's 'one SA' / '2 SAs per QI' this way.
+    C features when K > C): how docs/design.md, 'Reading the paper', reads its 'one SA' / '2 SAs'.
     """
     check_inputs(prior_cov, network, xi2_bar, max_sensors)
     if rng is None:

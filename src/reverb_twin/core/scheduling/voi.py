@@ -35,7 +35,7 @@ def voi_schedule(
     max_sensors: int,
     rng: np.random.Generator | None = None,
 ) -> Schedule:
-    """Algorithm 1, read literally (DESIGN.md), for a batch of episodes.
+    """Algorithm 1, read literally (docs/design.md, 'Algorithm 1'), for a batch of episodes.
 
     If diag(Psi_pr) <= xi_bar^2 for every feature, nobody is scheduled. Otherwise, repeat:
     among the features that some available SA measures, take k* = argmax_k [Psi]_kk / xi_bar_k^2

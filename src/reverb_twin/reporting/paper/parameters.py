@@ -1,5 +1,5 @@
 """The paper's Table I and Section V parameters against ours, with where each value comes from
-(paper, chosen in DESIGN.md, or overridden)."""
+(paper, chosen in docs/design.md, 'Parameters', or overridden)."""
 
 from __future__ import annotations
 
