@@ -39,7 +39,7 @@ def test_step_reward_and_goal_match_gymnasium():
         env.state = np.array(state[i], dtype=np.float64)
         theirs[i], their_reward[i], their_done[i], truncated, _ = env.step(np.array([force[i]]))
         assert not truncated
-    # Gymnasium computes in float64 and stores float32 (docs/design.md): compare at its precision.
+    # Gymnasium steps in float64, stores float32 (docs/design.md, 'Conventions'): compare as float32
     np.testing.assert_array_equal(ours.astype(np.float32), theirs)
     assert np.max(np.abs(ours - theirs)) <= 1e-7
     # Gymnasium squares with math.pow, which is off by one ulp now and then: compare to 1e-15.
@@ -120,7 +120,7 @@ def test_noisy_step_stays_within_bounds():
 
 
 def test_noisy_step_noise_has_covariance_c_u():
-    car = MountainCar()  # docs/design.md's C_u: std (1e-3, 1e-4), correlation 0.5
+    car = MountainCar()  # C_u of docs/design.md, 'Parameters': std (1e-3, 1e-4), correlation 0.5
     cov = car.process_noise_cov
     n = 200_000
     state = np.tile([-0.5, 0.01], (n, 1))  # far from every bound, so no clip touches the noise

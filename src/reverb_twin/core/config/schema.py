@@ -372,7 +372,7 @@ class AgentConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Stable-Baselines3 PPO hyperparameters (rl-baselines3-zoo's block, tuned; docs/design.md).
+    """Stable-Baselines3 PPO hyperparameters, tuned (docs/design.md, 'Environments and agents').
 
     What ``PPO.__init__`` would assert (batch_size > 1, n_steps * n_envs > 1) is refused here, and
     so is a batch_size that does not divide n_steps * n_envs, where Stable-Baselines3 only warns

@@ -30,7 +30,7 @@ def snr_threshold(channel: ChannelConfig) -> float:
 
 
 def marcum_q1(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
-    """The first-order Marcum Q function, Q1(a, b) = ncx2.sf(b^2, 2, a^2) (docs/design.md)."""
+    """Marcum Q1(a, b) = ncx2.sf(b^2, 2, a^2), exact (docs/design.md, 'Reading the paper')."""
     return stats.ncx2.sf(np.square(b), 2, np.square(a))
 
 
