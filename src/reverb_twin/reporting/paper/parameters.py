@@ -69,7 +69,7 @@ _CHOSEN_ROWS: list[tuple[str, str, tuple[str, ...], Callable[[list[Any]], str], 
         "random within d_max (Sec. V)",
         ("network.min_distance", "network.max_distance", "network.layout_seed"),
         lambda v: f"uniform over the disc, {_num(v[0])} m to {_num(v[1])} m; layout seed {v[2]}",
-        "chosen (DESIGN.md)",
+        "chosen (docs/design.md)",
     ),
     (
         "path-loss exponent alpha",
@@ -100,21 +100,21 @@ _CHOSEN_ROWS: list[tuple[str, str, tuple[str, ...], Callable[[list[Any]], str], 
         "not given",
         ("twin.initial_mean", "twin.initial_variance"),
         lambda v: f"{_num(v[0])}; {_num(v[1])}",
-        "chosen (DESIGN.md)",
+        "chosen (docs/design.md)",
     ),
     (
         "eta range (log-scale map)",
         "not given",
         ("agent.eta_min", "agent.eta_max"),
         lambda v: f"[{_num(v[0])}, {_num(v[1])}]",
-        "chosen (DESIGN.md)",
+        "chosen (docs/design.md)",
     ),
     (
         "Lemma 1 inverse Marcum Q",
         "Azari's approximation",
         ("channel.power_method",),
         lambda v: "exact (scipy ncx2)" if v[0] == "exact" else f"{v[0]}",
-        "chosen (DESIGN.md: exact by default, Azari as an option)",
+        "chosen (docs/design.md: exact by default, Azari as an option)",
     ),
     (
         "PPO (timesteps, envs, n_steps, batch, epochs)",
@@ -153,7 +153,9 @@ def parameters_table(config: Mapping[str, Any], runs: int | None) -> list[str]:
         if _same(ours, paper_value):
             source = "paper"
         elif _same(ours, _get(default, field)):
-            source = f"chosen (DESIGN.md, configs/paper.toml; the paper's {paper_text} differs)"
+            source = (
+                f"chosen (docs/design.md, configs/paper.toml; the paper's {paper_text} differs)"
+            )
         else:
             source = f"override (the paper's is {paper_text})"
         rows.append([label, paper_text, show(ours), source])
