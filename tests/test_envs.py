@@ -17,6 +17,7 @@ from gymnasium.wrappers import RecordVideo, RenderCollection, TimeLimit
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.config.schema import Config
+from reverb_twin.core.engine import OBSERVATION_BOUND
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.plants import PLANTS, MountainCar
 from reverb_twin.core.plants.base import Feature
@@ -24,6 +25,7 @@ from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import ENV_ID, TwinEngine, TwinEnv
 from reverb_twin.envs.render import SCHEDULED, FrameRenderer
+from reverb_twin.envs.spaces import action_space, observation_space
 
 INFO_KEYS = ("true_state", "belief_mean", "belief_variance", "mask", "power", "xi2_bar")
 
@@ -333,7 +335,7 @@ def angle_car(monkeypatch) -> Config:
 def test_an_angle_is_observed_as_cos_and_sin_in_its_place(angle_car, scheme):
     engine = TwinEngine(angle_car, scheme, n_episodes=3)
     k_log = 2 if scheme in ("reverb", "cost", "error") else 0
-    assert engine.observation_space.shape == (3 + k_log,)  # cos x, sin x, v (, 2 log-std)
+    assert observation_space(engine).shape == (3 + k_log,)  # cos x, sin x, v (, 2 log-std)
     mc = TwinEngine(load_config(), scheme, n_episodes=3)
     rngs = EpisodeStreams([np.random.default_rng(i) for i in range(3)])
     engine.reset(np.arange(3), rngs)
@@ -345,7 +347,7 @@ def test_an_angle_is_observed_as_cos_and_sin_in_its_place(angle_car, scheme):
     np.testing.assert_allclose(obs[:, 1], np.sin(x), atol=1e-7)
     np.testing.assert_array_equal(obs[:, 2:], ref[:, 1:])  # velocity and log-stds as before
     np.testing.assert_allclose(obs[0, :2], obs[1, :2], atol=1e-7)  # no jump at +-pi
-    assert engine.observation_space.contains(obs[0])
+    assert observation_space(engine).contains(obs[0])
 
 
 def test_state_columns_keep_each_feature_in_its_place():
@@ -457,3 +459,19 @@ def test_record_video_writes_a_video(tmp_path):
     env.close()
     (video,) = folder.glob("*.mp4")
     assert video.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("scheme", ["reverb", "perfect", "cost", "traditional"])
+def test_the_engine_gives_sizes_and_the_env_builds_its_spaces_from_them(scheme):
+    """The core engine knows its sizes and bound; the Gymnasium boxes come from envs.spaces."""
+    engine = TwinEngine(load_config(), scheme, n_episodes=2)
+    env = TwinEnv(scheme, load_config())
+    assert env.action_space == action_space(engine)
+    assert env.observation_space == observation_space(engine)
+    assert env.action_space.shape == (engine.action_dim,)
+    assert env.observation_space.shape == (engine.observation_dim,)
+    np.testing.assert_array_equal(env.observation_space.high, OBSERVATION_BOUND)
+    np.testing.assert_array_equal(env.observation_space.low, -OBSERVATION_BOUND)
+    engine.reset(np.arange(2), EpisodeStreams([np.random.default_rng(i) for i in range(2)]))
+    engine.twin.mean[:] = 1e9  # far outside the plant's bounds: clipped to the bound
+    assert np.abs(engine.observation()).max() == OBSERVATION_BOUND

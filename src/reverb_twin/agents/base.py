@@ -1,4 +1,4 @@
-"""What every controller offers: a batched, deterministic ``predict`` on env observations."""
+"""What every controller offers: a batched, deterministic ``act`` on env observations."""
 
 from __future__ import annotations
 

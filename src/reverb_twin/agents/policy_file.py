@@ -31,6 +31,7 @@ import numpy as np
 
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.config.schema import Config, config_from_dict
+from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.schemes import scheme_names
 from reverb_twin.core.validation import validate
 from reverb_twin.results.atomic import atomic_write_bytes
@@ -163,13 +164,13 @@ def build_actor_critic(
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from reverb_twin.core.engine import TwinEngine  # local: gymnasium only when one is built
+    from reverb_twin.envs.spaces import action_space, observation_space  # gymnasium only here
 
     engine = TwinEngine(config, scheme, 1)
     with torch.random.fork_rng(devices=[]):
         policy = ActorCriticPolicy(
-            engine.observation_space,
-            engine.action_space,
+            observation_space(engine),
+            action_space(engine),
             lambda _: 0.0,  # the optimizer's learning rate: a loaded policy is never trained
             net_arch=architecture["net_arch"],
             use_sde=architecture["use_sde"],

@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from gymnasium import spaces
 
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.plants.base import periodic, state_dim
@@ -29,6 +28,10 @@ from reverb_twin.core.twin import DigitalTwin, check_count, check_finite, check_
 from reverb_twin.core.world import World
 
 _LOG_STD_FLOOR = 1e-12  # Perfect's oracle belief has zero variance
+
+OBSERVATION_BOUND = 5.0
+"""Every observation is clipped to [-OBSERVATION_BOUND, OBSERVATION_BOUND]; its features are
+scaled to about [-1, 1], so only an extreme belief reaches the bound."""
 
 
 def check_scheme(scheme: str) -> str:
@@ -87,23 +90,18 @@ class TwinEngine:
         self.steps = np.zeros(n_episodes, dtype=np.int64)
         self._last: dict[str, np.ndarray] = {}
 
-    # --- spaces ------------------------------------------------------------------------------
+    # --- sizes (the Gymnasium spaces are built from them in reverb_twin.envs.spaces) ----------
     @property
     def action_dim(self) -> int:
-        """A (the plant's action) or, for REVERB, A + K (the action and eta per feature)."""
+        """A (the plant's action) or, for REVERB, A + K (the action and eta per feature); the
+        policy gives each in [-1, 1]."""
         return len(self._action_low) + (self.k if self.uses_eta else 0)
 
     @property
-    def action_space(self) -> spaces.Box:
-        """[action] or, for REVERB, [action, eta_1 .. eta_K], each in [-1, 1]."""
-        return spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
-
-    @property
-    def observation_space(self) -> spaces.Box:
+    def observation_dim(self) -> int:
         """The state (K, plus one per angle: an angle is (cos, sin)) and, for the filtering
-        schemes, the scaled log-std (K); about [-1, 1]."""
-        dim = len(self._state_columns) + (self.k if self.twin.belief.shows_uncertainty else 0)
-        return spaces.Box(-5.0, 5.0, shape=(dim,), dtype=np.float32)
+        schemes, the scaled log-std (K); each within +-:data:`OBSERVATION_BOUND`."""
+        return len(self._state_columns) + (self.k if self.twin.belief.shows_uncertainty else 0)
 
     # --- the agent's interface ---------------------------------------------------------------
     def plant_action(self, action: np.ndarray) -> np.ndarray:
@@ -144,7 +142,8 @@ class TwinEngine:
             std = np.sqrt(np.maximum(variance, 0.0))
             ratio = np.maximum(std, _LOG_STD_FLOOR) / np.sqrt(self.twin.xi2)
             parts.append((np.log10(ratio) + 1.5) / 1.5)  # std from xi/1000 to xi -> [-1, 1]
-        return np.clip(np.concatenate(parts, axis=1), -5.0, 5.0).astype(np.float32)
+        bound = OBSERVATION_BOUND
+        return np.clip(np.concatenate(parts, axis=1), -bound, bound).astype(np.float32)
 
     def reset(self, index: np.ndarray, streams: EpisodeStreams) -> np.ndarray:
         """Start episodes ``index`` (indices or a boolean mask (N,)) afresh, drawing from

@@ -16,6 +16,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from reverb_twin.core.config.schema import Config
+from reverb_twin.envs.spaces import action_space, observation_space
 from reverb_twin.envs.vector import episode_streams, make_engine
 
 
@@ -36,7 +37,7 @@ class TwinVecEnv(VecEnv):
         self.config = self.engine.config
         self.scheme = scheme
         self.render_mode = None  # read by VecEnv.__init__; nothing here renders
-        super().__init__(num_envs, self.engine.observation_space, self.engine.action_space)
+        super().__init__(num_envs, observation_space(self.engine), action_space(self.engine))
         self._rngs = episode_streams(None, num_envs)
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(num_envs)

@@ -23,6 +23,7 @@ from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.twin import check_shape
 from reverb_twin.envs.defaults import resolve_config
+from reverb_twin.envs.spaces import action_space, observation_space
 
 
 def check_render_mode(render_mode: str | None, allowed: list[str]) -> str | None:
@@ -70,8 +71,8 @@ class TwinEnv(gym.Env):
         self.config = resolve_config(plant, config, overrides)
         self.engine = TwinEngine(self.config, scheme, n_episodes=1)
         self.scheme = scheme
-        self.action_space = self.engine.action_space
-        self.observation_space = self.engine.observation_space
+        self.action_space = action_space(self.engine)
+        self.observation_space = observation_space(self.engine)
         self._selected: np.ndarray | None = None  # the SAs of the last QI, for render()
         self._renderer = None
         if render_mode == "rgb_array":

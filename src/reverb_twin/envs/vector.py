@@ -22,6 +22,7 @@ from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.twin import check_count, check_shape
 from reverb_twin.envs.defaults import resolve_config
+from reverb_twin.envs.spaces import action_space, observation_space
 
 
 def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> EpisodeStreams:
@@ -73,8 +74,8 @@ class TwinVectorEnv(VectorEnv):
         self.config = self.engine.config
         self.num_envs = num_envs
         self.scheme = scheme
-        self.single_action_space = self.engine.action_space
-        self.single_observation_space = self.engine.observation_space
+        self.single_action_space = action_space(self.engine)
+        self.single_observation_space = observation_space(self.engine)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._rngs = episode_streams(None, num_envs)

@@ -53,16 +53,16 @@ class StateOnlyPolicy:
         own = policy.actor_critic
         columns = own.observation_space.shape[0]
         k = engine.k if engine.twin.belief.shows_uncertainty else 0
-        if engine.action_space.shape != own.action_space.shape:
+        if (engine.action_dim,) != own.action_space.shape:
             raise ValueError(
                 f"controller = 'perfect-policy' cannot act for scheme {scheme!r}: its actions "
-                f"have shape {engine.action_space.shape}, the {policy.scheme} policy's "
+                f"have shape {(engine.action_dim,)}, the {policy.scheme} policy's "
                 f"{own.action_space.shape} (REVERB's carry eta; it is never a calibration target)"
             )
-        if engine.observation_space.shape[0] - k != columns:
+        if engine.observation_dim - k != columns:
             raise ValueError(
                 f"controller = 'perfect-policy' cannot act for scheme {scheme!r}: its state "
-                f"part has {engine.observation_space.shape[0] - k} columns, the {policy.scheme} "
+                f"part has {engine.observation_dim - k} columns, the {policy.scheme} "
                 f"policy reads {columns}"
             )
         return cls(scheme, policy, columns)
