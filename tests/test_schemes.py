@@ -14,6 +14,7 @@ from reverb_twin.core.loading import load_config
 from reverb_twin.core.scheduling.baselines import cost_schedule
 from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import TwinEnv
+from reverb_twin.reporting.colors import SCHEME_COLORS, scheme_color, set_scheme_color
 from reverb_twin.simulation.montecarlo import run_monte_carlo
 
 
@@ -42,7 +43,7 @@ def test_the_paper_schemes_are_registered_with_their_belief():
         "Error-based",
         "Traditional",
     ]
-    assert len({schemes.get_scheme(s).color for s in SCHEMES}) == len(SCHEMES)
+    assert len({SCHEME_COLORS[s] for s in SCHEMES}) == len(SCHEMES)
     assert [s for s in SCHEMES if schemes.get_scheme(s).requests_accuracy] == ["reverb"]
 
 
@@ -75,6 +76,29 @@ def test_registration_refuses_bad_input(registered):
         schemes.get_scheme("nope")
     with pytest.raises(TypeError, match="options must be callable"):
         schemes.register_scheme("other", two_nearest, options={"weight": 0.5})
+
+
+def test_a_scheme_s_colour_is_set_in_reporting_and_the_old_keyword_still_works():
+    """The registry holds no colours; ``register_scheme(color=...)`` warns and still colours the
+    figures, after the reporting table."""
+    assert not hasattr(schemes.get_scheme("reverb"), "color")
+    assert [scheme_color(s, i) for i, s in enumerate(("reverb", "mine", "yours"))] == [
+        "tab:blue",
+        "C1",
+        "C2",
+    ]
+    try:
+        with pytest.warns(DeprecationWarning, match="set_scheme_color"):
+            schemes.register_scheme("old_style", two_nearest, color="k")
+        assert scheme_color("old_style", 3) == "k"
+        set_scheme_color("old_style", "#123456")
+        assert scheme_color("old_style", 3) == "#123456"  # the reporting table comes first
+        with pytest.raises(ValueError, match="not a matplotlib colour"):
+            set_scheme_color("old_style", "no such colour")
+    finally:
+        del schemes.SCHEME_REGISTRY["old_style"]
+        SCHEME_COLORS.pop("old_style", None)
+        schemes._REGISTERED_COLORS.pop("old_style", None)
 
 
 @pytest.mark.parametrize("name", ["optimal", "energy"])

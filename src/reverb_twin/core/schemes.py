@@ -14,6 +14,7 @@ entry-point group).
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -39,13 +40,13 @@ and the energy-weighted one, each with its own policy."""
 
 @dataclass(frozen=True)
 class Scheme:
-    """How one scheme runs, and how it is shown."""
+    """How one scheme runs, and how tables name it (its figure colour is a reporting matter:
+    :mod:`reverb_twin.reporting.colors`)."""
 
     scheduler: Scheduler
     belief: type[Belief] = KalmanBelief
     requests_accuracy: bool = False  # the agent's action carries eta (REVERB)
     display_name: str = ""
-    color: str | None = None  # a matplotlib colour; None: the next of the default cycle
     options: Options | None = None  # the scheduler's keyword options from the config
     chooses_by_power: bool = False  # its scheduler weighs the SAs' powers: the channel matters
 
@@ -62,43 +63,30 @@ def energy_options(config: Config) -> dict[str, float]:
 
 
 SCHEME_REGISTRY: dict[str, Scheme] = {
-    "reverb": Scheme(
-        scheduling.voi_schedule, KalmanBelief, True, display_name="REVERB", color="tab:blue"
-    ),
-    "perfect": Scheme(
-        scheduling.perfect_schedule, OracleBelief, display_name="Perfect", color="tab:green"
-    ),
-    "cost": Scheme(
-        scheduling.cost_schedule, KalmanBelief, display_name="Cost-based", color="tab:orange"
-    ),
-    "error": Scheme(
-        scheduling.error_schedule, KalmanBelief, display_name="Error-based", color="tab:red"
-    ),
+    "reverb": Scheme(scheduling.voi_schedule, KalmanBelief, True, display_name="REVERB"),
+    "perfect": Scheme(scheduling.perfect_schedule, OracleBelief, display_name="Perfect"),
+    "cost": Scheme(scheduling.cost_schedule, KalmanBelief, display_name="Cost-based"),
+    "error": Scheme(scheduling.error_schedule, KalmanBelief, display_name="Error-based"),
     "traditional": Scheme(
-        scheduling.traditional_schedule,
-        LeastSquaresBelief,
-        display_name="Traditional",
-        color="tab:purple",
+        scheduling.traditional_schedule, LeastSquaresBelief, display_name="Traditional"
     ),
-    "all": Scheme(scheduling.all_schedule, KalmanBelief, display_name="All SAs", color="tab:gray"),
+    "all": Scheme(scheduling.all_schedule, KalmanBelief, display_name="All SAs"),
     "optimal": Scheme(
-        optimal.optimal_schedule,
-        KalmanBelief,
-        True,
-        display_name="Optimal",
-        color="tab:cyan",
-        chooses_by_power=True,
+        optimal.optimal_schedule, KalmanBelief, True, display_name="Optimal", chooses_by_power=True
     ),
     "energy": Scheme(
         energy.energy_schedule,
         KalmanBelief,
         True,
         display_name="Energy-weighted",
-        color="tab:olive",
         options=energy_options,
         chooses_by_power=True,
     ),
 }
+
+_REGISTERED_COLORS: dict[str, str] = {}
+"""Colours given through ``register_scheme(color=...)``, which is deprecated (it goes in 0.4):
+the figures read them after their own table (:func:`reverb_twin.reporting.colors.scheme_color`)."""
 
 
 def get_scheme(name: str) -> Scheme:
@@ -119,6 +107,12 @@ def display_name(name: str) -> str:
     return scheme.display_name if scheme and scheme.display_name else name
 
 
+def registered_color(name: str) -> str | None:
+    """The colour scheme ``name`` was registered with through the deprecated ``color`` keyword
+    of :func:`register_scheme`, if any."""
+    return _REGISTERED_COLORS.get(name)
+
+
 BELIEFS: tuple[type[Belief], ...] = (KalmanBelief, OracleBelief, LeastSquaresBelief)
 
 
@@ -136,7 +130,9 @@ def register_scheme(
     ``belief`` is one of :data:`BELIEFS` (or a class of your own with their interface);
     ``options(config)`` gives keyword arguments for the scheduler read from the config;
     ``chooses_by_power`` says the scheduler weighs the SAs' powers (``network.power_w``), so a
-    sweep trains its policy anew for every channel."""
+    sweep trains its policy anew for every channel. ``color`` is deprecated (a
+    DeprecationWarning; it goes in 0.4): the figures' colours are set with
+    :func:`reverb_twin.reporting.colors.set_scheme_color`."""
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"scheme name {name!r} must be a plain identifier, e.g. 'energy_voi'")
     if name in SCHEME_REGISTRY:
@@ -148,7 +144,15 @@ def register_scheme(
         raise TypeError(f"scheduler must be callable, got {type(scheduler).__name__}")
     if options is not None and not callable(options):
         raise TypeError(f"options must be callable, got {type(options).__name__}")
+    if color is not None:
+        warnings.warn(
+            "register_scheme(color=...) is deprecated and goes in 0.4: colours belong to the "
+            f"figures; call reverb_twin.reporting.colors.set_scheme_color({name!r}, {color!r})",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        _REGISTERED_COLORS[name] = color
     SCHEME_REGISTRY[name] = Scheme(
-        scheduler, belief, requests_accuracy, display_name, color, options, chooses_by_power
+        scheduler, belief, requests_accuracy, display_name, options, chooses_by_power
     )
     return SCHEME_REGISTRY[name]

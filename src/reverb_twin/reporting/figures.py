@@ -25,7 +25,8 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from reverb_twin.core.schemes import SCHEME_REGISTRY, display_name
+from reverb_twin.core.schemes import display_name
+from reverb_twin.reporting.colors import scheme_color
 from reverb_twin.results.atomic import atomic_write_bytes
 from reverb_twin.results.folder import ResultsFolder
 from reverb_twin.results.storage import STATE_SPACE, STATE_SPACE_ARRAYS, TRAJECTORIES
@@ -45,12 +46,6 @@ FIG_OPTIMALITY_GAP = "fig_optimality_gap.png"
 
 class MissingDataError(FileNotFoundError):
     """A figure's input data are not in the results folder."""
-
-
-def scheme_color(scheme: str, index: int) -> str:
-    """A scheme's registered colour, else the ``index``-th of matplotlib's default cycle."""
-    color = SCHEME_REGISTRY[scheme].color if scheme in SCHEME_REGISTRY else None
-    return color or f"C{index % 10}"
 
 
 def save_figure(fig: Figure, path: Path) -> Path:

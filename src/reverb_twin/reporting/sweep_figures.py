@@ -29,7 +29,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
 from reverb_twin.core.schemes import display_name
-from reverb_twin.reporting.figures import save_figure, scheme_color
+from reverb_twin.reporting.colors import scheme_color
+from reverb_twin.reporting.figures import save_figure
 from reverb_twin.results.errors import ResultsDamagedError
 from reverb_twin.results.tables import read_table
 
