@@ -10,7 +10,8 @@ bang-bang controller and a scalar Kalman filter per feature, so the figures look
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import csv
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +22,11 @@ from reverb_twin.results.storage import (
     STATE_SPACE,
     TRAJECTORIES,
     atomic_save_npz,
+    episode_writer,
     make_manifest,
     read_manifest,
     record_scheme,
     sha256_file,
-    write_episodes,
     write_manifest,
 )
 from reverb_twin.results.summaries import episodes_path
@@ -182,10 +183,13 @@ def make_fake_results(
     passing: bool = True,
     trajectories: bool = True,
     state_space: bool = True,
+    chunk_rows: int | None = None,
 ) -> Path:
     """Write a fake results folder under ``tmp_path`` and return it (no summary or figures).
 
-    Each scheme is recorded as the runner records it: its files with their checksums."""
+    Each scheme is recorded as the runner records it: its files with their checksums, its
+    episode table written chunk by chunk through ``storage.episode_writer`` (one Parquet row
+    group of ``chunk_rows`` rows each; default: one chunk)."""
     folder = Path(tmp_path) / "results"
     config = load_config()
     manifest = make_manifest(config, runs=runs, seed=7, schemes=schemes, controller="fake")
@@ -195,7 +199,7 @@ def make_fake_results(
     for scheme in schemes:
         mine = [r for r in rows if r["scheme"] == scheme]
         columns = {c: np.array([r[c] for r in mine]) for c in EPISODE_COLUMNS}
-        files = [write_episodes(episodes_path(folder, scheme), columns)]
+        files = [write_episodes(episodes_path(folder, scheme), columns, chunk_rows)]
         if trajectories:
             # the same initial state and seed for every scheme, as the runner does
             episode = _simulate(scheme, x0, np.random.default_rng(11))
@@ -209,6 +213,35 @@ def make_fake_results(
 
 
 Columns = dict[str, np.ndarray]
+
+
+def write_episodes(path: Path, columns: Mapping[str, np.ndarray], chunk_rows: int | None) -> Path:
+    """An episode table written as the runner writes one: chunk by chunk (``chunk_rows`` rows
+    each; None: all at once), in run order."""
+    with episode_writer(path) as writer:
+        if chunk_rows is None:
+            writer.write(columns)
+        else:
+            for start in range(0, len(columns["run"]), chunk_rows):
+                writer.write({k: v[start : start + chunk_rows] for k, v in columns.items()})
+    return path
+
+
+def read_csv(path: Path, numeric: bool = True) -> list[dict]:
+    """A CSV with a header read back into dicts; with ``numeric``, numbers as int or float (as
+    a person's spreadsheet would read ``summary.csv``)."""
+    with path.open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    return [{k: _number(v) for k, v in row.items()} for row in rows] if numeric else rows
+
+
+def _number(text: str) -> int | float | str:
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def rewrite_episodes(folder: Path, scheme: str, edit: Callable[[Columns], Columns]) -> Path:

@@ -29,7 +29,7 @@ from reverb_twin.core.config.schema import (
     ChannelConfig,
     Config,
 )
-from reverb_twin.core.loading import load_config, paper_config_path, parse_override
+from reverb_twin.core.loading import DEFAULT_PLANT, load_config, parse_override, plant_config_path
 from reverb_twin.core.plants import make_plant
 from reverb_twin.core.radio.channel import required_power, y_q_exact
 from reverb_twin.core.radio.sensors import SensorNetwork, network_from_config
@@ -38,7 +38,8 @@ from reverb_twin.core.validation import check_power
 
 
 def test_packaged_paper_config_equals_the_defaults():
-    assert paper_config_path().is_file()
+    assert plant_config_path(DEFAULT_PLANT).name == "paper.toml"
+    assert plant_config_path(DEFAULT_PLANT).is_file()
     assert load_config() == load_config()
 
 
@@ -538,7 +539,7 @@ def test_huge_integers_and_negative_zero():
 
 
 def test_the_packaged_configs_load():
-    for path in paper_config_path().parent.glob("*.toml"):
+    for path in plant_config_path(DEFAULT_PLANT).parent.glob("*.toml"):
         config = load_config(path)
         assert np.all(np.isfinite(_power(config)))
 

@@ -9,10 +9,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from fake_results import EPISODE_COLUMNS, make_fake_results, rewrite_episodes
-from reverb_twin.results import storage
+from fake_results import (
+    EPISODE_COLUMNS,
+    make_fake_results,
+    read_csv,
+    rewrite_episodes,
+    write_episodes,
+)
 from reverb_twin.results.errors import ResultsDamagedError
-from reverb_twin.results.storage import read_csv, read_manifest, scheme_records, write_episodes
+from reverb_twin.results.storage import read_manifest, scheme_records
 from reverb_twin.results.summaries import (
     check_scheme_results,
     read_episodes,
@@ -23,7 +28,6 @@ from reverb_twin.results.tables import read_table
 from reverb_twin.stats.metrics import (
     mean_ci,
     proportion_ci,
-    summarize,
     summarize_columns,
     summary_columns,
     summary_metrics,
@@ -67,6 +71,14 @@ def test_proportion_ci_wilson():
     for args in ((3, 0), (5, 4), (-1, 4)):
         with pytest.raises(ValueError):
             proportion_ci(*args)
+
+
+def summarize(rows):
+    """Episode rows (dicts) summarized the one way the package does: as columns (object
+    arrays, numbers possibly strings, as rows read from a CSV would be)."""
+    rows = list(rows)
+    names = list(rows[0]) if rows else EPISODE_COLUMNS
+    return summarize_columns({c: np.array([r.get(c) for r in rows], dtype=object) for c in names})
 
 
 def _rows(rng, schemes=("reverb", "perfect"), runs=7):
@@ -163,7 +175,7 @@ def test_read_helpers_missing_files(tmp_path):
 def _edit_one_value(path):
     columns = read_table(path)
     columns["steps"] = columns["steps"] + np.eye(1, 6, 2, dtype=np.int64)[0]  # one plausible edit
-    write_episodes(path, columns)
+    write_episodes(path, columns, None)
 
 
 @pytest.mark.parametrize(
@@ -217,10 +229,10 @@ def test_rows_must_match_the_recorded_runs_even_with_a_matching_checksum(tmp_pat
     assert check_scheme_results(folder, "error", records["error"]) is None
 
 
-def test_a_table_cut_between_row_groups_is_refused(tmp_path, monkeypatch):
+def test_a_table_cut_between_row_groups_is_refused(tmp_path):
     """Rows missing at the end of a table streamed in several row groups."""
-    monkeypatch.setattr(storage, "EPISODE_ROW_GROUP", 4)
-    folder = make_fake_results(tmp_path, np.random.default_rng(12), runs=10, schemes=("cost",))
+    rng = np.random.default_rng(12)
+    folder = make_fake_results(tmp_path, rng, runs=10, schemes=("cost",), chunk_rows=4)
     rewrite_episodes(folder, "cost", lambda c: _rows_of(c, slice(0, 8)))
     with pytest.raises(ResultsDamagedError, match=r"holds 8 rows, not one per run 0\.\.9"):
         read_episodes(folder)

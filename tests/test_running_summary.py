@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from fake_results import EPISODE_COLUMNS, make_fake_results
-from reverb_twin.results import storage
 from reverb_twin.results.summaries import read_episodes, summarize_folder
 from reverb_twin.stats.metrics import (
     RunningSummary,
@@ -158,10 +157,10 @@ def test_bad_chunks_and_arguments_are_refused():
 
 
 def test_summarize_folder_streams_row_groups(tmp_path, monkeypatch):
-    """The folder's summary comes from row groups of at most EPISODE_ROW_GROUP rows, and
+    """The folder's summary comes from the tables' row groups (the runner's chunks), and
     equals the summary of all its episodes at once."""
-    monkeypatch.setattr(storage, "EPISODE_ROW_GROUP", 4)
-    folder = make_fake_results(tmp_path, np.random.default_rng(7), runs=10, trajectories=False)
+    rng = np.random.default_rng(7)
+    folder = make_fake_results(tmp_path, rng, runs=10, trajectories=False, chunk_rows=4)
     sizes = []
     add = RunningSummary.add
     monkeypatch.setattr(

@@ -10,6 +10,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from fake_results import read_csv, write_episodes
 from reverb_twin.core.loading import load_config
 from reverb_twin.results import storage
 from reverb_twin.results.atomic import atomic_write, atomic_write_bytes, atomic_write_text
@@ -20,13 +21,11 @@ from reverb_twin.results.storage import (
     episode_writer,
     git_revision,
     make_manifest,
-    read_csv,
     read_manifest,
     record_scheme,
     scheme_records,
     verify_files,
     write_csv,
-    write_episodes,
     write_manifest,
 )
 from reverb_twin.results.tables import iter_row_groups, read_table
@@ -213,10 +212,9 @@ def _episode_table(n):
     }
 
 
-def test_episodes_round_trip_exactly_in_row_groups(tmp_path, monkeypatch):
-    monkeypatch.setattr(storage, "EPISODE_ROW_GROUP", 4)
+def test_episodes_round_trip_exactly_in_row_groups(tmp_path):
     columns = _episode_table(10)
-    path = write_episodes(tmp_path / "episodes" / "reverb.parquet", columns)
+    path = write_episodes(tmp_path / "episodes" / "reverb.parquet", columns, chunk_rows=4)
     assert [len(g["run"]) for g in iter_row_groups(path)] == [4, 4, 2]
     back = read_table(path)
     assert list(back) == list(columns)
@@ -224,7 +222,7 @@ def test_episodes_round_trip_exactly_in_row_groups(tmp_path, monkeypatch):
     assert back["scheme"].tolist() == columns["scheme"].tolist()
     assert _leftovers(path.parent) == []
     with pytest.raises(ValueError, match="differ in length"):
-        write_episodes(tmp_path / "u.parquet", {"a": np.arange(2), "b": np.arange(3)})
+        write_episodes(tmp_path / "u.parquet", {"a": np.arange(2), "b": np.arange(3)}, None)
     assert not (tmp_path / "u.parquet").exists()
 
 

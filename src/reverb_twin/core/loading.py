@@ -14,12 +14,6 @@ from reverb_twin.core.config.schema import Config, config_from_dict
 from reverb_twin.core.plants import PLANTS
 from reverb_twin.core.validation import validate
 
-
-def paper_config_path() -> Path:
-    """The packaged TOML file that holds the paper's set-up (Mountain Car's default config)."""
-    return Path(str(resources.files("reverb_twin") / "configs" / "paper.toml"))
-
-
 DEFAULT_PLANT = "mountain_car"
 
 

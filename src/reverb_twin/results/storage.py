@@ -43,9 +43,6 @@ MANIFEST_VERSION = 3
 """3: episode tables in Parquet; 2: in CSV; 1 (reverb-twin 0.1.0): no checksums."""
 EPISODES = "episodes"
 """Folder of ``<scheme>.parquet`` episode tables, one per finished scheme."""
-EPISODE_ROW_GROUP = 65536
-"""Rows per Parquet row group of an episode table written at once, so that a reader streaming
-it row group by row group holds at most this many rows."""
 TRAJECTORIES = "trajectories"
 STATE_SPACE = "state_space.npz"
 
@@ -77,16 +74,6 @@ def episode_writer(path: str | os.PathLike[str]) -> TableWriter:
     from reverb_twin.results.tables import TableWriter
 
     return TableWriter(path)
-
-
-def write_episodes(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray]) -> Path:
-    """Write one scheme's episode table (one row per run, in run order) atomically, in row
-    groups of :data:`EPISODE_ROW_GROUP` rows; returns the path."""
-    n = len(next(iter(columns.values()), ()))
-    with episode_writer(path) as writer:
-        for start in range(0, n, EPISODE_ROW_GROUP):
-            writer.write({k: v[start : start + EPISODE_ROW_GROUP] for k, v in columns.items()})
-    return Path(path)
 
 
 def _cell(value: Any) -> Any:
@@ -130,28 +117,6 @@ def write_csv(
     for row in rows:
         writer.writerow([_cell(row[c]) for c in columns])
     return atomic_write_text(path, buffer.getvalue())
-
-
-def _number(text: str) -> Any:
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return text
-
-
-def read_csv(path: str | os.PathLike[str], numeric: bool = True) -> list[dict[str, Any]]:
-    """Read a CSV with a header into dicts; with ``numeric``, numbers become int or float."""
-    path = Path(path)
-    with path.open(newline="", encoding="utf-8") as handle:
-        reader = csv.DictReader(handle)
-        rows = list(reader)
-    if numeric:
-        rows = [{k: _number(v) for k, v in row.items()} for row in rows]
-    return rows
 
 
 # --------------------------------------------------------------------------------------------

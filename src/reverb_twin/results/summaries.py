@@ -89,15 +89,6 @@ def scheme_chunks(
         )
 
 
-def load_scheme_episodes(
-    folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
-) -> dict[str, np.ndarray]:
-    """A finished scheme's episode columns, once they are proven complete
-    (:func:`scheme_chunks` says how)."""
-    parts = list(scheme_chunks(folder, scheme, record))
-    return {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
-
-
 def check_scheme_results(
     folder: str | os.PathLike[str], scheme: str, record: SchemeRecord
 ) -> str | None:

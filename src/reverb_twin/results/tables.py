@@ -27,15 +27,12 @@ from reverb_twin.results.errors import ResultsDamagedError
 Columns = Mapping[str, np.ndarray | Sequence[Any]]
 
 
-def to_arrow(columns: Columns, metadata: Mapping[str, str] | None = None) -> pa.Table:
-    """An Arrow table of equal-length columns, with string ``metadata`` in its schema."""
+def to_arrow(columns: Columns) -> pa.Table:
+    """An Arrow table of equal-length columns."""
     lengths = {name: len(values) for name, values in columns.items()}
     if len(set(lengths.values())) > 1:
         raise ValueError(f"columns differ in length: {lengths}")
-    table = pa.table({name: _array(values) for name, values in columns.items()})
-    if metadata:
-        table = table.replace_schema_metadata({k: str(v) for k, v in metadata.items()})
-    return table
+    return pa.table({name: _array(values) for name, values in columns.items()})
 
 
 def _array(values: np.ndarray | Sequence[Any]) -> pa.Array:
@@ -45,11 +42,9 @@ def _array(values: np.ndarray | Sequence[Any]) -> pa.Array:
     return pa.array(values)
 
 
-def write_table(
-    path: str | os.PathLike[str], columns: Columns, metadata: Mapping[str, str] | None = None
-) -> Path:
+def write_table(path: str | os.PathLike[str], columns: Columns) -> Path:
     """Write one table atomically; returns the path."""
-    table = to_arrow(columns, metadata)
+    table = to_arrow(columns)
     return atomic_write(path, lambda handle: pq.write_table(table, handle, compression="zstd"))
 
 
@@ -64,9 +59,8 @@ class TableWriter:
     If the block raises, or writes no rows, nothing changes at ``path``.
     """
 
-    def __init__(self, path: str | os.PathLike[str], metadata: Mapping[str, str] | None = None):
+    def __init__(self, path: str | os.PathLike[str]):
         self.path = Path(path)
-        self.metadata = metadata
         self.rows = 0
         self._stack = contextlib.ExitStack()
         self._handle: IO[bytes] | None = None
@@ -78,7 +72,7 @@ class TableWriter:
 
     def write(self, columns: Columns) -> None:
         """Append one chunk of rows; every chunk has the first chunk's columns and types."""
-        table = to_arrow(columns, self.metadata)
+        table = to_arrow(columns)
         if self._writer is None:
             self._writer = pq.ParquetWriter(self._handle, table.schema, compression="zstd")
         elif table.schema != self._writer.schema:
@@ -119,16 +113,6 @@ def _numpy(column: pa.ChunkedArray) -> np.ndarray:
     if pa.types.is_string(column.type) or pa.types.is_large_string(column.type):
         return np.asarray(column.to_numpy(zero_copy_only=False), dtype=str)
     return column.to_numpy()
-
-
-def table_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
-    """The string metadata stored in a table's schema."""
-    path = Path(path)
-    try:
-        raw = pq.read_schema(path).metadata or {}
-    except (OSError, pa.ArrowException, ValueError) as err:
-        raise ResultsDamagedError(f"{path} is damaged or not a Parquet table ({err})") from None
-    return {k.decode(): v.decode() for k, v in raw.items() if not k.startswith(b"ARROW")}
 
 
 def iter_row_groups(

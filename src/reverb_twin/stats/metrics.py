@@ -1,11 +1,11 @@
 """Per-episode metrics, their means and 95% confidence intervals (DESIGN.md, 'Metrics').
 
 The runner writes one row per run to ``episodes/<scheme>.parquet``, with the columns of
-:func:`reverb_twin.stats.columns.episode_columns`.
-:func:`summarize` turns those rows into, per scheme, the mean and a confidence interval of every
-metric: a Student t interval for the means, clipped to the metric's range (no negative
-watts), and a Wilson score interval for the success rate (the t interval of a 0/1 sample
-collapses to a point when every run succeeds).
+:func:`reverb_twin.stats.columns.episode_columns`. :func:`summarize_columns` turns those
+columns into, per scheme, the mean and a confidence interval of every metric: a Student t
+interval for the means, clipped to the metric's range (no negative watts), and a Wilson score
+interval for the success rate (the t interval of a 0/1 sample collapses to a point when every
+run succeeds).
 
 :class:`RunningSummary` computes the same summary chunk by chunk, merging each chunk's count,
 mean and sum of squared deviations (Chan, Golub and LeVeque's parallel algorithm), so memory
@@ -137,30 +137,11 @@ def _scheme_order(schemes: Iterable[str]) -> list[str]:
     return [s for s in known if s in seen] + [s for s in seen if s not in known]
 
 
-def summarize(
-    rows: Iterable[Mapping[str, Any]], confidence: float = CONFIDENCE
-) -> dict[str, dict[str, Any]]:
-    """Per scheme: ``n_runs`` and, per metric of :func:`summary_metrics`, mean/low/high.
-
-    ``rows`` are episode rows (dicts; numbers may still be strings). See
-    :func:`summarize_columns` for the same on columns.
-    """
-    rows = list(rows)
-    if not rows:
-        raise ValueError("summarize needs at least one episode row, got none")
-    needed = ["scheme", "run", *summary_metrics(features_of(rows[0])).values()]
-    missing = [c for c in needed if c not in rows[0]]
-    if missing:
-        raise ValueError(f"episode rows lack the columns {missing}")
-    columns = {c: np.array([r.get(c) for r in rows], dtype=object) for c in needed}
-    columns["scheme"] = columns["scheme"].astype(str)
-    return summarize_columns(columns, confidence)
-
-
 def summarize_columns(
     columns: Mapping[str, np.ndarray], confidence: float = CONFIDENCE
 ) -> dict[str, dict[str, Any]]:
-    """:func:`summarize` on episode columns (arrays of equal length, one entry per run).
+    """Per scheme: ``n_runs`` and, per metric of :func:`summary_metrics`, mean/low/high, from
+    episode columns (arrays of equal length, one entry per run).
 
     A (scheme, run) pair that appears twice is an error: it would weigh that run double.
     """
@@ -302,7 +283,8 @@ def _floats(scheme: str, column: str, values: np.ndarray) -> np.ndarray:
 
 
 def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Flatten :func:`summarize`'s output into one CSV row per scheme (:func:`summary_columns`)."""
+    """Flatten a summary (:func:`summarize_columns`) into one CSV row per scheme
+    (:func:`summary_columns`)."""
     out = []
     for scheme, entry in summary.items():
         row: dict[str, Any] = {"scheme": scheme, "n_runs": entry["n_runs"]}
