@@ -22,7 +22,7 @@ from pathlib import Path
 from reverb_twin.agents.ppo import train
 from reverb_twin.core.loading import load_config, parse_override
 from reverb_twin.core.schemes import PAPER_SCHEMES
-from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.evaluation import evaluate_controller
 
 MIN_SUCCESS = 0.95
 MAX_TRAIN_SECONDS = 180.0
@@ -52,7 +52,7 @@ def main() -> None:
             seconds = time.perf_counter() - start
             if args.save is not None:
                 policy.save(args.save / f"{scheme}-seed{seed}.zip")
-            s = evaluate(
+            s = evaluate_controller(
                 scheme, policy, config, args.episodes, seed=EVALUATION_SEED, progress=False
             )
             success = s["success_rate"]["mean"]

@@ -13,7 +13,7 @@ from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_pol
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation.backends import WorkerLostError, make_backend
 from reverb_twin.simulation.montecarlo import MonteCarloResult, run_monte_carlo
-from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.evaluation import evaluate_controller
 
 RUNS, CHUNK, RECORD = 200, 48, (0, 97, 199)  # five chunks, the last one short
 
@@ -121,8 +121,8 @@ def test_evaluate_on_a_backend_equals_evaluate_here(processes):
     config = load_config().with_overrides({"plant.max_episode_steps": 60})
     controller = EnergyPumpingController("error", config)
     kwargs = dict(seed=2, progress=False, chunk_runs=16)
-    here = evaluate("error", controller, config, 50, **kwargs)
-    assert here == evaluate("error", controller, config, 50, **kwargs, backend=processes)
+    here = evaluate_controller("error", controller, config, 50, **kwargs)
+    assert here == evaluate_controller("error", controller, config, 50, **kwargs, backend=processes)
     assert here["steps"]["mean"] == pytest.approx(
         run_monte_carlo("error", controller, config, 50, seed=2, progress=False)
         .columns["steps"]

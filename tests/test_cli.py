@@ -14,7 +14,7 @@ from reverb_twin.cli import main
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.radio.channel import required_power
 from reverb_twin.results.lock import LOCK_FILE
-from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.evaluation import evaluate_controller
 
 NUMBER = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 
@@ -69,7 +69,9 @@ def test_evaluate_heuristic_prints_success_rate_and_cis(capsys):
     assert code == 0
     assert out.startswith("perfect: 20 episodes, seed 1000, energy-pumping heuristic")
     cfg = load_config()
-    summary = evaluate("perfect", EnergyPumpingController("perfect", cfg), cfg, 20, 1000, False)
+    summary = evaluate_controller(
+        "perfect", EnergyPumpingController("perfect", cfg), cfg, 20, 1000, False
+    )
     line = re.compile(rf"^\s+(.+?)\s+({NUMBER})\s+\[95% CI ({NUMBER}), ({NUMBER})\]$")
     shown = {
         m[1]: tuple(map(float, m.groups()[1:])) for m in map(line.match, out.splitlines()) if m

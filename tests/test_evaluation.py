@@ -1,4 +1,4 @@
-"""evaluate, compare_schemes and comparison_table."""
+"""evaluate_controller (and its deprecated name evaluate), compare_schemes and comparison_table."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation import montecarlo
 from reverb_twin.simulation.montecarlo import run_monte_carlo
-from reverb_twin.studies.evaluation import compare_schemes, comparison_table, evaluate
+from reverb_twin.studies.evaluation import compare_schemes, comparison_table, evaluate_controller
 
 
 def _heuristic(scheme: str) -> EnergyPumpingController:
@@ -21,12 +21,23 @@ def test_compare_schemes_equals_one_evaluation_per_scheme():
     summaries = compare_schemes(("cost", "error"), _heuristic, load_config(), runs=6, seed=3)
     assert list(summaries) == ["cost", "error"]
     for scheme, summary in summaries.items():
-        alone = evaluate(scheme, _heuristic(scheme), load_config(), 6, seed=3, progress=False)
+        alone = evaluate_controller(
+            scheme, _heuristic(scheme), load_config(), 6, seed=3, progress=False
+        )
         assert summary == alone
         rows = run_monte_carlo(scheme, _heuristic(scheme), load_config(), 6, seed=3, progress=False)
         power = np.mean([r["power_sum_w"] for r in rows.rows])
         assert summary["power_sum_w"]["mean"] == pytest.approx(power)
     assert summaries["error"]["power_sum_w"]["mean"] > summaries["cost"]["power_sum_w"]["mean"]
+
+
+def test_evaluate_is_a_deprecated_name_of_evaluate_controller():
+    from reverb_twin.studies import evaluation
+
+    with pytest.warns(DeprecationWarning, match="use evaluate_controller"):
+        assert evaluation.evaluate is evaluate_controller
+    with pytest.raises(AttributeError, match="no attribute 'evaluat'"):
+        _ = evaluation.evaluat
 
 
 def test_comparison_table_has_one_row_per_scheme_with_the_means():

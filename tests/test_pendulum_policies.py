@@ -13,7 +13,7 @@ from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
-from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.evaluation import evaluate_controller
 
 EPISODES = 20  # of Pendulum-v1's 200 QIs each
 SEED = 7  # not the evaluation seed of the training runs (1000) nor reproduce's (0)
@@ -58,9 +58,9 @@ def test_shipped_pendulum_policies_load_and_act(scheme, pendulum):
 def test_perfect_policy_beats_random_torques(pendulum):
     path = shipped_policy_path("perfect", "pendulum")
     policy = load_policy(path, pendulum, "perfect")
-    trained = evaluate("perfect", policy, pendulum, EPISODES, seed=SEED, progress=False)
+    trained = evaluate_controller("perfect", policy, pendulum, EPISODES, seed=SEED, progress=False)
     random = RandomTorque("perfect", TwinEngine(pendulum, "perfect", 1).action_dim, seed=SEED)
-    baseline = evaluate("perfect", random, pendulum, EPISODES, seed=SEED, progress=False)
+    baseline = evaluate_controller("perfect", random, pendulum, EPISODES, seed=SEED, progress=False)
     # The same seed gives the same initial states under both controllers.
     ours, theirs = trained["env_return"]["mean"], baseline["env_return"]["mean"]
     assert theirs < 0 and ours < 0  # Pendulum's reward is a cost, never positive

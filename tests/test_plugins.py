@@ -88,7 +88,7 @@ def test_a_users_scheme_end_to_end_through_the_python_api(tmp_path, monkeypatch)
     from reverb_twin.agents import load_policy
     from reverb_twin.agents.ppo import train
     from reverb_twin.core.loading import load_config
-    from reverb_twin.studies.evaluation import evaluate
+    from reverb_twin.studies.evaluation import evaluate_controller
     from reverb_twin.studies.reproduce import reproduce
 
     monkeypatch.syspath_prepend(str(HERE))
@@ -101,7 +101,7 @@ def test_a_users_scheme_end_to_end_through_the_python_api(tmp_path, monkeypatch)
         path = policy.save(tmp_path / "two_nearest.zip")
         loaded = load_policy(path, config, "two_nearest")
         assert loaded.meta["total_timesteps"] == policy.meta["total_timesteps"]
-        summary = evaluate("two_nearest", loaded, config, 3, progress=False)
+        summary = evaluate_controller("two_nearest", loaded, config, 3, progress=False)
         assert summary["sensors_per_qi"]["mean"] <= 2
         out = reproduce(
             tmp_path / "results",

@@ -1,7 +1,7 @@
 """Sweeps end to end, on tiny points (512 PPO steps, 50 runs of 30 QIs): the folder format, the
 same summary.parquet byte for byte on every backend and worker count and after a kill -9 of the
-driver or of a worker and a resume, one point equal to `evaluate`, and policies shared by the
-points that differ only in the channel."""
+driver or of a worker and a resume, one point equal to `evaluate_controller`, and policies shared
+by the points that differ only in the channel."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from reverb_twin.agents.policy_file import policy_from_bytes
 from reverb_twin.cli import main
 from reverb_twin.core.loading import load_config
 from reverb_twin.results import storage
-from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.evaluation import evaluate_controller
 from reverb_twin.studies.sweep import load_spec, run_sweep
 from reverb_twin.studies.sweep import tasks as sweep_tasks
 from reverb_twin.studies.sweep.cache import policy_fingerprint
@@ -185,7 +185,9 @@ def test_a_point_equals_evaluate_with_the_same_config_policy_and_seed(reference)
     out, _ = reference
     config = load_config(overrides={**TINY, "channel.path_loss_exponent": 2.5})
     path = out / "policies" / f"{policy_fingerprint(config, 'reverb', 0)}.zip"
-    want = evaluate("reverb", load_policy(path, config, "reverb"), config, 50, 1000, False)
+    want = evaluate_controller(
+        "reverb", load_policy(path, config, "reverb"), config, 50, 1000, False
+    )
     summary = pd.read_parquet(out / "summary.parquet")
     rows = summary[(summary.point == 1) & (summary.scheme == "reverb")]
     assert set(rows.metric) == set(want) - {"n_runs"}
@@ -376,7 +378,7 @@ def test_controllers_without_training_equal_evaluate(controller, tmp_path, monke
             agent = load_policy(shipped_policy_path(scheme), config, scheme)
         else:
             agent = EnergyPumpingController(scheme, config)
-        want = evaluate(scheme, agent, config, 20, 1000, False)
+        want = evaluate_controller(scheme, agent, config, 20, 1000, False)
         rows = summary[(summary.point == 1) & (summary.scheme == scheme)].set_index("metric")
         assert rows["mean"].to_dict() == pytest.approx(
             {m: want[m]["mean"] for m in rows.index}, rel=1e-12, abs=1e-15

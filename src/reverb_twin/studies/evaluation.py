@@ -1,14 +1,18 @@
-"""Quick evaluations: one controller over Monte Carlo episodes, or several schemes side by side,
-as means with 95% CIs.
+"""Quick evaluations: one controller over Monte Carlo episodes (:func:`evaluate_controller`, the
+``reverb-twin evaluate`` command), or several schemes side by side (:func:`compare_schemes`), as
+means with 95% CIs.
 
 The episodes run in chunks on any backend, and their summary is tallied chunk by chunk
 (:class:`~reverb_twin.stats.metrics.RunningSummary`), so memory does not grow with the
-number of episodes.
+number of episodes. ``evaluate`` is the deprecated name of :func:`evaluate_controller` (a
+DeprecationWarning; it goes in 0.4).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from reverb_twin.agents.base import Controller
 from reverb_twin.core.config.schema import Config
@@ -52,7 +56,7 @@ def _expand(metrics: Sequence[str], summary: dict) -> list[str]:
     return [f for m in metrics for f in (features if m == "mrmse" else [m])]
 
 
-def evaluate(
+def evaluate_controller(
     scheme: str,
     controller: Controller,
     config: Config,
@@ -90,8 +94,8 @@ def print_evaluation(
     progress: bool = True,
     backend: Backend | None = None,
 ) -> dict:
-    """:func:`evaluate` and print its table."""
-    summary = evaluate(scheme, controller, config, episodes, seed, progress, backend)
+    """:func:`evaluate_controller` and print its table."""
+    summary = evaluate_controller(scheme, controller, config, episodes, seed, progress, backend)
     describe = getattr(controller, "describe", lambda: type(controller).__name__)()
     print(f"{scheme}: {episodes} episodes, seed {seed}, {describe}")
     for key in _expand(EVALUATION_METRICS, summary):
@@ -116,7 +120,9 @@ def compare_schemes(
     and draws its noise from its own stream, so differences come from the scheme alone.
     ``controller_for(scheme)`` gives the controller of each scheme."""
     return {
-        scheme: evaluate(scheme, controller_for(scheme), config, runs, seed, False, backend)
+        scheme: evaluate_controller(
+            scheme, controller_for(scheme), config, runs, seed, False, backend
+        )
         for scheme in schemes
     }
 
@@ -138,3 +144,16 @@ def comparison_table(
             f"{scheme:<12}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True))
         )
     return "\n".join(lines)
+
+
+def __getattr__(name: str) -> Any:
+    """``evaluate``, the deprecated name of :func:`evaluate_controller` (PEP 562)."""
+    if name == "evaluate":
+        warnings.warn(
+            "reverb_twin.studies.evaluation.evaluate is deprecated and goes in 0.4: use "
+            "evaluate_controller",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return evaluate_controller
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
