@@ -2,7 +2,7 @@
 schemes that involve no REVERB learning, with Optuna (``reverb-twin calibrate``).
 
 :mod:`.spec` reads a spec, :mod:`.controller` holds the fixed controller of every trial,
-:mod:`.objective` what a trial measures and its loss, :mod:`.evaluate` runs configs on a
+:mod:`.objective` what a trial measures and its loss, :mod:`.scoring` scores configs on a
 backend, :mod:`.study` keeps the Optuna study in its journal, :mod:`.sensitivity` scans each
 parameter at the best point, and :mod:`.runner` drives it all; :mod:`.outputs`,
 :mod:`.figures` and :mod:`.report` write the results.

@@ -1,7 +1,7 @@
 """What a calibration trial measures, and how far it is from the paper.
 
 A trial is one config. Each scheme the targets need runs ``runs`` Monte Carlo episodes under
-the spec's fixed controller (:func:`evaluate_scheme`, one task per scheme, through
+the spec's fixed controller (:func:`measure_scheme`, one task per scheme, through
 :func:`~reverb_twin.simulation.montecarlo.run_monte_carlo`); every trial runs the same runs
 (base seed ``eval_seed``), so two trials differ by their parameters alone (common random
 numbers). A task returns the scheme's mean of every summary metric.
@@ -60,7 +60,7 @@ class SchemeResult:
     error: str | None = None
 
 
-def evaluate_scheme(task: SchemeTask) -> SchemeResult:
+def measure_scheme(task: SchemeTask) -> SchemeResult:
     """Run the task's episodes; the means of every summary metric (a worker's task)."""
     started = time.perf_counter()
     controller = make_controller(task.scheme, task.config, task.policy)

@@ -28,7 +28,7 @@ from optuna.trial import FrozenTrial, TrialState
 from reverb_twin.results.atomic import atomic_write_text
 from reverb_twin.results.tables import write_table
 from reverb_twin.studies.calibration import figures, objective, report, study
-from reverb_twin.studies.calibration.evaluate import Evaluation
+from reverb_twin.studies.calibration.scoring import ConfigScore
 from reverb_twin.studies.calibration.sensitivity import Probe, elasticities
 from reverb_twin.studies.calibration.spec import CalibrationSpec
 
@@ -85,7 +85,7 @@ def trial_columns(spec: CalibrationSpec, trials: Sequence[FrozenTrial]) -> dict[
 
 
 def sensitivity_columns(
-    spec: CalibrationSpec, probes: Sequence[Probe], evaluations: Sequence[Evaluation]
+    spec: CalibrationSpec, probes: Sequence[Probe], evaluations: Sequence[ConfigScore]
 ) -> dict[str, list]:
     """The columns of ``sensitivity.parquet``: a row per probe and target."""
     rows = [
@@ -166,7 +166,7 @@ def write_all(
     trials: Sequence[FrozenTrial],
     best: Mapping[str, float],
     probes: Sequence[Probe],
-    scanned: Sequence[Evaluation],
+    scanned: Sequence[ConfigScore],
     seconds: float,
     command: str | None,
 ) -> None:

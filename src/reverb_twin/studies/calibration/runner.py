@@ -5,7 +5,7 @@ Under the folder's lock, the driver
 1. checks the spec (and the controller of every scheme it needs) before anything is written;
 2. opens the study in ``DIR/study.journal`` (:mod:`.study`): new, resumed, or refused;
 3. asks Optuna's TPE sampler for trials, as many at once as there are workers, and hands each
-   trial's schemes to the backend as tasks (:mod:`.evaluate`); a trial is told to the study,
+   trial's schemes to the backend as tasks (:mod:`.scoring`); a trial is told to the study,
    with its figures, as its last task arrives, so a killed calibration loses only the trials
    in flight; this goes on until the study holds the requested number of counted trials;
 4. scans each parameter at the best point (:mod:`.sensitivity`);
@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, make_backend
 from reverb_twin.studies.calibration import outputs, sensitivity, study
-from reverb_twin.studies.calibration.evaluate import Evaluation, config_or_error, evaluate_configs
+from reverb_twin.studies.calibration.scoring import ConfigScore, config_or_error, score_configs
 from reverb_twin.studies.calibration.spec import CalibrationSpec, Parameter, load_calibration_spec
 
 
@@ -69,7 +69,7 @@ def run_calibration(
             if probes:
                 log(f"sensitivity: {len(probes)} evaluations at the best point")
             configs = [config_or_error(spec, {**best, p.parameter: p.value}) for p in probes]
-            scanned = evaluate_configs(spec, configs, pool, policy)
+            scanned = score_configs(spec, configs, pool, policy)
         outputs.write_all(
             out, spec, found.trials, best, probes, scanned, time.perf_counter() - started, command
         )
@@ -100,11 +100,11 @@ def _search(
             values = [{p.name: _suggest(trial, p) for p in spec.parameters} for trial in asked]
             configs = [config_or_error(spec, v) for v in values]
 
-            def tell(i: int, evaluation: Evaluation, batch=asked, study_=current) -> None:
+            def tell(i: int, evaluation: ConfigScore, batch=asked, study_=current) -> None:
                 _tell(study_, batch[i], evaluation)
                 bar.update()
 
-            evaluate_configs(spec, configs, pool, policy, tell)
+            score_configs(spec, configs, pool, policy, tell)
             done += len(asked)
 
 
@@ -114,7 +114,7 @@ def _suggest(trial: optuna.Trial, parameter: Parameter) -> float:
     return trial.suggest_float(parameter.name, parameter.low, parameter.high, log=parameter.log)
 
 
-def _tell(found: optuna.Study, trial: optuna.Trial, evaluation: Evaluation) -> None:
+def _tell(found: optuna.Study, trial: optuna.Trial, evaluation: ConfigScore) -> None:
     """Record a trial's figures, means and timing, then its loss (or its failure)."""
     trial.set_user_attr("figures", evaluation.figures)
     trial.set_user_attr("means", evaluation.means)

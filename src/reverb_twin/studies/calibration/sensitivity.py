@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reverb_twin.studies.calibration.evaluate import Evaluation
+from reverb_twin.studies.calibration.scoring import ConfigScore
 from reverb_twin.studies.calibration.spec import CalibrationSpec, Parameter
 
 STEP = 0.05
@@ -80,15 +80,15 @@ def elasticities(
     spec: CalibrationSpec,
     best: Mapping[str, float],
     probes: Sequence[Probe],
-    evaluations: Sequence[Evaluation],
+    scores: Sequence[ConfigScore],
 ) -> list[dict[str, object]]:
     """A row per (parameter, target): the best value and the elasticity (module doc), from
-    the evaluations of :func:`plan`'s probes."""
+    the scores of :func:`plan`'s probes."""
     rows = []
     for p in spec.parameters:
         steps = [
             (probe.value, ev)
-            for probe, ev in zip(probes, evaluations, strict=True)
+            for probe, ev in zip(probes, scores, strict=True)
             if probe.parameter == p.name and probe.kind == "step"
         ]
         (low, below), (high, above) = steps

@@ -1,5 +1,6 @@
-"""Evaluate configs on a backend: every scheme the targets need, one task each, assembled per
-config into its figures and loss as its last task arrives."""
+"""Scoring configs on a backend: every scheme the targets need runs as one task
+(:func:`~reverb_twin.studies.calibration.objective.measure_scheme`), and each config's
+:class:`ConfigScore` (its figures and loss) is assembled as its last task arrives."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from reverb_twin.studies.calibration.spec import CalibrationSpec
 
 
 @dataclass
-class Evaluation:
+class ConfigScore:
     """One config's outcome: each target's figure (by label), the loss, every scheme's metric
     means; or the error that stopped it (a refused config, a non-finite run)."""
 
@@ -35,42 +36,40 @@ def config_or_error(spec: CalibrationSpec, values: dict[str, float]) -> Config |
         return f"config refused: {err}"
 
 
-def evaluate_configs(
+def score_configs(
     spec: CalibrationSpec,
     configs: Sequence[Config | str],
     pool: Backend,
     policy: bytes | None,
-    on_done: Callable[[int, Evaluation], None] | None = None,
-) -> list[Evaluation]:
-    """Each config's :class:`Evaluation` (a string in ``configs`` is a refusal, kept as the
-    error); ``on_done(index, evaluation)`` is called as each config completes."""
-    evaluations = [Evaluation(error=c) if isinstance(c, str) else Evaluation() for c in configs]
+    on_done: Callable[[int, ConfigScore], None] | None = None,
+) -> list[ConfigScore]:
+    """Each config's :class:`ConfigScore` (a string in ``configs`` is a refusal, kept as the
+    error); ``on_done(index, score)`` is called as each config completes."""
+    scores = [ConfigScore(error=c) if isinstance(c, str) else ConfigScore() for c in configs]
     tasks = [
         objective.SchemeTask((i,), scheme, config, spec.runs, spec.eval_seed, policy)
         for i, config in enumerate(configs)
         if not isinstance(config, str)
         for scheme in spec.schemes
     ]
-    for i, evaluation in enumerate(evaluations):
-        if evaluation.error is not None and on_done is not None:
-            on_done(i, evaluation)
-    for index, result in pool.run_unordered(objective.evaluate_scheme, tasks):
+    for i, score in enumerate(scores):
+        if score.error is not None and on_done is not None:
+            on_done(i, score)
+    for index, result in pool.run_unordered(objective.measure_scheme, tasks):
         task = tasks[index]
         (i,) = task.key
-        evaluation = evaluations[i]
-        evaluation.seconds += result.seconds
-        evaluation.pids.append(result.pid)
+        score = scores[i]
+        score.seconds += result.seconds
+        score.pids.append(result.pid)
         if result.error is not None:
-            evaluation.error = evaluation.error or f"{task.scheme}: {result.error}"
+            score.error = score.error or f"{task.scheme}: {result.error}"
         else:
-            evaluation.means[task.scheme] = result.means
-        if len(evaluation.pids) == len(spec.schemes):
-            if evaluation.error is None:
-                figures = [objective.figure(t, evaluation.means) for t in spec.targets]
-                evaluation.figures = {
-                    t.label: f for t, f in zip(spec.targets, figures, strict=True)
-                }
-                evaluation.loss = objective.loss(spec.targets, figures)
+            score.means[task.scheme] = result.means
+        if len(score.pids) == len(spec.schemes):
+            if score.error is None:
+                figures = [objective.figure(t, score.means) for t in spec.targets]
+                score.figures = {t.label: f for t, f in zip(spec.targets, figures, strict=True)}
+                score.loss = objective.loss(spec.targets, figures)
             if on_done is not None:
-                on_done(i, evaluation)
-    return evaluations
+                on_done(i, score)
+    return scores
