@@ -45,7 +45,7 @@ from reverb_twin.studies.sweep.spec import (
 from reverb_twin.studies.sweep.tasks import (
     EvalTask,
     TrainTask,
-    evaluate_runs,
+    run_episodes,
     run_ranges,
     train_policy,
 )
@@ -258,7 +258,7 @@ class _Driver:
         for task in tasks:
             left[task.point] = left.get(task.point, 0) + 1
         arrived: dict[int, dict[int, dict[str, np.ndarray]]] = {p: {} for p in left}
-        for i, columns in pool.run_unordered(evaluate_runs, tasks):
+        for i, columns in pool.run_unordered(run_episodes, tasks):
             point = tasks[i].point
             arrived[point][i] = columns
             bar.update()

@@ -53,7 +53,7 @@ def train_policy(task: TrainTask) -> bytes:
     return train(task.scheme, task.config, seed=task.seed, progress=False).to_bytes()
 
 
-def evaluate_runs(task: EvalTask) -> dict[str, np.ndarray]:
+def run_episodes(task: EvalTask) -> dict[str, np.ndarray]:
     """The episode columns (``accumulator.episode_columns``) of the task's runs."""
     from reverb_twin.agents import EnergyPumpingController
     from reverb_twin.agents.policy_file import policy_from_bytes
