@@ -42,7 +42,7 @@ def record_problems(qis: int, seed: int = 0) -> tuple[DigitalTwin, list]:
         eta = np.exp(rng.uniform(lo, hi, (B, 2)))
         if t >= 50:
             _, prior = ekf.predict(twin.mean, twin.cov, twin.plant, force[:, None])
-            problems.append((prior, twin.requirement(eta)))
+            problems.append((prior, twin.xi2_bar(eta)))
         state = noisy_step(twin.plant, state, force, rng)
         out = twin.step(force, eta, World(twin.plant, twin.network).observer(state, rng), rng)
         force = np.where(out.mean[:, 1] >= 0, 1.0, -1.0)

@@ -86,11 +86,13 @@ def test_an_episodes_power_is_the_same_bits_in_a_batch_of_any_size():
 
 def test_eta_none_keeps_the_dt_requirement():
     twin = DigitalTwin(load_config(), "cost", batch_size=3)
-    np.testing.assert_array_equal(twin.requirement(None), np.tile([0.01, 0.001], (3, 1)))
+    np.testing.assert_array_equal(twin.xi2_bar(None), np.tile([0.01, 0.001], (3, 1)))
     np.testing.assert_array_equal(
-        twin.requirement(np.array([[10.0, 10.0], [1e6, 1.0], [1.0, 1e4]])),
+        twin.xi2_bar(np.array([[10.0, 10.0], [1e6, 1.0], [1.0, 1e4]])),
         [[0.01, 0.001], [1e-6, 0.001], [0.01, 1e-4]],
     )
+    with pytest.warns(DeprecationWarning, match="use DigitalTwin.xi2_bar"):
+        np.testing.assert_array_equal(twin.requirement(None), twin.xi2_bar(None))
 
 
 def test_qi_counts_and_reset_restarts_only_those_episodes():

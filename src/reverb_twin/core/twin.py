@@ -21,6 +21,7 @@ quantity, before the belief or the QI count change.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,7 @@ class TwinStep:
     mask: np.ndarray  # (B, M) scheduled SAs
     order: np.ndarray  # (B, C) order of choice, -1 padded
     power: np.ndarray  # (B,) sum of the scheduled SAs' transmit powers [W]
-    xi2_bar: np.ndarray  # (B, K) the requirement of this QI
+    xi2_bar: np.ndarray  # (B, K) the requirement of this QI, xi_bar^2 = min(xi^2, 1 / eta)
     readings: np.ndarray  # (B, M, D) the SAs' readings, NaN where not scheduled
     requirement_met: np.ndarray  # (B,) bool: the belief's variances are within xi2_bar
     prior_cov: np.ndarray  # (B, K, K) the EKF prior the scheduler planned with: another
@@ -168,7 +169,7 @@ class DigitalTwin:
         self.network = network.with_power(self.sensor_power)
         self.belief: Belief = spec.belief(self.network, periodic(self.plant))
         self.belief.check(self.network)
-        self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)
+        self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)  # xi^2 (K,)
         # C, capped at M: a scheduler sizes its (B, C) order by it, and C > M picks as C = M.
         self.max_sensors = min(config.twin.max_sensors, self.network.n_sensors)
         self.schedulable = self._schedulable(config.channel.max_power_w)  # (M,) bool
@@ -243,8 +244,10 @@ class DigitalTwin:
             self.mean[rows] = exact_state
             self.cov[rows] = 0.0
 
-    def requirement(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
-        """eq. glob_qos: xi_bar^2 = min(xi^2, 1 / eta), per episode and feature (B, K).
+    def xi2_bar(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
+        """eq. glob_qos: this QI's requirement xi_bar^2 = min(xi^2, 1 / eta), per episode and
+        feature (B, K); xi^2 is the DT requirement (``twin.dt_requirement``, :attr:`xi2`), and
+        without eta xi_bar^2 = xi^2.
 
         ``eta`` (batch, K) must be positive and finite; ``batch`` defaults to B.
         """
@@ -255,6 +258,16 @@ class DigitalTwin:
         if not ((eta > 0) & (eta < np.inf)).all():
             raise ValueError("eta must be positive and finite: allowed (0, inf)")
         return np.minimum(xi2, 1.0 / eta)
+
+    def requirement(self, eta: np.ndarray | None, batch: int | None = None) -> np.ndarray:
+        """Deprecated name of :meth:`xi2_bar` (it goes in 0.4)."""
+        warnings.warn(
+            "DigitalTwin.requirement is deprecated and goes in 0.4: use DigitalTwin.xi2_bar "
+            "(xi_bar^2 = min(xi^2, 1 / eta); xi^2 is DigitalTwin.xi2, twin.dt_requirement)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.xi2_bar(eta, batch)
 
     def step(
         self,
@@ -293,7 +306,7 @@ class DigitalTwin:
         qi = self.qi[rows] + 1
         check_finite(finite, episodes, qi)
         prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
-        xi2_bar = self.requirement(eta, batch)
+        xi2_bar = self.xi2_bar(eta, batch)
         schedule = self.schedule(prior_cov, xi2_bar, rng)
         seen = observe(schedule.mask, self.belief.starts_exact)
         m, d = self.network.n_sensors, self.network.H.shape[1]

@@ -74,9 +74,9 @@ def energy_schedule(
     posterior = prior_cov.copy()
     rows = np.arange(b)  # the episodes still choosing
     for i in range(min(max_sensors, m)):
-        cov, xi2 = posterior[rows], xi2_bar[rows]
-        now = excess(np.diagonal(cov, axis1=1, axis2=2), xi2)
-        after = excess(variances_with_each(cov, network), xi2[:, None])
+        cov, rows_xi2_bar = posterior[rows], xi2_bar[rows]
+        now = excess(np.diagonal(cov, axis1=1, axis2=2), rows_xi2_bar)
+        after = excess(variances_with_each(cov, network), rows_xi2_bar[:, None])
         gain = np.where(mask[rows], -np.inf, (1.0 - weight) * (now[:, None] - after) - cost)
         best = np.argmax(gain, axis=1)  # ties to the lower index
         go = gain[np.arange(len(rows)), best] > 0.0

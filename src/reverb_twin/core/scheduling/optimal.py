@@ -349,20 +349,20 @@ def _count_vectors(sizes: list[int], total: int) -> np.ndarray | None:
     return vectors
 
 
-def _unit_search(plan: _UnitPlan, prior: np.ndarray, xi2: np.ndarray, c: int) -> np.ndarray:
+def _unit_search(plan: _UnitPlan, prior: np.ndarray, xi2_bar: np.ndarray, c: int) -> np.ndarray:
     """The optimal masks (B, M) of episodes whose prior misses the requirement."""
-    b, k = xi2.shape
+    b, k = xi2_bar.shape
     sizes = [len(t) for t in plan.top_sas]
     # The least ratio: the top-c_k SAs of each feature, the counts filling min(C, M) slots.
     counts = plan.counts
     lam = np.stack([plan.top_info[j][counts[:, j]] for j in range(k)], axis=1)
     psi = _with_information(prior, lam)
     variance = np.stack([psi[j, j] for j in range(k)], axis=-1)  # (B, W, K)
-    ratio = np.max(variance / xi2[:, None, :], axis=-1)  # (B, W): r of each count vector
+    ratio = np.max(variance / xi2_bar[:, None, :], axis=-1)  # (B, W): r of each count vector
     best_counts = np.argmin(ratio, axis=1)
     least = ratio[np.arange(b), best_counts]
     scale = np.where(least <= 1.0, 1.0, least * (1.0 + TIE_RTOL))
-    target = xi2 * scale[:, None]
+    target = xi2_bar * scale[:, None]
     # The least power meeting the target: each combination, then L's cheapest subset.
     psi = _with_information(prior, plan.combo_info)
     need = _least_last_information(psi, target, plan.last)
@@ -402,7 +402,7 @@ def _variances_with(cov: np.ndarray, info: np.ndarray) -> np.ndarray:
 
 
 def _tree_search(
-    plan: _TreePlan, prior: np.ndarray, xi2: np.ndarray, c: int, start: Schedule
+    plan: _TreePlan, prior: np.ndarray, xi2_bar: np.ndarray, c: int, start: Schedule
 ) -> np.ndarray:
     """The optimal masks (B, M) by branch and bound: the least ratio first (which also says
     whether the requirement can be met), then the least power within (1 + TIE_RTOL) of it.
@@ -411,10 +411,10 @@ def _tree_search(
     least-ratio set the first of the power search (it meets that target): with a good set
     known from the start, far more branches are pruned.
     """
-    ratio = np.max(np.diagonal(start.posterior, axis1=1, axis2=2) / xi2, axis=1)
-    ratio, fallback = _least_ratio(plan, prior, xi2, c, ratio, start.mask[:, plan.sas])
+    ratio = np.max(np.diagonal(start.posterior, axis1=1, axis2=2) / xi2_bar, axis=1)
+    ratio, fallback = _least_ratio(plan, prior, xi2_bar, c, ratio, start.mask[:, plan.sas])
     scale = np.where(ratio <= 1.0, 1.0, ratio * (1.0 + TIE_RTOL))
-    chosen = _least_power(plan, prior, xi2 * scale[:, None], c, fallback)
+    chosen = _least_power(plan, prior, xi2_bar * scale[:, None], c, fallback)
     mask = np.zeros((len(prior), plan.n_sensors), dtype=bool)
     mask[:, plan.sas] = chosen
     return mask
@@ -464,12 +464,12 @@ def _least_power(
 def _least_ratio(
     plan: _TreePlan,
     prior: np.ndarray,
-    xi2: np.ndarray,
+    xi2_bar: np.ndarray,
     c: int,
     ratio: np.ndarray,
     start: np.ndarray,
 ):
-    """Per episode, the least r = max_k [Psi]_kk / xi2_k over sets of at most c SAs, and a set
+    """Per episode, the least r = max_k [Psi]_kk / xi_bar_k^2 over sets of at most c SAs, and a set
     with it (B, M'), starting from sets ``start`` (B, M') of ratio ``ratio`` (B,). An episode
     stops searching once some set meets the requirement (r <= 1): then only the power search
     matters."""
@@ -480,7 +480,7 @@ def _least_ratio(
         if not stack:
             break
         i, path, cov, rows = stack.pop()
-        ratio = np.max(np.diagonal(cov, axis1=0, axis2=1) / xi2[rows], axis=1)
+        ratio = np.max(np.diagonal(cov, axis1=0, axis2=1) / xi2_bar[rows], axis=1)
         won = ratio < best[rows]
         best[rows[won]] = ratio[won]
         chosen[rows[won]] = np.isin(np.arange(m), path)
@@ -488,7 +488,7 @@ def _least_ratio(
             continue
         go = best[rows] > 1.0
         if go.any():
-            reach = np.max(_variances_with(cov[..., go], plan.rest[i]) / xi2[rows[go]], axis=1)
+            reach = np.max(_variances_with(cov[..., go], plan.rest[i]) / xi2_bar[rows[go]], axis=1)
             go[go] = reach < best[rows[go]]  # no extension could beat the best
         if not go.any():
             continue

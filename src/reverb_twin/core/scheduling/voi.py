@@ -59,7 +59,7 @@ def voi_schedule(
     ratio = np.diagonal(prior_cov, axis1=1, axis2=2) / xi2_bar
     # Only the episodes still choosing go through the loop; take() keeps them contiguous.
     rows = np.flatnonzero(_any_feature(ratio > 1.0))
-    cov, ratio, xi2 = posterior.take(rows, axis=-1), ratio[rows], xi2_bar[rows]
+    cov, ratio, xi2_bar = posterior.take(rows, axis=-1), ratio[rows], xi2_bar[rows]
     available = np.tile(measures.sum(axis=0), (len(rows), 1))  # |{m in P : m -> k}|
     live = np.ones(len(rows), dtype=bool)
     for i in range(max_sensors):
@@ -69,7 +69,7 @@ def voi_schedule(
             break
         if live.mean() < 0.75:  # drop the stopped episodes once a quarter have stopped
             posterior[..., rows] = cov
-            rows, cov, ratio, xi2 = rows[live], cov[..., live], ratio[live], xi2[live]
+            rows, cov, ratio, xi2_bar = rows[live], cov[..., live], ratio[live], xi2_bar[live]
             available, measurable, live = available[live], measurable[live], live[live]
         k_star = _first_argmax(np.where(measurable, ratio, -np.inf))
         score = np.where(mask[rows], np.inf, variance_by_feature[k_star])
@@ -82,7 +82,7 @@ def voi_schedule(
         H_i = np.where(live, H_t.take(m_star, axis=-1), no_H)
         R_i = np.where(live, R_t.take(m_star, axis=-1), no_R)
         cov = ekf.joseph_step(None, cov, H_i, R_i, None)[1]
-        ratio = np.diagonal(cov, axis1=0, axis2=1) / xi2
+        ratio = np.diagonal(cov, axis1=0, axis2=1) / xi2_bar
         live &= _any_feature(ratio > 1.0)  # stop: every feature satisfied
     posterior[..., rows] = cov
     return Schedule(mask=mask, order=order, posterior=ekf.batch_first(posterior))
