@@ -216,6 +216,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    """Rewrite a results folder's summary, figures and report.md, or a sweep's figures."""
     from reverb_twin.reporting import report
     from reverb_twin.results import storage
     from reverb_twin.studies.sweep import manifest as sweep_manifest
@@ -443,7 +444,14 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_arguments(p)
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("plot", help="redraw the figures and report from saved results")
+    p = sub.add_parser(
+        "plot",
+        help="rewrite a results folder's summary, figures and report.md (a sweep's figures) "
+        "from its saved episodes; nothing is simulated",
+        description="Rewrite, from the saved and verified episodes, what reproduce wrote after "
+        "its runs: summary.csv, summary.json, every figure with data and report.md; for a sweep "
+        "folder, the sweep's figures. Nothing is simulated.",
+    )
     p.add_argument(
         "results", type=Path, help="a results folder written by reproduce, or a sweep folder"
     )
@@ -473,7 +481,11 @@ def build_parser() -> argparse.ArgumentParser:
     _config_arguments(p)
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("evaluate", help="evaluate a policy over Monte Carlo episodes")
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate a controller (a policy file, the shipped policy or the heuristic) over "
+        "Monte Carlo episodes",
+    )
     p.add_argument("--scheme", type=_scheme, required=True)
     p.add_argument("--episodes", type=_positive_int, default=200)
     p.add_argument(
