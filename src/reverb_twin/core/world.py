@@ -2,8 +2,8 @@
 
 The digital twin never sees the true state. Each QI it decides which SAs report and asks the
 world for their readings (:meth:`World.observe`); only a perfect sensor (Perfect's oracle)
-also returns the exact state. The evaluator, which sees both worlds, lives in the experiments
-(:mod:`reverb_twin.simulation.accumulator`).
+also returns the exact state. The evaluator, which sees both worlds, lives in the simulation
+layer (:mod:`reverb_twin.simulation.accumulator`).
 """
 
 from __future__ import annotations

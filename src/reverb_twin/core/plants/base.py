@@ -1,4 +1,4 @@
-"""The plant protocol: what the twin, the envs and the experiments need to know about a process.
+"""The plant protocol: what the twin, the envs and the studies need to know about a process.
 
 The paper writes the process as s_t = f(s_{t-1}) + B a_{t-1} + u_t, u_t ~ N(0, C_u)
 (eq. dynamic_model). A plant supplies the deterministic part and its Jacobian for the EKF, its
