@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from reverb_twin.core.loading import load_config
-from reverb_twin.studies.evaluation import evaluate
+from reverb_twin.studies.evaluation import evaluate_controller
 
 HERE = Path(__file__).parent
 FIELD = "plant.process_noise_scale"
@@ -57,7 +57,7 @@ def main() -> None:
     rows, chosen = [], None
     for scale, mean in zip(steps[FIELD], steps["mean"], strict=True):
         config = load_config(overrides={FIELD: float(scale)})
-        push = evaluate(
+        push = evaluate_controller(
             "perfect", ConstantPush(), config, PUSH_EPISODES, seed=EVALUATION_SEED, progress=False
         )
         change = mean / reference - 1.0
