@@ -217,12 +217,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from reverb_twin.reporting import report
-    from reverb_twin.results import storage
-    from reverb_twin.studies.sweep import manifest as sweep_manifest
+    from reverb_twin.results.formats import CALIBRATE, REPRODUCE, SWEEP
+    from reverb_twin.results.manifest import read_manifest
 
-    if (args.results / sweep_manifest.MANIFEST).is_file():
+    if (args.results / SWEEP.file).is_file():
         return _plot_sweep(args)
-    storage.read_manifest(args.results)  # a clear error for a folder that holds no results
+    if (args.results / CALIBRATE.file).is_file():
+        raise ValueError(
+            f"{args.results} holds calibrate results: plot draws reproduce and sweep folders "
+            "(calibrate draws its own figures)"
+        )
+    read_manifest(args.results, REPRODUCE)  # a clear error for a folder that holds no results
     with folder_lock(args.results, args.command_line):
         for path in report.write_outputs(args.results, log=print):
             print(f"wrote {path}")
@@ -231,9 +236,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def _plot_sweep(args: argparse.Namespace) -> int:
     from reverb_twin.reporting.sweep_figures import draw_sweep_figures
-    from reverb_twin.studies.sweep.manifest import read_manifest
+    from reverb_twin.results.formats import SWEEP
+    from reverb_twin.results.manifest import read_manifest
 
-    read_manifest(args.results)  # a clear error for a damaged sweep.json
+    read_manifest(args.results, SWEEP)  # a clear error for a damaged sweep.json
     notes: list[str] = []
     with folder_lock(args.results, args.command_line):
         for path in draw_sweep_figures(args.results, notes):

@@ -15,32 +15,36 @@ Resume and every reader check them (:func:`verify_files`)."""
 from __future__ import annotations
 
 import csv
-import datetime as _dt
 import hashlib
 import io
-import json
 import os
 import subprocess
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from reverb_twin.results import manifest as _manifest
 from reverb_twin.results.atomic import (
     atomic_write,
     atomic_write_text,  # re-exported
 )
+from reverb_twin.results.formats import OLD_REPRODUCE_FORMATS, REPRODUCE
 
 if TYPE_CHECKING:
     from reverb_twin.results.tables import TableWriter
-from reverb_twin.results.errors import ResultsConflictError, ResultsDamagedError
+from reverb_twin.results.errors import ResultsConflictError as ResultsConflictError  # re-exported
+from reverb_twin.results.errors import ResultsDamagedError as ResultsDamagedError  # re-exported
+from reverb_twin.results.manifest import load_json as load_json  # re-exported
+from reverb_twin.results.records import SchemeRecord as SchemeRecord  # re-exported
 from reverb_twin.stats.state_space import STATE_SPACE_ARRAYS as STATE_SPACE_ARRAYS  # re-exported
 
-MANIFEST = "manifest.json"
-MANIFEST_VERSION = 3
+MANIFEST = REPRODUCE.file
+MANIFEST_VERSION = REPRODUCE.version
 """3: episode tables in Parquet; 2: in CSV; 1 (reverb-twin 0.1.0): no checksums."""
+OLD_FORMATS = OLD_REPRODUCE_FORMATS
+"""Why a manifest of an older format is refused."""
 EPISODES = "episodes"
 """Folder of ``<scheme>.parquet`` episode tables, one per finished scheme."""
 EPISODE_ROW_GROUP = 65536
@@ -155,57 +159,10 @@ def read_csv(path: str | os.PathLike[str], numeric: bool = True) -> list[dict[st
 
 
 # --------------------------------------------------------------------------------------------
-# Manifest: what was run, and what each finished scheme wrote (with checksums)
+# Manifest: what was run, and what each finished scheme wrote (with checksums). It is read,
+# written and checked by the one manifest reader (reverb_twin.results.manifest), in the format
+# REPRODUCE (reverb_twin.results.formats).
 # --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class SchemeRecord:
-    """What a finished scheme wrote: the proof that its results are complete.
-
-    ``files`` maps each data file (relative to the folder) to its sha256; ``rows`` and
-    ``run_range`` (first, stop) say which episode rows ``episodes/<scheme>.parquet`` must hold.
-    """
-
-    rows: int
-    run_range: tuple[int, int]
-    files: dict[str, str]
-    controller: str
-    command: str | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "rows": self.rows,
-            "run_range": list(self.run_range),
-            "files": dict(self.files),
-            "controller": self.controller,
-            "command": self.command,
-        }
-
-    @classmethod
-    def from_json(cls, where: str, data: Any) -> SchemeRecord:
-        """Parse a record; :class:`ResultsDamagedError` naming ``where`` and the field if bad."""
-        if not isinstance(data, Mapping):
-            raise ResultsDamagedError(f"{where} is not an object")
-        try:
-            rows, (first, stop) = data["rows"], data["run_range"]
-            files, controller = data["files"], data["controller"]
-            command = data.get("command")
-        except (KeyError, TypeError, ValueError) as err:
-            raise ResultsDamagedError(f"{where} lacks or garbles {err}") from None
-        if not all(_is_int(v) for v in (rows, first, stop)) or rows != stop - first:
-            raise ResultsDamagedError(f"{where}: rows {rows!r} and run_range do not agree")
-        if not isinstance(files, Mapping) or not all(
-            isinstance(k, str) and isinstance(v, str) for k, v in files.items()
-        ):
-            raise ResultsDamagedError(f"{where}.files must map file names to sha256 digests")
-        if not isinstance(controller, str) or not isinstance(command, str | None):
-            raise ResultsDamagedError(f"{where}: controller and command must be strings")
-        return cls(rows, (first, stop), dict(files), controller, command)
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def sha256_file(path: str | os.PathLike[str]) -> str:
     """The sha256 hex digest of a file, read in blocks."""
     digest = hashlib.sha256()
@@ -228,6 +185,7 @@ def make_manifest(
     docstring)."""
     return {
         "format_version": MANIFEST_VERSION,
+        "kind": REPRODUCE.kind,
         "config": config.to_dict(),
         "config_fingerprint": config.fingerprint(),
         "git_revision": git_revision(),
@@ -237,45 +195,13 @@ def make_manifest(
         "controller": controller,
         "completed": {s: r.to_json() for s, r in (completed or {}).items()},
         "command": command,
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "created": _manifest.created(),
     }
-
-
-OLD_FORMATS: dict[Any, str] = {
-    1: "it was written without checksums (reverb-twin 0.1.0), so its completeness cannot be "
-    "verified",
-    2: "its episode tables are CSV files, which this version no longer reads (they are Parquet "
-    "now)",
-}
-"""Why a manifest of an older format is refused."""
-
-_MANIFEST_FIELDS: dict[str, type | tuple[type, ...]] = {
-    "format_version": int,
-    "config": dict,
-    "config_fingerprint": str,
-    "runs": int,
-    "seed": int,
-    "schemes": list,
-    "controller": str,
-    "completed": dict,
-}
 
 
 def write_manifest(folder: str | os.PathLike[str], manifest: Mapping[str, Any]) -> Path:
     """Write ``manifest.json`` into ``folder`` atomically."""
-    missing = sorted(set(_MANIFEST_FIELDS) - set(manifest))
-    if missing:
-        raise ValueError(f"manifest is missing {missing}")
-    text = json.dumps(manifest, indent=2, sort_keys=False, allow_nan=False)
-    return atomic_write_text(Path(folder) / MANIFEST, text + "\n")
-
-
-def load_json(path: Path) -> Any:
-    """The JSON document at ``path``; :class:`ResultsDamagedError` naming it if it is not one."""
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ResultsDamagedError(f"{path} is not valid JSON: {err}") from None
+    return _manifest.write_manifest(folder, REPRODUCE, manifest)
 
 
 def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
@@ -284,26 +210,7 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
     A manifest of an older format is refused too (:data:`OLD_FORMATS` says why): its results
     cannot be read or proven complete here; ``reproduce --resume`` reruns every scheme.
     """
-    path = Path(folder) / MANIFEST
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist: {folder} is not a results folder")
-    manifest = load_json(path)
-    if not isinstance(manifest, dict):
-        raise ResultsDamagedError(f"{path} holds a {type(manifest).__name__}, not an object")
-    version = manifest.get("format_version")
-    if version != MANIFEST_VERSION:
-        why = OLD_FORMATS.get(version, "this version of reverb-twin does not read it")
-        raise ResultsDamagedError(
-            f"{path} has format version {version!r}, not {MANIFEST_VERSION}: {why}; rerun "
-            "reproduce (with --resume into this folder, or into a new folder)"
-        )
-    for name, kind in _MANIFEST_FIELDS.items():
-        value = manifest.get(name)
-        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-            raise ResultsDamagedError(f"{path}: field {name!r} is missing or not a {kind.__name__}")
-    for scheme, record in manifest["completed"].items():
-        SchemeRecord.from_json(f"{path}: completed.{scheme}", record)
-    return manifest
+    return _manifest.read_manifest(folder, REPRODUCE)
 
 
 def scheme_records(manifest: Mapping[str, Any]) -> dict[str, SchemeRecord]:
@@ -363,25 +270,10 @@ def check_compatible(
     :class:`ResultsConflictError` when there are differences, unless ``force``; with ``force``
     the caller should start afresh rather than resume, since the old results belong to another
     experiment. A damaged or old-format manifest holds nothing verifiable: no differences.
+    (``reproduce`` itself goes through :func:`reverb_twin.results.lifecycle.open_results`.)
     """
-    if not (Path(folder) / MANIFEST).is_file():
-        return []
-    try:
-        old = read_manifest(folder)
-    except ResultsDamagedError:
-        return []  # nothing in the folder can be verified, so nothing of value is lost
-    differences = [
-        f"{name}: folder has {old.get(name)!r}, this run has {manifest[name]!r}"
-        for name in ("config_fingerprint", "runs", "seed", "controller")
-        if old.get(name) != manifest[name]
-    ]
-    if differences and not force:
-        raise ResultsConflictError(
-            f"{folder} already holds results of a different experiment ("
-            + "; ".join(differences)
-            + "). Choose another output folder, or pass force to overwrite them."
-        )
-    return differences
+    old, _ = _manifest.read_previous(folder, REPRODUCE)
+    return _manifest.check_compatible(folder, REPRODUCE, old, manifest, force)
 
 
 # --------------------------------------------------------------------------------------------

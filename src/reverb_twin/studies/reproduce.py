@@ -6,8 +6,10 @@ per folder). A scheme's Monte Carlo chunks may run on any backend; its episodes 
 ``episodes/<scheme>.parquet`` chunk by chunk in run order, so memory holds one chunk whatever the
 number of runs. For each finished scheme the manifest records its rows, run indices, controller
 and the sha256 of every file it wrote, so ``resume=True`` keeps exactly the schemes whose data
-prove them complete and reruns the rest, saying why. A folder that holds another experiment's
-results (config, runs, seed or controller) is refused unless ``force=True``.
+prove them complete and reruns the rest, saying why. The folder follows the rule of every
+results folder (:mod:`reverb_twin.results.lifecycle`): a folder that holds results is refused
+unless ``resume`` or ``force``, one of another experiment (config, runs, seed or controller)
+unless ``force``, and one of another command always.
 
 Beside the paper's five schemes it runs ``optimal`` and ``energy`` with their own policies, and
 REVERB's runs are scored against both on REVERB's own QIs (shadow scheduling,
@@ -35,7 +37,8 @@ from reverb_twin.core.radio.sensors import network_from_config
 from reverb_twin.core.schemes import REPRODUCE_SCHEMES
 from reverb_twin.reporting import figures, report
 from reverb_twin.results import storage, summaries
-from reverb_twin.results.lock import folder_lock
+from reverb_twin.results.formats import REPRODUCE
+from reverb_twin.results.lifecycle import Previous, open_results
 from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import (
     MonteCarloResult,
@@ -180,15 +183,16 @@ def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Pa
     return files
 
 
-def _verified(out: Path, schemes: Sequence[str], log: Callable[[str], None]) -> dict:
+def _verified(
+    out: Path, schemes: Sequence[str], previous: Previous, log: Callable[[str], None]
+) -> dict:
     """The finished schemes of the folder's manifest whose data prove them complete."""
-    try:
-        old = storage.read_manifest(out)
-    except storage.ResultsDamagedError as err:
-        log(f"rerunning every scheme: {err}")
+    if previous.manifest is None:
+        if previous.problem:
+            log(f"rerunning every scheme: {previous.problem}")
         return {}
     done = {}
-    for scheme, record in storage.scheme_records(old).items():
+    for scheme, record in storage.scheme_records(previous.manifest).items():
         if scheme not in schemes:
             continue
         problem = summaries.check_scheme_results(out, scheme, record)
@@ -199,18 +203,17 @@ def _verified(out: Path, schemes: Sequence[str], log: Callable[[str], None]) -> 
     return done
 
 
-def _clear_outputs(out: Path) -> None:
-    """Remove the data and outputs of an earlier experiment before starting afresh."""
-    for folder in (storage.EPISODES, storage.TRAJECTORIES):
-        shutil.rmtree(out / folder, ignore_errors=True)
-    for name in (
-        storage.STATE_SPACE,
-        summaries.SUMMARY_CSV,
-        summaries.SUMMARY_JSON,
-        report.REPORT,
-        *figures.FIGURES,
-    ):
-        (out / name).unlink(missing_ok=True)
+OUTPUTS = (
+    storage.EPISODES,
+    storage.TRAJECTORIES,
+    storage.STATE_SPACE,
+    summaries.SUMMARY_CSV,
+    summaries.SUMMARY_JSON,
+    report.REPORT,
+    *figures.FIGURES,
+)
+"""What ``reproduce`` writes beside its manifest and the policies it trains: what ``force``
+deletes."""
 
 
 def default_schemes(
@@ -270,17 +273,13 @@ def reproduce(
     check_memory(runs, config, keep_columns=False, workers=workers, shadow=SHADOW_SCHEMES)
     out = Path(out)
     check_disk(out, runs, len(schemes))
-    with folder_lock(out, command or "reproduce"):
-        identity = controller_id(controller, policy_files)
-        manifest = storage.make_manifest(config, runs, seed, schemes, identity, command=command)
-        conflicts = storage.check_compatible(out, manifest, force)
-        done = _verified(out, schemes, log) if resume and not conflicts else {}
-        trained = {}
+    identity = controller_id(controller, policy_files)
+    manifest = storage.make_manifest(config, runs, seed, schemes, identity, command=command)
+    with open_results(out, REPRODUCE, manifest, OUTPUTS, resume, force, command) as previous:
+        done = _verified(out, schemes, previous, log)
         if done:
             log(f"resuming in {out}: {', '.join(done)} verified complete")
-            trained = storage.read_manifest(out).get("trained_policies", {})
-        else:
-            _clear_outputs(out)
+        trained = previous.manifest.get("trained_policies", {}) if previous.manifest else {}
         manifest["completed"] = {s: r.to_json() for s, r in done.items()}
         manifest["trained_policies"] = trained
         storage.write_manifest(out, manifest)

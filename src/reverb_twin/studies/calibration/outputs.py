@@ -8,7 +8,9 @@
 - ``sensitivity.parquet``: a row per probe and target (parameter, value, kind, target, figure,
   loss); ``elasticities.parquet``: a row per parameter and target;
 - ``history.png``, ``sensitivity.png``, ``residuals.png`` (:mod:`.figures`) and ``report.md``
-  (:mod:`.report`).
+  (:mod:`.report`);
+- ``calibration-manifest.json`` (:func:`make_manifest`), written when the study opens, and
+  ``study.journal`` (:mod:`.study`).
 
 Every file is written atomically.
 """
@@ -25,7 +27,10 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+from reverb_twin import __version__
+from reverb_twin.results import manifest
 from reverb_twin.results.atomic import atomic_write_text
+from reverb_twin.results.formats import CALIBRATE
 from reverb_twin.results.tables import write_table
 from reverb_twin.studies.calibration import figures, objective, report, study
 from reverb_twin.studies.calibration.evaluate import Evaluation
@@ -38,6 +43,7 @@ SENSITIVITY_FILE = "sensitivity.parquet"
 ELASTICITIES_FILE = "elasticities.parquet"
 REPORT_FILE = "report.md"
 OUTPUTS = (
+    study.JOURNAL,
     CALIBRATION_JSON,
     TRIALS_FILE,
     SENSITIVITY_FILE,
@@ -45,12 +51,21 @@ OUTPUTS = (
     REPORT_FILE,
     *figures.FIGURES,
 )
+"""What a calibration writes beside its manifest: what ``force`` deletes."""
 
 
-def clear(folder: Path) -> None:
-    """Remove what an earlier calibration wrote, before starting afresh."""
-    for name in OUTPUTS:
-        (folder / name).unlink(missing_ok=True)
+def make_manifest(spec: CalibrationSpec, command: str | None) -> dict[str, Any]:
+    """``calibration-manifest.json``: the kind of the folder and the spec it calibrates (its
+    identity, :meth:`CalibrationSpec.identity`), in the format
+    :data:`reverb_twin.results.formats.CALIBRATE`."""
+    return {
+        "format": CALIBRATE.version,
+        "kind": CALIBRATE.kind,
+        "spec": spec.identity(),
+        "command": command,
+        "version": __version__,
+        "created": manifest.created(),
+    }
 
 
 def trial_columns(spec: CalibrationSpec, trials: Sequence[FrozenTrial]) -> dict[str, list]:

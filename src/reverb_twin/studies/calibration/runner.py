@@ -3,7 +3,10 @@
 Under the folder's lock, the driver
 
 1. checks the spec (and the controller of every scheme it needs) before anything is written;
-2. opens the study in ``DIR/study.journal`` (:mod:`.study`): new, resumed, or refused;
+2. applies the rule of every results folder (:mod:`reverb_twin.results.lifecycle`): a folder
+   that holds a calibration needs ``resume`` or ``force``, one of another spec ``force``, and
+   one of another command is refused; then records the spec in ``calibration-manifest.json``
+   and opens the study in ``DIR/study.journal`` (:mod:`.study`), new or resumed;
 3. asks Optuna's TPE sampler for trials, as many at once as there are workers, and hands each
    trial's schemes to the backend as tasks (:mod:`.evaluate`); a trial is told to the study,
    with its figures, as its last task arrives, so a killed calibration loses only the trials
@@ -28,7 +31,9 @@ from pathlib import Path
 import optuna
 from tqdm.auto import tqdm
 
-from reverb_twin.results.lock import folder_lock
+from reverb_twin.results.formats import CALIBRATE
+from reverb_twin.results.lifecycle import open_results
+from reverb_twin.results.manifest import write_manifest
 from reverb_twin.simulation.backends import Backend, make_backend
 from reverb_twin.studies.calibration import outputs, sensitivity, study
 from reverb_twin.studies.calibration.evaluate import Evaluation, config_or_error, evaluate_configs
@@ -57,10 +62,13 @@ def run_calibration(
     policy = spec.controller_bytes()
     out = Path(out)
     started = time.perf_counter()
-    with folder_lock(out, command or "calibrate"), study.quiet_optuna():
-        storage = study.prepare_study(out, spec, resume, force, log)
-        if force:
-            outputs.clear(out)
+    record = outputs.make_manifest(spec, command)
+    with (
+        open_results(out, CALIBRATE, record, outputs.OUTPUTS, resume, force, command),
+        study.quiet_optuna(),
+    ):
+        write_manifest(out, CALIBRATE, record)
+        storage = study.prepare_study(out, spec, log)
         with contextlib.closing(make_backend(backend, workers, scheduler, imports)) as pool:
             _search(storage, spec, pool, policy, progress)
             found = study.load(storage, spec)

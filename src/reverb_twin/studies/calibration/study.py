@@ -3,8 +3,8 @@
 The journal (``optuna.storages.JournalStorage`` on a ``JournalFileBackend``) records every
 trial as it is asked and told, so a killed calibration loses only the trials in flight and
 ``--resume`` continues the same study. The study records the spec it searches for
-(:meth:`CalibrationSpec.identity`); a folder that holds another spec's study is refused unless
-``force``. Only the driver opens the journal; workers evaluate and return.
+(:meth:`CalibrationSpec.identity`), as the folder's manifest does; a journal of another spec's
+study is refused. Only the driver opens the journal; workers evaluate and return.
 
 A trial is *counted* when it is complete, or failed with a recorded ``error`` (its config was
 refused, or its runs gave a non-finite number): either way it was tried. A trial left running
@@ -18,7 +18,6 @@ import contextlib
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import optuna
@@ -26,7 +25,9 @@ from optuna.storages import JournalStorage
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import FrozenTrial, TrialState
 
-from reverb_twin.results.errors import ResultsConflictError, ResultsDamagedError
+from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.formats import CALIBRATE
+from reverb_twin.results.manifest import compare, conflict_error
 from reverb_twin.studies.calibration.spec import CalibrationSpec
 
 JOURNAL = "study.journal"
@@ -61,18 +62,15 @@ def open_storage(folder: Path) -> JournalStorage:
         raise ResultsDamagedError(f"{path} cannot be read as an Optuna journal ({err})") from None
 
 
-def prepare_study(
-    folder: Path, spec: CalibrationSpec, resume: bool, force: bool, log
-) -> JournalStorage:
+def prepare_study(folder: Path, spec: CalibrationSpec, log) -> JournalStorage:
     """The storage holding this spec's study, ready for new trials.
 
-    A new folder gets a new study. A folder whose study is of another spec is refused unless
-    ``force`` (then it starts afresh); one of this spec needs ``resume`` (its stale trials are
-    marked failed) or ``force``.
+    The folder has passed the rule of every results folder (:mod:`reverb_twin.results.lifecycle`),
+    so a journal still in it is one to resume: it must hold the study of this spec (the spec it
+    records is compared as the manifest's is); its stale trials are marked failed. Without a
+    journal, a new study.
     """
     path = journal_path(folder)
-    if path.exists() and force:
-        path.unlink()
     had_journal = path.exists() and path.stat().st_size > 0
     storage = open_storage(folder)
     try:
@@ -93,18 +91,12 @@ def prepare_study(
             "--force to start afresh"
         ) from None
     recorded = study.user_attrs.get(SPEC_ATTR)
-    differ = differences(recorded, spec.identity())
+    if not isinstance(recorded, dict):
+        raise conflict_error(folder, CALIBRATE, ["the study records no spec"])
+    differ = compare(CALIBRATE, recorded, spec.identity())
     if differ:
-        raise ResultsConflictError(
-            f"{folder} holds a calibration of another spec ({'; '.join(differ)}): choose "
-            "another folder, or pass --force to start afresh"
-        )
+        raise conflict_error(folder, CALIBRATE, differ)
     done = len(counted(study.trials))
-    if not resume:
-        raise ResultsConflictError(
-            f"{folder} holds this spec's calibration with {done} trials: pass --resume to "
-            "continue it, or --force to start afresh"
-        )
     stale = [t for t in study.trials if t.state == TrialState.RUNNING]
     study_id = storage.get_study_id_from_name(STUDY_NAME)
     for trial in stale:
@@ -115,18 +107,6 @@ def prepare_study(
         + (f"; {len(stale)} interrupted trials marked failed" if stale else "")
     )
     return storage
-
-
-def differences(recorded: Any, current: dict[str, Any]) -> list[str]:
-    """How the spec a study recorded differs from ``current``, key by key."""
-    if not isinstance(recorded, dict):
-        return ["the study records no spec"]
-    keys = dict.fromkeys([*recorded, *current])
-    return [
-        f"{k}: folder has {recorded.get(k)!r}, this spec has {current.get(k)!r}"
-        for k in keys
-        if recorded.get(k) != current.get(k)
-    ]
 
 
 def counted(trials: list[FrozenTrial]) -> list[FrozenTrial]:

@@ -3,8 +3,10 @@
 Under the folder's lock, for the whole run, the driver
 
 1. checks the spec and every controller that needs no training before anything is written;
-2. refuses a folder of another spec unless ``force``; with ``resume`` it keeps the points whose
-   files prove them complete (sha256, rows, columns) and the cached policies whose files match;
+2. applies the rule of every results folder (:mod:`reverb_twin.results.lifecycle`): a folder
+   that holds a sweep needs ``resume`` or ``force``, one of another spec ``force``, and one of
+   another command is refused; with ``resume`` it keeps the points whose files prove them
+   complete (sha256, rows, columns) and the cached policies whose files match;
 3. trains every policy that the missing points need and the cache lacks, one task per
    (fingerprint of what the agent sees and learns, scheme, seed); each is written to
    ``policies/`` and recorded as it arrives;
@@ -22,7 +24,6 @@ whether the sweep ran in one go or was resumed.
 from __future__ import annotations
 
 import contextlib
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -32,7 +33,8 @@ from tqdm.auto import tqdm
 
 from reverb_twin.agents import EnergyPumpingController, shipped_policy_path
 from reverb_twin.agents.policy_file import COMPATIBLE_SECTIONS, PolicyError, policy_from_bytes
-from reverb_twin.results.lock import folder_lock
+from reverb_twin.results.formats import SWEEP
+from reverb_twin.results.lifecycle import open_results
 from reverb_twin.simulation.backends import Backend, make_backend
 from reverb_twin.studies.sweep import cache, manifest, results
 from reverb_twin.studies.sweep.spec import (
@@ -51,6 +53,8 @@ from reverb_twin.studies.sweep.tasks import (
 )
 
 FIGURES = "figures"
+OUTPUTS = (results.POINTS, cache.POLICIES, FIGURES, results.EPISODES_FILE, results.SUMMARY_FILE)
+"""What a sweep writes beside ``sweep.json``: what ``force`` deletes."""
 
 
 def run_sweep(
@@ -75,17 +79,15 @@ def run_sweep(
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
     shipped = _ready_controllers(spec)
     out = Path(out)
-    with folder_lock(out, command or "sweep"):
-        state = manifest.make_manifest(spec, command)
-        old = manifest.check_compatible(out, state, force)
-        if resume and old is not None:
-            state["policies"] = old["policies"]
-            state["completed"] = _verified_points(out, spec, old, log)
+    state = manifest.make_manifest(spec, command)
+    with open_results(out, SWEEP, state, OUTPUTS, resume, force, command) as previous:
+        if previous.manifest is not None:
+            state["policies"] = previous.manifest["policies"]
+            state["completed"] = _verified_points(out, spec, previous.manifest, log)
             log(f"resuming in {out}: {len(state['completed'])} of {len(spec.points)} points done")
-        else:
-            if resume:
-                log(f"nothing in {out} can be resumed: starting afresh")
-            _clear_outputs(out)
+        elif resume:
+            why = f" ({previous.problem})" if previous.problem else ""
+            log(f"nothing in {out} can be resumed{why}: starting afresh")
         manifest.write_manifest(out, state)
         missing = [p for p in spec.points if str(p.id) not in state["completed"]]
         started = time.perf_counter()
@@ -148,14 +150,6 @@ def _verified_points(
         else:
             done[str(point.id)] = record
     return done
-
-
-def _clear_outputs(out: Path) -> None:
-    """Remove what an earlier sweep left, before starting afresh."""
-    for folder in (results.POINTS, cache.POLICIES, FIGURES):
-        shutil.rmtree(out / folder, ignore_errors=True)
-    for name in (results.EPISODES_FILE, results.SUMMARY_FILE):
-        (out / name).unlink(missing_ok=True)
 
 
 class _Driver:
