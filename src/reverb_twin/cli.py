@@ -391,7 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--force",
         action="store_true",
-        help="overwrite a folder that holds results of another config",
+        help="replace the results of an earlier reproduce in the folder (another command's "
+        "folder is always refused)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _config_arguments(p)
@@ -413,9 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the points verified complete and the cached policies, run the rest",
     )
-    p.add_argument(
-        "--force", action="store_true", help="overwrite a folder that holds another sweep"
-    )
+    p.add_argument("--force", action="store_true", help="replace the sweep already in the folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_arguments(p)
     p.set_defaults(func=cmd_sweep)
