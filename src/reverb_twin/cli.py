@@ -218,12 +218,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     """Rewrite a results folder's summary, figures and report.md, or a sweep's figures."""
     from reverb_twin.reporting import report
-    from reverb_twin.results import storage
-    from reverb_twin.studies.sweep import manifest as sweep_manifest
+    from reverb_twin.results.formats import CALIBRATE, REPRODUCE, SWEEP
+    from reverb_twin.results.manifest import read_manifest
 
-    if (args.results / sweep_manifest.MANIFEST).is_file():
+    if (args.results / SWEEP.file).is_file():
         return _plot_sweep(args)
-    storage.read_manifest(args.results)  # a clear error for a folder that holds no results
+    if (args.results / CALIBRATE.file).is_file():
+        raise ValueError(
+            f"{args.results} holds calibrate results: plot draws reproduce and sweep folders "
+            "(calibrate draws its own figures)"
+        )
+    read_manifest(args.results, REPRODUCE)  # a clear error for a folder that holds no results
     with folder_lock(args.results, args.command_line):
         for path in report.write_outputs(args.results, log=print):
             print(f"wrote {path}")
@@ -232,9 +237,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def _plot_sweep(args: argparse.Namespace) -> int:
     from reverb_twin.reporting.sweep_figures import draw_sweep_figures
-    from reverb_twin.studies.sweep.manifest import read_manifest
+    from reverb_twin.results.formats import SWEEP
+    from reverb_twin.results.manifest import read_manifest
 
-    read_manifest(args.results)  # a clear error for a damaged sweep.json
+    read_manifest(args.results, SWEEP)  # a clear error for a damaged sweep.json
     notes: list[str] = []
     with folder_lock(args.results, args.command_line):
         for path in draw_sweep_figures(args.results, notes):
@@ -386,7 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--force",
         action="store_true",
-        help="overwrite a folder that holds results of another config",
+        help="replace the results of an earlier reproduce in the folder (another command's "
+        "folder is always refused)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _config_arguments(p)
@@ -408,9 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the points verified complete and the cached policies, run the rest",
     )
-    p.add_argument(
-        "--force", action="store_true", help="overwrite a folder that holds another sweep"
-    )
+    p.add_argument("--force", action="store_true", help="replace the sweep already in the folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_arguments(p)
     p.set_defaults(func=cmd_sweep)
