@@ -21,7 +21,7 @@ import os
 import subprocess
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -30,14 +30,12 @@ from reverb_twin.results.atomic import (
     atomic_write,
     atomic_write_text,  # re-exported
 )
-from reverb_twin.results.formats import OLD_REPRODUCE_FORMATS, REPRODUCE
-
-if TYPE_CHECKING:
-    from reverb_twin.results.tables import TableWriter
 from reverb_twin.results.errors import ResultsConflictError as ResultsConflictError  # re-exported
 from reverb_twin.results.errors import ResultsDamagedError as ResultsDamagedError  # re-exported
+from reverb_twin.results.formats import OLD_REPRODUCE_FORMATS, REPRODUCE
 from reverb_twin.results.manifest import load_json as load_json  # re-exported
 from reverb_twin.results.records import SchemeRecord as SchemeRecord  # re-exported
+from reverb_twin.results.tables import TableWriter
 from reverb_twin.stats.state_space import STATE_SPACE_ARRAYS as STATE_SPACE_ARRAYS  # re-exported
 
 MANIFEST = REPRODUCE.file
@@ -74,9 +72,6 @@ def episode_writer(path: str | os.PathLike[str]) -> TableWriter:
     Memory holds one chunk; the file appears, atomically, only when the block ends without
     error. Chunks must come in run order: readers verify ``run`` against the recorded range.
     """
-    # Imported here: tables imports this module's ResultsDamagedError.
-    from reverb_twin.results.tables import TableWriter
-
     return TableWriter(path)
 
 
