@@ -118,7 +118,7 @@ def test_parse_override():
         ({"channel.rician_factor_db": -1e4}, r"channel\.rician_factor_db.*allowed \[-100, 80\]"),
         ({"channel.bandwidth_hz": 0.0}, r"channel\.bandwidth_hz.*allowed \[1, 1e\+12\]"),
         ({"channel.bandwidth_hz": -5e6}, r"channel\.bandwidth_hz.*allowed \[1, 1e\+12\]"),
-        ({"channel.power_method": "newton"}, r"channel\.power_method.*allowed 'exact', 'azari'"),
+        ({"channel.power_method": "newton"}, r"channel\.power_method.*allowed exact, azari"),
         (
             {"network.sensors": [{"H": [[1, 0, 0]], "noise_cov": [[0.01]], "distance": 5}]},
             r"network\.sensors\[0\]\.H has shape \(1, 3\), expected \(D, K\) with K = 2",
@@ -321,7 +321,10 @@ def test_integers_are_not_booleans_nor_floats():
     for value in (True, 5.0):
         with pytest.raises(ConfigError, match=r"ppo\.n_epochs must be an integer"):
             load_config().with_overrides({"ppo.n_epochs": value})
-    with pytest.raises(ConfigError, match=r"channel\.system_gain must be a number, got True"):
+    with pytest.raises(
+        ConfigError,
+        match=r"channel\.system_gain must be a number in \[1e-10, 1e\+10\] \(.*\), got True",
+    ):
         load_config().with_overrides({"channel.system_gain": True})
 
 
@@ -503,7 +506,10 @@ def test_check_power_names_the_explicit_sensors_at_the_extremes(monkeypatch):
 
 # --- types and registries ----------------------------------------------------------------------
 def test_scheme_timesteps_follow_the_scheme_registry(monkeypatch):
-    with pytest.raises(ConfigError, match=r"ppo\.scheme_timesteps\.energy_voi names an unknown"):
+    with pytest.raises(
+        ConfigError,
+        match=r"unknown scheme ppo\.scheme_timesteps\.energy_voi; did you mean 'energy'\?",
+    ):
         load_config(overrides={"ppo.scheme_timesteps": {"energy_voi": 5}})
     monkeypatch.setitem(SCHEME_REGISTRY, "energy_voi", SCHEME_REGISTRY["reverb"])
     cfg = load_config().with_overrides({"ppo.scheme_timesteps": {"energy_voi": 5}})

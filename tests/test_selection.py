@@ -98,9 +98,9 @@ def test_an_unselected_scheme_trains_as_before():
 @pytest.mark.parametrize(
     ("value", "message"),
     [
-        (["nope"], r"ppo\.select_schemes\[0\] = 'nope' names no registered scheme"),
-        ([3], r"ppo\.select_schemes\[0\] = 3 names no registered scheme"),
-        ([{"a": 1}], r"ppo\.select_schemes\[0\] = .* names no registered scheme"),
+        (["nope"], r"ppo\.select_schemes\[0\] = 'nope' is unknown: allowed reverb, perfect"),
+        ([3], r"ppo\.select_schemes\[0\] must be a string, got 3"),
+        ([{"a": 1}], r"ppo\.select_schemes\[0\] must be a string, got \{'a': 1\}"),
         ("traditional", r"ppo\.select_schemes must be a list of schemes"),
     ],
 )

@@ -9,7 +9,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from reverb_twin.core.config.checks import ConfigError, check_choice, show
+from reverb_twin.core.config.checks import ConfigError, check_choice, check_file, show
 from reverb_twin.core.config.schema import Config, config_from_dict
 from reverb_twin.core.plants import PLANTS
 from reverb_twin.core.validation import validate
@@ -33,15 +33,16 @@ def plant_config_path(plant: str) -> Path:
     return Path(str(resources.files("reverb_twin") / "configs")) / name
 
 
-def read_config_toml(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} does not exist")
+def read_toml(path: Path, what: str = "config file") -> dict[str, Any]:
+    """The TOML table in the file at ``path``: a config file, or a spec (``what`` names it in
+    the error: "sweep spec", ...). Raises :class:`ConfigError` naming the file."""
+    name = f"{what} {str(check_file(path, what))!r}"
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as err:
-        raise ConfigError(f"config file {str(path)!r} cannot be read: {err.strerror}") from None
+        raise ConfigError(f"{name} cannot be read: {err.strerror}") from None
     except ValueError as err:  # TOMLDecodeError, not UTF-8, or an integer of over 4300 digits
-        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {err}") from None
+        raise ConfigError(f"{name} is not valid TOML: {err}") from None
 
 
 def _layer(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
@@ -67,7 +68,7 @@ def load_config(
     Mountain Car, whose default config is the paper's set-up (``configs/paper.toml``).
     """
     paths = [] if path is None else [path] if isinstance(path, str | Path) else list(path)
-    files = [read_config_toml(Path(p)) for p in paths]
+    files = [read_toml(Path(p)) for p in paths]
     plant = (overrides or {}).get("plant.name")
     for data in reversed(files):
         section = data.get("plant", {})
@@ -76,7 +77,7 @@ def load_config(
     plant = DEFAULT_PLANT if plant is None else plant
     if not isinstance(plant, str):
         raise ConfigError(f"plant.name must be a string, got {show(plant)}")
-    layered = read_config_toml(plant_config_path(plant))
+    layered = read_toml(plant_config_path(plant))
     for data in files:
         layered = _layer(layered, data)
     config = config_from_dict(layered)

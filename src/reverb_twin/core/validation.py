@@ -1,46 +1,72 @@
-"""Cross-domain checks of a whole config: what no section can check alone (Lemma 1 power at the
-network's distances, scheme names against the registry)."""
+"""Cross-domain checks of a whole config: what no section can check alone, for it needs a model
+or a registry (the plant's state bounds, Lemma 1 power at the network's distances, scheme names
+against the registry), and the one check of a scheme name that the CLI and the specs use too."""
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
-from reverb_twin.core.config.checks import ConfigError, show
-from reverb_twin.core.config.schema import ChannelConfig, Config, NetworkConfig, PPOConfig
+from reverb_twin.core.config.checks import (
+    ConfigError,
+    Range,
+    check_choice,
+    check_number,
+    reject_unknown,
+)
+from reverb_twin.core.config.schema import (
+    ChannelConfig,
+    Config,
+    NetworkConfig,
+    PlantConfig,
+    PPOConfig,
+    TwinConfig,
+)
+from reverb_twin.core.plants import make_plant
 from reverb_twin.core.radio.channel import required_power
 from reverb_twin.core.schemes import SCHEME_REGISTRY
 
 
 def validate(config: Config) -> Config:
     """``config``, once the checks that span domains pass: the schemes that ``ppo`` names are
-    registered, and Lemma 1 gives a finite, positive power at the network's distances.
+    registered, the initial belief's mean lies within the plant's state bounds, and Lemma 1
+    gives a finite, positive power at the network's distances.
 
     :func:`reverb_twin.core.loading.load_config` and the twin call it; a config built by hand
     from the dataclasses is checked section by section only, until then.
     :raises ConfigError: naming the field and what is allowed.
     """
     check_scheme_names(config.ppo)
+    check_initial_mean(config.plant, config.twin)
     check_power(config.channel, config.network)
     return config
 
 
+def check_scheme_name(name: str, value: Any, why: str = "") -> str:
+    """``value``, the name of a registered scheme (a plugin's schemes count once its module is
+    imported), else an error naming the field ``name``; ``why`` says how a scheme of one's own
+    is registered from where the name was given."""
+    return check_choice(name, value, tuple(SCHEME_REGISTRY), why)
+
+
 def check_scheme_names(ppo: PPOConfig) -> None:
     """Refuse a scheme name in ``ppo.scheme_timesteps`` or ``ppo.select_schemes`` that no
-    registered scheme carries (a plugin's schemes count once its module is imported)."""
-    for scheme in ppo.scheme_timesteps:
-        if scheme not in SCHEME_REGISTRY:
-            raise ConfigError(
-                f"ppo.scheme_timesteps.{scheme} names an unknown scheme: allowed "
-                f"{', '.join(SCHEME_REGISTRY)}"
-            )
+    registered scheme carries."""
+    reject_unknown("ppo.scheme_timesteps", ppo.scheme_timesteps, tuple(SCHEME_REGISTRY), "scheme")
     for i, scheme in enumerate(ppo.select_schemes):
-        if not isinstance(scheme, str) or scheme not in SCHEME_REGISTRY:
-            raise ConfigError(
-                f"ppo.select_schemes[{i}] = {show(scheme)} names no registered scheme: "
-                f"allowed {', '.join(SCHEME_REGISTRY)}"
-            )
+        check_scheme_name(f"ppo.select_schemes[{i}]", scheme)
+
+
+def check_initial_mean(plant: PlantConfig, twin: TwinConfig) -> None:
+    """Refuse an initial belief whose mean lies outside the plant's state bounds."""
+    model = make_plant(plant.name)
+    for i, (mean, low, high) in enumerate(
+        zip(twin.initial_mean, model.low, model.high, strict=True)
+    ):
+        bounds = Range(float(low), float(high), reason=f"the state bounds of {plant.name}")
+        check_number(f"twin.initial_mean[{i}]", mean, bounds)
 
 
 def check_power(channel: ChannelConfig, network: NetworkConfig) -> None:

@@ -1,7 +1,11 @@
-"""The one range and type checker of every input: config fields, CLI arguments, spec entries.
+"""The one range and type checker of every input: config fields, CLI arguments, spec entries,
+and the arguments of the Python functions a user calls (runs, workers, training steps).
 
-Each check raises :class:`ConfigError` naming the field and the allowed range or the expected
-type, so a bad value never reaches the model."""
+Each check raises :class:`ConfigError` in one of two shapes, so that a bad value never reaches
+the model and every entry point words its refusal alike:
+
+- ``FIELD = VALUE is out of range: allowed RANGE (WHY)``, or ``... is unknown: allowed A, B``;
+- ``FIELD must be KIND in RANGE (WHY), got VALUE``, for a value of the wrong type."""
 
 from __future__ import annotations
 
@@ -9,8 +13,9 @@ import dataclasses
 import difflib
 import math
 import reprlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence, Set
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -61,6 +66,15 @@ VARIANCE = Range(
 )
 VARIANCE_OR_ZERO = dataclasses.replace(VARIANCE, low=0)
 COVARIANCE_ENTRY = dataclasses.replace(VARIANCE, low=-VARIANCE.high)
+SEED = dataclasses.replace(
+    NON_NEGATIVE, reason="numpy's SeedSequence takes any non-negative integer"
+)
+LEGACY_SEED = Range(
+    0,
+    2**32 - 1,
+    reason="numpy's legacy global seed, which Stable-Baselines3 sets from a training seed, and "
+    "Optuna's sampler take [0, 2^32)",
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -80,9 +94,15 @@ def out_of_range(name: str, value: Any, allowed: Range | str) -> ConfigError:
     return ConfigError(f"{name} = {show(value)} is out of range: allowed {allowed}")
 
 
+def wrong_type(name: str, kind: str, value: Any, allowed: Range = REAL) -> ConfigError:
+    """``name`` must be ``kind`` (in ``allowed``, unless any value of the kind would do)."""
+    within = "" if allowed == REAL else f" in {allowed}"
+    return ConfigError(f"{name} must be {kind}{within}, got {show(value)}")
+
+
 def check_number(name: str, value: Any, allowed: Range = REAL) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{name} must be a number, got {show(value)}")
+        raise wrong_type(name, "a number", value, allowed)
     try:
         number = float(value)
     except OverflowError:  # an integer beyond float64
@@ -96,7 +116,7 @@ def check_number(name: str, value: Any, allowed: Range = REAL) -> float:
 
 def check_integer(name: str, value: Any, allowed: Range) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name} must be an integer, got {show(value)}")
+        raise wrong_type(name, "an integer", value, allowed)
     if value not in allowed:
         raise out_of_range(name, value, allowed)
     return value
@@ -108,12 +128,54 @@ def check_boolean(name: str, value: Any) -> bool:
     return value
 
 
-def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+def check_choice(name: str, value: Any, choices: Sequence[str], why: str = "") -> str:
+    """``value``, one of ``choices``; ``why`` says where more choices come from, if they can."""
     if not isinstance(value, str):
         raise ConfigError(f"{name} must be a string, got {show(value)}")
     if value not in choices:
-        raise ConfigError(f"{name} = {value!r} is unknown: allowed {', '.join(map(repr, choices))}")
+        because = f" ({why})" if why else ""
+        raise ConfigError(f"{name} = {value!r} is unknown: allowed {', '.join(choices)}{because}")
     return value
+
+
+def check_names(
+    name: str,
+    value: Any,
+    choices: Sequence[str] | None = None,
+    why: str = "",
+    empty: bool = False,
+) -> tuple[str, ...]:
+    """A list of distinct, non-empty names, each one of ``choices`` if given (and at least one
+    unless ``empty``)."""
+    if (
+        isinstance(value, str)
+        or not isinstance(value, Sequence)
+        or not all(isinstance(v, str) and v for v in value)
+    ):
+        raise ConfigError(f"{name} must be a list of names, got {show(value)}")
+    if not value and not empty:
+        raise ConfigError(f"{name} is empty: give at least one")
+    check_distinct(name, value)
+    if choices is not None:
+        for i, item in enumerate(value):
+            check_choice(f"{name}[{i}]", item, choices, why)
+    return tuple(value)
+
+
+def check_distinct(name: str, values: Sequence[Any]) -> None:
+    """Refuse a list that names a value twice."""
+    for i, value in enumerate(values):
+        if value in values[:i]:
+            raise ConfigError(f"{name} names {value!r} twice")
+
+
+def check_file(path: Path, what: str, name: str = "") -> Path:
+    """``path`` if it is a file, else an error naming it as ``what`` ("config file", ...) and
+    the field ``name`` that gave it, if any."""
+    if not path.is_file():
+        field = f"{name}: " if name else ""
+        raise ConfigError(f"{field}{what} {str(path)!r} does not exist")
+    return path
 
 
 def check_table(name: str, value: Any, example: str) -> Mapping:
@@ -175,14 +237,19 @@ def check_covariance(name: str, matrix: Any, size: int | None = None) -> np.ndar
     return cov
 
 
-def reject_unknown(where: str, data: Mapping[str, Any], allowed: set[str]) -> None:
+def reject_unknown(
+    where: str, data: Mapping[str, Any], allowed: Iterable[str], what: str = "field"
+) -> None:
+    """Refuse a key of ``data`` not in ``allowed``, naming it as ``where.key`` (``key`` alone
+    where ``where`` is empty) with the closest allowed key. ``what`` names the kind of key
+    ("field", "key", "scheme"); ``allowed`` lists in its own order, a set sorted."""
+    names = sorted(allowed) if isinstance(allowed, Set) else list(allowed)
     for key in data:
-        if key not in allowed:
-            close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+        if key not in names:
+            close = difflib.get_close_matches(str(key), names, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(
-                f"unknown field {where}.{key}{hint} Allowed fields: {', '.join(sorted(allowed))}"
-            )
+            name = f"{where}.{key}" if where else key
+            raise ConfigError(f"unknown {what} {name}{hint} Allowed {what}s: {', '.join(names)}")
 
 
 def as_tuples(value: Any) -> Any:

@@ -4,7 +4,8 @@ Every parameter of DESIGN.md's table lives here, in one frozen dataclass per con
 set-up is the packaged file ``configs/paper.toml``, where each value carries a comment with its
 source. Bad values raise :class:`ConfigError` naming the field and the allowed range or the
 expected type, before any work starts; an unknown field is an error too, so a typo cannot pass
-silently. A config whose Lemma 1 power is not finite and positive is refused (:func:`check_power`).
+silently. The checks across domains (the plant's state bounds, a finite and positive Lemma 1
+power, scheme names) are :func:`reverb_twin.core.validation.validate`'s.
 
 >>> cfg = load_config()                                   # the paper's set-up
 >>> cfg = cfg.with_overrides({"twin.max_sensors": 5})     # change one field from Python"""
@@ -26,6 +27,7 @@ from reverb_twin.core.config.checks import (
     COVARIANCE_ENTRY,
     NON_NEGATIVE,
     POSITIVE,
+    SEED,
     UNIT,
     VARIANCE,
     VARIANCE_OR_ZERO,
@@ -47,7 +49,7 @@ from reverb_twin.core.config.checks import (
     reject_unknown,
     show,
 )
-from reverb_twin.core.plants import PLANTS, base, make_plant
+from reverb_twin.core.plants import PLANTS, base
 
 NOISE_STD = Range(
     1e-50,
@@ -220,7 +222,7 @@ class NetworkConfig:
                 self.min_distance,
                 f"[{DISTANCE.low}, network.max_distance = {d_max}]",
             )
-        check_integer("network.layout_seed", self.layout_seed, NON_NEGATIVE)
+        check_integer("network.layout_seed", self.layout_seed, SEED)
         specs = tuple(
             self._spec(i, s)
             for i, s in enumerate(check_list("network.sensors", self.sensors, "tables"))
@@ -448,7 +450,7 @@ class PPOConfig:
         object.__setattr__(self, "select_schemes", tuple(self.select_schemes))
         for name in ("select_every", "select_episodes", "max_attempts"):
             check_integer(f"ppo.{name}", getattr(self, name), COUNT)
-        check_integer("ppo.select_seed", self.select_seed, NON_NEGATIVE)
+        check_integer("ppo.select_seed", self.select_seed, SEED)
         check_number("ppo.select_min_success", self.select_min_success, Range(0.0, 1.0))
 
     def timesteps_for(self, scheme: str) -> int:
@@ -458,9 +460,12 @@ class PPOConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class Config:
-    """A whole experiment. Cross-section checks (sizes that must agree, the plant's state bounds,
-    a finite Lemma 1 power) run here. The plant, network and twin sections have no defaults:
-    :func:`load_config` gives a plant's default config."""
+    """A whole experiment. The sizes that the sections must agree on (K, the plant's state
+    features) are checked here; the checks that need a model or a registry (the plant's state
+    bounds, a finite Lemma 1 power, scheme names) are
+    :func:`reverb_twin.core.validation.validate`'s, which :func:`load_config` and the twin run.
+    The plant, network and twin sections have no defaults: :func:`load_config` gives a plant's
+    default config."""
 
     plant: PlantConfig
     network: NetworkConfig
@@ -473,12 +478,6 @@ class Config:
         k = self.plant.state_dim
         for name in ("dt_requirement", "initial_mean", "initial_variance"):
             check_vector(f"twin.{name}", getattr(self.twin, name), k)
-        plant = make_plant(self.plant.name)
-        for i, (mean, lo, hi) in enumerate(
-            zip(self.twin.initial_mean, plant.low, plant.high, strict=True)
-        ):
-            bounds = Range(float(lo), float(hi), reason=f"the state bounds of {self.plant.name}")
-            check_number(f"twin.initial_mean[{i}]", mean, bounds)
         if not self.network.sensors:
             if len(self.network.sensors_per_feature) != k:
                 raise ConfigError(
