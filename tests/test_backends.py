@@ -146,9 +146,9 @@ def test_a_dead_worker_is_a_worker_lost_error():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        (dict(name="spark"), "backend 'spark' is unknown"),
+        (dict(name="spark"), "backend = 'spark' is unknown: allowed local, dask"),
         (dict(workers=0), r"workers = 0 is out of range: allowed \[1, inf\)"),
-        (dict(workers=True), r"workers = True is out of range"),
+        (dict(workers=True), r"workers must be an integer in \[1, inf\), got True"),
         (dict(scheduler="tcp://127.0.0.1:8786"), "--scheduler needs --backend dask"),
     ],
 )

@@ -142,7 +142,11 @@ def test_a_non_finite_state_names_the_run_and_the_qi(config, monkeypatch):
 
 
 def test_a_job_too_large_for_memory_is_refused_up_front(config):
-    with pytest.raises(ValueError, match=r"runs = 1000000000 needs about [0-9.]+ GiB"):
+    with pytest.raises(
+        ValueError,
+        match=r"runs = 1000000000 is out of range: allowed up to about [0-9,]+ runs per call "
+        r"kept in memory \(1000000000 need about [0-9.]+ GiB",
+    ):
         _run(config, runs=10**9)
 
 

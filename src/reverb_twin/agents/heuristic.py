@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from reverb_twin.core.config.checks import out_of_range
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import check_scheme
 from reverb_twin.core.plants import make_plant
@@ -31,9 +32,10 @@ class EnergyPumpingController:
             )
         agent = config.agent
         if not agent.eta_min <= eta_near_goal <= agent.eta_max:
-            raise ValueError(
-                f"eta_near_goal = {eta_near_goal} is out of range: allowed "
-                f"[eta_min = {agent.eta_min}, eta_max = {agent.eta_max}]"
+            raise out_of_range(
+                "eta_near_goal",
+                eta_near_goal,
+                f"[eta_min = {agent.eta_min}, eta_max = {agent.eta_max}]",
             )
         plant = make_plant(config.plant.name, config.plant.process_noise_cov)
         self._low, self._high = plant.low, plant.high

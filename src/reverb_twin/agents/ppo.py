@@ -23,6 +23,7 @@ from tqdm.auto import tqdm
 
 from reverb_twin.agents.policy_file import TrainedPolicy
 from reverb_twin.agents.selection import Attempt, SelectBest, attempt_seed, score
+from reverb_twin.core.config.checks import COUNT, LEGACY_SEED, check_integer
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import check_scheme
 from reverb_twin.envs import TwinVecEnv
@@ -161,10 +162,12 @@ def train(
     (:mod:`reverb_twin.agents.selection`); its meta's ``selection`` lists every attempt.
     """
     check_scheme(scheme)
+    check_integer("seed", seed, LEGACY_SEED)
     hp = config.ppo
-    steps = hp.timesteps_for(scheme) if total_timesteps is None else int(total_timesteps)
-    if steps < 1:
-        raise ValueError(f"total_timesteps = {steps} is out of range: allowed [1, inf)")
+    if total_timesteps is None:
+        steps = hp.timesteps_for(scheme)
+    else:
+        steps = check_integer("total_timesteps", total_timesteps, COUNT)
     if (tensorboard or csv_log) and out_dir is None:
         raise ValueError("TensorBoard or CSV logs need out_dir")
     if tensorboard and importlib.util.find_spec("tensorboard") is None:

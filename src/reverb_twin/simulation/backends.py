@@ -17,6 +17,8 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, Protocol
 
+from reverb_twin.core.config.checks import COUNT, check_choice, check_integer
+
 BACKENDS = ("local", "dask")
 
 
@@ -210,12 +212,9 @@ def make_backend(
     ``workers`` defaults to the CPUs this process may use; ``local`` with one worker runs in
     this process. ``scheduler`` is the address of a running Dask scheduler (``dask`` only).
     """
-    if name not in BACKENDS:
-        raise ValueError(f"backend {name!r} is unknown: allowed {BACKENDS}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)):
-        raise ValueError(f"workers = {workers!r} is out of range: allowed [1, inf)")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers = {workers} is out of range: allowed [1, inf)")
+    check_choice("backend", name, BACKENDS)
+    if workers is not None:
+        check_integer("workers", workers, COUNT)
     if scheduler is not None and name != "dask":
         raise ValueError("--scheduler needs --backend dask")
     imports = tuple(imports)

@@ -34,6 +34,7 @@ from tqdm.auto import tqdm
 from reverb_twin.agents.base import Controller
 from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
 from reverb_twin.core.beliefs import KalmanBelief
+from reverb_twin.core.config.checks import COUNT, check_integer, out_of_range
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.plants.base import state_dim
@@ -50,9 +51,7 @@ from reverb_twin.stats.state_space import StateSpaceGrid
 
 def check_runs(runs: int) -> int:
     """A clear error for a run count that is not a positive integer."""
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs = {runs!r} is out of range: allowed [1, inf)")
-    return runs
+    return check_integer("runs", runs, COUNT)
 
 
 def check_shadow(scheme: str, shadow: Iterable[str]) -> tuple[str, ...]:
@@ -63,7 +62,7 @@ def check_shadow(scheme: str, shadow: Iterable[str]) -> tuple[str, ...]:
     shadow = tuple(shadow)
     unknown = [s for s in shadow if s not in SHADOW_SCHEMES]
     if unknown:
-        raise ValueError(f"shadow = {shadow!r} is out of range: allowed any of {SHADOW_SCHEMES}")
+        raise out_of_range("shadow", shadow, f"any of {', '.join(SHADOW_SCHEMES)}")
     if shadow and get_scheme(scheme).belief is not KalmanBelief:
         raise ValueError(
             f"shadow = {shadow!r} needs a scheme whose twin plans with the EKF prior; "
@@ -206,11 +205,13 @@ def check_memory(
     needed = kept * per_run + engines * chunk * per_episode
     available = _available_memory()
     if available is not None and needed > 0.8 * available:
-        raise ValueError(
-            f"runs = {runs} needs about {needed / 2**30:.1f} GiB, more than this machine has "
-            f"free ({available / 2**30:.1f} GiB): allowed up to about "
-            f"{int(0.8 * available / per_run):,} runs per call kept in memory; stream "
-            "the chunks (on_chunk), or split a larger job with run_offset"
+        raise out_of_range(
+            "runs",
+            runs,
+            f"up to about {int(0.8 * available / per_run):,} runs per call kept in memory "
+            f"({runs} need about {needed / 2**30:.1f} GiB, more than this machine has free, "
+            f"{available / 2**30:.1f} GiB; stream the chunks (on_chunk), or split a larger job "
+            "with run_offset)",
         )
     return needed
 
