@@ -120,7 +120,7 @@ def test_an_unknown_scheme_is_an_argparse_error(capsys):
         main(["evaluate", "--scheme", "fancy", "--policy", "heuristic"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert "unknown scheme 'fancy'" in err and "reverb, perfect, cost, error, traditional" in err
+    assert "--scheme = 'fancy' is unknown: allowed reverb, perfect, cost, error, traditional" in err
 
 
 def test_a_missing_policy_file_exits_2_with_a_clear_message(capsys, tmp_path):

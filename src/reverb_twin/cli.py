@@ -7,19 +7,32 @@ import argparse
 import contextlib
 import importlib.util
 import json
-import math
 import os
 import shlex
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any, TypeVar
 
+from reverb_twin.core.config.checks import (
+    COUNT,
+    LEGACY_SEED,
+    NON_NEGATIVE,
+    SEED,
+    ConfigError,
+    Range,
+    check_integer,
+    check_number,
+)
 from reverb_twin.core.config.schema import DISTANCE, Config
 from reverb_twin.core.loading import load_config, parse_override
-from reverb_twin.core.schemes import REPRODUCE_SCHEMES, scheme_names
+from reverb_twin.core.schemes import REPRODUCE_SCHEMES
+from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.plugins import import_modules, load_entry_points
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, WorkerLostError
+
+T = TypeVar("T")
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,7 +66,7 @@ def _backend_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--workers",
-        type=_positive_int,
+        type=_integer("--workers"),
         default=None,
         help="worker processes (default: one per CPU; local with 1 runs in this process)",
     )
@@ -93,60 +106,60 @@ def _load(args: argparse.Namespace) -> Config:
     return load_config(args.configs, dict(parse_override(o) for o in args.overrides))
 
 
-def _scheme(text: str) -> str:
-    if text not in scheme_names():
-        raise argparse.ArgumentTypeError(
-            f"unknown scheme {text!r}: allowed {', '.join(scheme_names())} (a scheme of your "
-            "own: --import MODULE)"
-        )
+# --- argument types: each value goes through the one checker, as a config field does ----------
+SCHEME_OF_YOUR_OWN = "a scheme of your own: --import MODULE"
+
+
+def _argument(check: Callable[[str], T]) -> Callable[[str], T]:
+    """An argparse type: ``check(text)``, whose :class:`ConfigError` (naming the option, the
+    value and what is allowed) becomes argparse's error in the checker's own words."""
+
+    def parse(text: str) -> T:
+        try:
+            return check(text)
+        except ConfigError as err:
+            # An ArgumentError of no argument: argparse prints the usage, then the message as
+            # is (it names the option already), and exits with 2.
+            raise argparse.ArgumentError(None, str(err)) from None
+
+    return parse
+
+
+def _read(text: str) -> Any:
+    """``text`` as an int or a float, else the text, which the checker refuses by its type."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
     return text
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is out of range: allowed [1, inf)")
-    return value
+def _integer(option: str, allowed: Range = COUNT) -> Callable[[str], int]:
+    return _argument(lambda text: check_integer(option, _read(text), allowed))
+
+
+def _number(option: str, allowed: Range) -> Callable[[str], float]:
+    return _argument(lambda text: check_number(option, _read(text), allowed))
+
+
+def _scheme(option: str) -> Callable[[str], str]:
+    return _argument(lambda text: check_scheme_name(option, text, SCHEME_OF_YOUR_OWN))
 
 
 def _policy_path(text: str) -> str | Path:
     if text == "heuristic":
         return text
     if not text.strip():
-        raise argparse.ArgumentTypeError("is empty: give a policy file, or 'heuristic'")
+        raise ConfigError("--policy is empty: give a policy file, or 'heuristic'")
     return Path(text)
 
 
 def _scheme_policy(text: str) -> tuple[str, Path]:
     scheme, sep, path = text.partition("=")
     if not sep or not path.strip():
-        raise argparse.ArgumentTypeError(f"{text!r} must look like SCHEME=FILE")
-    return _scheme(scheme), Path(path)
-
-
-def _distance(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value in DISTANCE):
-        raise argparse.ArgumentTypeError(
-            f"{text} is out of range: allowed [{DISTANCE.low:g}, {DISTANCE.high:g}] metres"
-        )
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} is out of range: allowed [0, inf)")
-    return value
+        raise ConfigError(f"--policy {text!r} must look like SCHEME=FILE")
+    return check_scheme_name("--policy SCHEME", scheme, SCHEME_OF_YOUR_OWN), Path(path)
 
 
 # --- commands ---------------------------------------------------------------------------------
@@ -350,17 +363,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's Section V (figures, table, report)")
-    p.add_argument("--runs", type=_positive_int, default=1000, help="Monte Carlo runs per scheme")
+    p.add_argument(
+        "--runs", type=_integer("--runs"), default=1000, help="Monte Carlo runs per scheme"
+    )
     p.add_argument(
         "--schemes",
         nargs="+",
-        type=_scheme,
+        type=_scheme("--schemes"),
         default=None,
         help=f"schemes to run (default: {' '.join(REPRODUCE_SCHEMES)}; with the shipped "
         "policies, those shipped for the plant)",
     )
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="base seed; run r uses (seed, r)")
+    p.add_argument(
+        "--seed",
+        type=_integer("--seed", SEED),
+        default=0,
+        help="base seed; run r uses (seed, r)",
+    )
     how = p.add_mutually_exclusive_group()
     how.add_argument("--train", action="store_true", help="train every scheme from scratch first")
     how.add_argument(
@@ -372,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy",
         dest="policies",
         action="append",
-        type=_scheme_policy,
+        type=_argument(_scheme_policy),
         default=[],
         metavar="SCHEME=FILE",
         help="evaluate SCHEME with this policy file (repeatable)",
@@ -427,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument(
         "--trials",
-        type=_positive_int,
+        type=_integer("--trials"),
         default=None,
         help="trials to reach in the study (default: the spec's trials)",
     )
@@ -450,46 +470,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("train", help="train the PPO agent of one scheme")
-    p.add_argument("--scheme", type=_scheme, required=True)
+    p.add_argument("--scheme", type=_scheme("--scheme"), required=True)
     p.add_argument(
         "--timesteps",
-        type=_positive_int,
+        type=_integer("--timesteps"),
         default=None,
         help="training timesteps (default: ppo.total_timesteps of the config)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_integer("--seed", LEGACY_SEED), default=0)
     p.add_argument("--out", type=Path, default=Path("policies"), help="folder for the policy")
-    p.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="STEPS")
+    p.add_argument(
+        "--checkpoint-every", type=_integer("--checkpoint-every"), default=None, metavar="STEPS"
+    )
     p.add_argument("--tensorboard", action="store_true", help="TensorBoard logs in OUT/logs")
     p.add_argument("--csv", action="store_true", help="CSV training logs in OUT/logs")
     p.add_argument(
         "--eval-episodes",
-        type=_non_negative_int,
+        type=_integer("--eval-episodes", NON_NEGATIVE),
         default=200,
         help="evaluation episodes after training (0: none)",
     )
-    p.add_argument("--eval-seed", type=int, default=1000)
+    p.add_argument("--eval-seed", type=_integer("--eval-seed", SEED), default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a policy over Monte Carlo episodes")
-    p.add_argument("--scheme", type=_scheme, required=True)
-    p.add_argument("--episodes", type=_positive_int, default=200)
+    p.add_argument("--scheme", type=_scheme("--scheme"), required=True)
+    p.add_argument("--episodes", type=_integer("--episodes"), default=200)
     p.add_argument(
         "--policy",
-        type=_policy_path,
+        type=_argument(_policy_path),
         default=None,
         help="policy file, or 'heuristic' (default: the shipped policy)",
     )
-    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--seed", type=_integer("--seed", SEED), default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
     _backend_arguments(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("power", help="print Lemma 1's transmit power, exact and Azari")
-    p.add_argument("--distances", type=_distance, nargs="+", default=[1.0, 10.0, 20.0])
+    p.add_argument(
+        "--distances", type=_number("--distances", DISTANCE), nargs="+", default=[1.0, 10.0, 20.0]
+    )
     _config_arguments(p)
     p.set_defaults(func=cmd_power)
 

@@ -72,8 +72,8 @@ SEED = dataclasses.replace(
 LEGACY_SEED = Range(
     0,
     2**32 - 1,
-    reason="numpy's legacy global seed, which Stable-Baselines3 sets from a training seed, and "
-    "Optuna's sampler take [0, 2^32)",
+    reason="Stable-Baselines3 seeds numpy's legacy global generator with a training seed, and "
+    "Optuna's sampler seeds a RandomState: both take [0, 2^32)",
 )
 
 
