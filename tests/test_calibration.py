@@ -262,8 +262,8 @@ GOOD = ALPHA + ERROR_POWER
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda s: "trails = 3\n" + s, r"unknown key 'trails'; did you mean 'trials'"),
-        (lambda s: s.replace("[set]", "[sett]"), r"unknown key 'sett'; did you mean 'set'"),
+        (lambda s: "trails = 3\n" + s, r"unknown key trails; did you mean 'trials'"),
+        (lambda s: s.replace("[set]", "[sett]"), r"unknown key sett; did you mean 'set'"),
         (
             lambda s: s.replace("high = 4.0", "high = 2.0"),
             r"parameters\.channel\.path_loss_exponent: low = 2\.0 must be below",
@@ -275,11 +275,12 @@ GOOD = ALPHA + ERROR_POWER
         ),
         (
             lambda s: s.replace("high = 4.0", "high = 4.0\nlog = 1"),
-            r"parameters\.channel\.path_loss_exponent\.log must be true or false",
+            r"parameters\.channel\.path_loss_exponent\.log must be a boolean \(true or false\), "
+            r"got 1",
         ),
         (
             lambda s: s.replace("high = 4.0", "high = 4.0\nstep = 1"),
-            r"unknown key 'parameters\.channel\.path_loss_exponent\.step'",
+            r"unknown key parameters\.channel\.path_loss_exponent\.step",
         ),
         (
             lambda s: s.replace("path_loss_exponent", "path_loss"),
@@ -313,7 +314,7 @@ GOOD = ALPHA + ERROR_POWER
         ),
         (
             lambda s: s.replace("value = 2.0", "value = 1" + "0" * 400),
-            r"targets\[0\]\.value = 10+ is out of range: allowed \(0, inf\)",
+            r"targets\[0\]\.value must be finite, got 10+",
         ),
         (
             lambda s: s.replace("value = 2.0", 'value = 2.0\nrelative_to = "error"'),
@@ -325,7 +326,7 @@ GOOD = ALPHA + ERROR_POWER
         ),
         (
             lambda s: s.replace("runs = 4", "runs = 0"),
-            r"runs = 0 is out of range: allowed integers \[1, inf\)",
+            r"runs = 0 is out of range: allowed \[1, inf\)",
         ),
         (
             lambda s: s.replace('"heuristic"', '"trained"'),

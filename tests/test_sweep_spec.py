@@ -78,24 +78,24 @@ def test_a_list_valued_field_is_json_text_and_base_files_layer(tmp_path):
 
 
 BAD_SPECS = [
-    ("rnus = 5\n" + VALID, r"unknown key 'rnus'; did you mean 'runs'\?"),
+    ("rnus = 5\n" + VALID, r"unknown key rnus; did you mean 'runs'\? Allowed keys: base, "),
     ("runs = 5\n", r"schemes is missing"),
     ("schemes = []\n", r"schemes is empty"),
     ('schemes = ["reverb", "nope"]\n', r"schemes\[1\] = 'nope' is unknown: allowed reverb"),
     ('schemes = ["reverb", "reverb"]\n', r"schemes names 'reverb' twice"),
     ('schemes = "reverb"\n', r"schemes must be a list of names"),
-    (VALID + "runs = 0\n", r"runs = 0 is out of range: allowed integers \[1, inf\)"),
-    (VALID + "runs = 2.5\n", r"runs = 2.5 is out of range"),
-    (VALID + "runs = true\n", r"runs = True is out of range"),
-    (VALID + 'runs = "10"\n', r"runs = '10' is out of range"),
-    (VALID + "eval_seed = -1\n", r"eval_seed = -1 is out of range: allowed integers \[0, inf\)"),
+    (VALID + "runs = 0\n", r"runs = 0 is out of range: allowed \[1, inf\)"),
+    (VALID + "runs = 2.5\n", r"runs must be an integer in \[1, inf\), got 2.5"),
+    (VALID + "runs = true\n", r"runs must be an integer in \[1, inf\), got True"),
+    (VALID + 'runs = "10"\n', r"runs must be an integer in \[1, inf\), got '10'"),
+    (VALID + "eval_seed = -1\n", r"eval_seed = -1 is out of range: allowed \[0, inf\) \(numpy"),
     (
         VALID + "seeds = [-1]\n",
-        r"seeds\[0\] = -1 is out of range: allowed integers \[0, 4294967295\]",
+        r"seeds\[0\] = -1 is out of range: allowed \[0, 4294967295\] \(Stable-Baselines3",
     ),
     (VALID + "seeds = [0, 4294967296]\n", r"seeds\[1\] = 4294967296 is out of range"),
-    (VALID + "seeds = []\n", r"seeds must be a non-empty list"),
-    (VALID + "seeds = 3\n", r"seeds must be a non-empty list"),
+    (VALID + "seeds = []\n", r"seeds is empty: give at least one"),
+    (VALID + "seeds = 3\n", r"seeds must be a list of integers, got 3"),
     (VALID + "seeds = [1, 1]\n", r"seeds names 1 twice"),
     (VALID + 'controller = "magic"\n', r"controller = 'magic' is unknown: allowed train, heur"),
     (VALID + 'imports = ["no_such_module_xyz"]\n', r"imports: --import no_such_module_xyz: cannot"),
@@ -204,7 +204,7 @@ def test_the_command_line_exits_2_with_the_message(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert err.strip() == (
-        f"reverb-twin: error: {spec}: runs = -3 is out of range: allowed integers [1, inf)"
+        f"reverb-twin: error: {spec}: runs = -3 is out of range: allowed [1, inf)"
     )
     assert not (tmp_path / "out").exists()
 

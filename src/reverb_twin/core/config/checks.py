@@ -147,14 +147,9 @@ def check_names(
 ) -> tuple[str, ...]:
     """A list of distinct, non-empty names, each one of ``choices`` if given (and at least one
     unless ``empty``)."""
-    if (
-        isinstance(value, str)
-        or not isinstance(value, Sequence)
-        or not all(isinstance(v, str) and v for v in value)
-    ):
+    check_list(name, value, "names", empty)
+    if not all(isinstance(v, str) and v for v in value):
         raise ConfigError(f"{name} must be a list of names, got {show(value)}")
-    if not value and not empty:
-        raise ConfigError(f"{name} is empty: give at least one")
     check_distinct(name, value)
     if choices is not None:
         for i, item in enumerate(value):
@@ -184,14 +179,17 @@ def check_table(name: str, value: Any, example: str) -> Mapping:
     return value
 
 
-def check_list(name: str, value: Any, of: str) -> Sequence:
+def check_list(name: str, value: Any, of: str, empty: bool = True) -> Sequence:
+    """``value``, a list (of ``of``, which the caller checks), and not empty unless ``empty``."""
     if isinstance(value, str) or not isinstance(value, Sequence):
         raise ConfigError(f"{name} must be a list of {of}, got {show(value)}")
+    if not value and not empty:
+        raise ConfigError(f"{name} is empty: give at least one")
     return value
 
 
-def check_integers(name: str, value: Any, allowed: Range) -> tuple[int, ...]:
-    items = check_list(name, value, "integers")
+def check_integers(name: str, value: Any, allowed: Range, empty: bool = True) -> tuple[int, ...]:
+    items = check_list(name, value, "integers", empty)
     return tuple(check_integer(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
 
 

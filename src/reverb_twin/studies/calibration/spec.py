@@ -35,26 +35,42 @@ indices after it (``network.noise_std_range.1.0`` is row 1, column 0; ``.0`` of 
 its first entry). Two parameters on the ends of one noise range should have ranges that do not
 overlap: a trial whose config is refused (low above high) fails and is recorded as failed.
 
-Everything is checked before any work starts, with one-line errors that name the spec file and
-the field (:class:`~reverb_twin.studies.sweep.spec.SpecError`, exit code 2 on the command
-line): unknown keys, values out of range, an unknown scheme or metric, REVERB as a target (its
-figures are the out-of-sample prediction), a controller that cannot act for a target's scheme,
-and the config with every parameter at its low, and at its high.
+Everything is checked before any work starts, by the one checker of every input
+(:mod:`reverb_twin.core.config.checks`), with one-line errors that name the spec file and the
+field (:class:`~reverb_twin.studies.specs.SpecError`, exit code 2 on the command line):
+unknown keys, values out of range, an unknown scheme or metric, REVERB as a target (its figures
+are the out-of-sample prediction), a controller that cannot act for a target's scheme, and the
+config with every parameter at its low, and at its high.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.checks import (
+    COUNT,
+    LEGACY_SEED,
+    NON_NEGATIVE,
+    POSITIVE,
+    REAL,
+    SEED,
+    ConfigError,
+    Range,
+    check_boolean,
+    check_choice,
+    check_file,
+    check_integer,
+    check_number,
+    out_of_range,
+    reject_unknown,
+)
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
-from reverb_twin.core.schemes import scheme_names
+from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.stats.metrics import summary_metrics
 from reverb_twin.studies.calibration.controller import (
     CONTROLLERS,
@@ -62,16 +78,14 @@ from reverb_twin.studies.calibration.controller import (
     make_controller,
     policy_sha256,
 )
-from reverb_twin.studies.sweep.spec import (
-    MAX_SEED,
+from reverb_twin.studies.specs import (
     SpecError,
-    _base,
-    _count,
-    _fields,
-    check_keys,
-    plant_features,
-    read_toml,
+    base_files,
+    dotted_fields,
+    read_spec,
+    spec_errors,
 )
+from reverb_twin.studies.sweep.spec import plant_features
 
 KEYS = (
     "base",
@@ -88,7 +102,8 @@ KEYS = (
     "sensitivity_points",
 )
 """The keys a calibration spec may hold."""
-PARAMETER_KEYS = ("low", "high", "log", "integer")
+FLAGS = ("log", "integer")
+PARAMETER_KEYS = ("low", "high", *FLAGS)
 TARGET_KEYS = ("scheme", "metric", "value", "relative_to", "weight")
 NOT_A_TARGET = "reverb"
 """REVERB's figures are what the calibrated scenario predicts: never fitted."""
@@ -223,13 +238,10 @@ def _policy(spec_path: Path, controller: str, value: Any) -> Path | None:
     if value is None:
         return None
     if controller != "perfect-policy":
-        raise SpecError(f"{spec_path}: policy is for controller = 'perfect-policy' only")
+        raise ConfigError("policy is for controller = 'perfect-policy' only")
     if not isinstance(value, str) or not value.strip():
-        raise SpecError(f"{spec_path}: policy must be a policy file name, got {value!r}")
-    path = spec_path.parent / value
-    if not path.is_file():
-        raise SpecError(f"{spec_path}: policy: policy file {str(path)!r} does not exist")
-    return path
+        raise ConfigError(f"policy must be a policy file name, got {value!r}")
+    return check_file(spec_path.parent / value, "policy file", "policy")
 
 
 # --- reading ------------------------------------------------------------------------------------
@@ -237,40 +249,34 @@ def load_calibration_spec(path: str | Path) -> CalibrationSpec:
     """Read and check the spec at ``path``. Raises :class:`SpecError`."""
     path = Path(path)
     where = str(path)
-    data = read_toml(path, "calibration spec")
-    check_keys(where, "", data, KEYS)
-    controller = data.get("controller", "perfect-policy")
-    if controller not in CONTROLLERS:
-        raise SpecError(
-            f"{where}: controller = {controller!r} is unknown: allowed {', '.join(CONTROLLERS)}"
+    data = read_spec(path, "calibration spec")
+    with spec_errors(where):
+        reject_unknown("", data, KEYS, "key")
+        controller = check_choice(
+            "controller", data.get("controller", "perfect-policy"), CONTROLLERS
         )
-    spec = CalibrationSpec(
-        path=path,
-        base=_base(path, data.get("base", [])),
-        overrides=_fields(where, "set", data.get("set", {})),
-        parameters=_parameters(where, data.get("parameters")),
-        targets=_targets(where, data.get("targets")),
-        controller=controller,
-        policy=_policy(path, controller, data.get("policy")),
-        runs=_count(where, "runs", data.get("runs", 200), low=1),
-        eval_seed=_count(where, "eval_seed", data.get("eval_seed", 1000), low=0),
-        trials=_count(where, "trials", data.get("trials", 100), low=1),
-        sampler_seed=_count(where, "sampler_seed", data.get("sampler_seed", 0), 0, MAX_SEED),
-        startup_trials=_count(where, "startup_trials", data.get("startup_trials", 10), low=1),
-        sensitivity_points=_count(
-            where, "sensitivity_points", data.get("sensitivity_points", 5), low=0
-        ),
-    )
+        spec = CalibrationSpec(
+            path=path,
+            base=base_files(path, data.get("base", [])),
+            overrides=dotted_fields("set", data.get("set", {})),
+            parameters=_parameters(data.get("parameters")),
+            targets=_targets(data.get("targets")),
+            controller=controller,
+            policy=_policy(path, controller, data.get("policy")),
+            runs=_integer(data, "runs", 200),
+            eval_seed=_integer(data, "eval_seed", 1000, SEED),
+            trials=_integer(data, "trials", 100),
+            sampler_seed=_integer(data, "sampler_seed", 0, LEGACY_SEED),
+            startup_trials=_integer(data, "startup_trials", 10),
+            sensitivity_points=_integer(data, "sensitivity_points", 5, NON_NEGATIVE),
+        )
     _check_configs(spec)
     return spec
 
 
-def _finite(number: float) -> bool:
-    """A finite float, or an int within float range (TOML integers have no bound)."""
-    try:
-        return math.isfinite(number)
-    except OverflowError:
-        return False
+def _integer(data: Mapping[str, Any], key: str, default: int, allowed: Range = COUNT) -> int:
+    """The integer ``data[key]`` (``default`` where it is left out), within ``allowed``."""
+    return check_integer(key, data.get(key, default), allowed)
 
 
 def _leaves(prefix: str, table: Mapping[str, Any]) -> list[tuple[str, Any]]:
@@ -287,81 +293,65 @@ def _leaves(prefix: str, table: Mapping[str, Any]) -> list[tuple[str, Any]]:
     return found
 
 
-def _parameters(where: str, table: Any) -> tuple[Parameter, ...]:
+def _parameters(table: Any) -> tuple[Parameter, ...]:
     if not isinstance(table, dict) or not table:
-        raise SpecError(
-            f"{where}: parameters must be a non-empty table such as "
+        raise ConfigError(
+            "parameters must be a non-empty table such as "
             '[parameters."channel.path_loss_exponent"] with low and high'
         )
     parameters = []
     for name, entry in _leaves("", table):
-        at = f"{where}: parameters.{name}"
+        at = f"parameters.{name}"
         if not isinstance(entry, dict):
-            raise SpecError(f"{at} must be a table with low and high")
-        check_keys(where, f"parameters.{name}.", entry, PARAMETER_KEYS)
+            raise ConfigError(f"{at} must be a table with low and high")
+        reject_unknown(at, entry, PARAMETER_KEYS, "key")
         parts = name.split(".")
         if len(parts) < 2 or not all(p.isdigit() for p in parts[2:]):
-            raise SpecError(
+            raise ConfigError(
                 f"{at} must name a field as 'section.field', then any element indices, e.g. "
                 "network.noise_std_range.1.0"
             )
-        flags = {}
-        for flag in ("log", "integer"):
-            flags[flag] = entry.get(flag, False)
-            if not isinstance(flags[flag], bool):
-                raise SpecError(f"{at}.{flag} must be true or false, got {flags[flag]!r}")
-        ends = []
-        for end in ("low", "high"):
-            value = entry.get(end)
-            kinds = (int,) if flags["integer"] else (int, float)
-            if isinstance(value, bool) or not isinstance(value, kinds) or not _finite(value):
-                kind = "an integer" if flags["integer"] else "a finite number"
-                raise SpecError(f"{at}.{end} must be {kind}, got {value!r}")
-            ends.append(value)
-        low, high = ends
+        flags = {flag: check_boolean(f"{at}.{flag}", entry.get(flag, False)) for flag in FLAGS}
+        check = check_integer if flags["integer"] else check_number
+        low, high = entry.get("low"), entry.get("high")
+        for end, value in (("low", low), ("high", high)):
+            check(f"{at}.{end}", value, REAL)  # kept as written: 2 stays 2 in the record
         if not low < high:
-            raise SpecError(f"{at}: low = {low!r} must be below high = {high!r}")
+            raise ConfigError(f"{at}: low = {low!r} must be below high = {high!r}")
         if flags["log"] and low <= 0:
-            raise SpecError(f"{at}.low = {low!r} is out of range: allowed (0, high) with log")
+            raise out_of_range(f"{at}.low", low, "(0, high) with log")
         parameters.append(Parameter(name, low, high, **flags))
     return tuple(parameters)
 
 
-def _targets(where: str, value: Any) -> tuple[Target, ...]:
+def _targets(value: Any) -> tuple[Target, ...]:
     if not isinstance(value, list) or not value or not all(isinstance(t, dict) for t in value):
-        raise SpecError(f"{where}: targets must be a non-empty array of tables ([[targets]])")
+        raise ConfigError("targets must be a non-empty array of tables ([[targets]])")
     targets = []
     for i, entry in enumerate(value):
-        at = f"{where}: targets[{i}]"
-        check_keys(where, f"targets[{i}].", entry, TARGET_KEYS)
+        at = f"targets[{i}]"
+        reject_unknown(at, entry, TARGET_KEYS, "key")
         for key in ("scheme", "relative_to"):
             scheme = entry.get(key)
             if key == "relative_to" and scheme is None:
                 continue
-            if scheme not in scheme_names():
-                raise SpecError(
-                    f"{at}.{key} = {scheme!r} is unknown: allowed {', '.join(scheme_names())}"
-                )
+            check_scheme_name(f"{at}.{key}", scheme)
             if scheme == NOT_A_TARGET:
-                raise SpecError(
+                raise ConfigError(
                     f"{at}.{key} = {scheme!r}: REVERB is never a calibration target (its "
                     "figures are what the calibrated scenario predicts)"
                 )
         if entry.get("relative_to") == entry["scheme"]:
-            raise SpecError(f"{at}.relative_to must name another scheme than {entry['scheme']!r}")
-        numbers = {}
-        for key, default in (("value", None), ("weight", 1.0)):
-            number = entry.get(key, default)
-            if isinstance(number, bool) or not isinstance(number, int | float):
-                raise SpecError(f"{at}.{key} must be a number, got {number!r}")
-            if not (_finite(number) and number > 0):
-                raise SpecError(f"{at}.{key} = {number!r} is out of range: allowed (0, inf)")
-            numbers[key] = float(number)
+            raise ConfigError(f"{at}.relative_to must name another scheme than {entry['scheme']!r}")
+        numbers = {
+            key: check_number(f"{at}.{key}", entry.get(key, default), POSITIVE)
+            for key, default in (("value", None), ("weight", 1.0))
+        }
         target = Target(
             entry["scheme"], entry.get("metric"), **numbers, relative_to=entry.get("relative_to")
         )
         if any(t.label == target.label for t in targets):
-            raise SpecError(f"{at} repeats the target {target.label!r}")
+            raise ConfigError(f"{at} repeats the target {target.label!r}")
         targets.append(target)
     return tuple(targets)
 
@@ -394,12 +384,9 @@ def _check_configs(spec: CalibrationSpec) -> None:
         except ConfigError as err:
             raise SpecError(f"{where}: parameters at their {end} ({names}): {err}") from None
     metrics = summary_metrics(plant_features(config))
-    for i, target in enumerate(spec.targets):
-        if target.metric not in metrics:
-            raise SpecError(
-                f"{where}: targets[{i}].metric = {target.metric!r} is unknown: allowed "
-                f"{', '.join(metrics)}"
-            )
+    with spec_errors(where):
+        for i, target in enumerate(spec.targets):
+            check_choice(f"targets[{i}].metric", target.metric, tuple(metrics))
     try:
         policy = spec.controller_bytes()
         for scheme in spec.schemes:

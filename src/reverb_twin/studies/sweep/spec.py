@@ -5,34 +5,52 @@ overrides for every point (``[set]``), a ``[grid]`` of dotted fields to lists, c
 Cartesian product, and explicit ``[[points]]`` tables appended after the grid. Each point is a
 full config: ``load_config(base, {**set, **point overrides})``.
 
-Everything is checked before any work starts, with one-line errors that name the spec file and
-the field (:class:`SpecError`): unknown keys, values of the wrong type or out of range, an
-unknown scheme or controller, a module that cannot be imported, and every point's config, whose
-:class:`~reverb_twin.core.config.checks.ConfigError` is prefixed with the point it comes from.
+Everything is checked before any work starts, by the one checker of every input
+(:mod:`reverb_twin.core.config.checks`), with one-line errors that name the spec file and the
+field (:class:`~reverb_twin.studies.specs.SpecError`): unknown keys, values of the wrong type or
+out of range, an unknown scheme or controller, a module that cannot be imported, and every
+point's config, whose :class:`~reverb_twin.core.config.checks.ConfigError` is prefixed with the
+point it comes from.
 """
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import itertools
 import json
 import math
-import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from reverb_twin.core.config.checks import ConfigError
+from reverb_twin.core.config.checks import (
+    COUNT,
+    LEGACY_SEED,
+    SEED,
+    ConfigError,
+    check_choice,
+    check_distinct,
+    check_integer,
+    check_integers,
+    check_names,
+    reject_unknown,
+)
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.plants import make_plant
 from reverb_twin.core.plants.base import feature_names
-from reverb_twin.core.schemes import scheme_names
+from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.plugins import import_modules
+from reverb_twin.studies.specs import (
+    SpecError,
+    base_files,
+    dotted_fields,
+    read_spec,
+    spec_errors,
+)
 
 CONTROLLERS = ("train", "heuristic", "shipped")
 """How each scheme acts: a PPO policy trained here, the energy-pumping heuristic, or the policy
@@ -54,12 +72,7 @@ KEYS = (
 MAX_POINTS = 10_000
 """The most points a spec may hold: a typo in a grid (ten lists of ten) should not start
 billions of trainings."""
-MAX_SEED = 2**32 - 1
-"""Training seeds go to numpy's legacy global seed (through Stable-Baselines3): [0, 2^32)."""
-
-
-class SpecError(ValueError):
-    """A sweep spec that cannot run: the message names the spec file and the field."""
+SCHEME_OF_YOUR_OWN = "a scheme of your own: name its module in imports"
 
 
 @dataclass(frozen=True)
@@ -162,155 +175,55 @@ def _sha256(path: Path) -> str:
 
 
 # --- reading ------------------------------------------------------------------------------------
-def read_toml(path: Path, what: str) -> dict[str, Any]:
-    """The TOML table of the spec file at ``path`` (``what``: "sweep spec", ...), or a
-    :class:`SpecError` naming it."""
-    where = str(path)
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"{what} {where!r} does not exist") from None
-    except OSError as err:
-        raise SpecError(f"{what} {where!r} cannot be read: {err.strerror}") from None
-    except ValueError as err:  # TOMLDecodeError, not UTF-8
-        raise SpecError(f"{what} {where!r} is not valid TOML: {err}") from None
-
-
-def check_keys(where: str, prefix: str, table: Mapping[str, Any], keys: Sequence[str]) -> None:
-    """Refuse a key of ``table`` not in ``keys``, naming it (as ``prefix`` + key) and the
-    closest allowed one."""
-    for key in table:
-        if key not in keys:
-            close = difflib.get_close_matches(key, keys, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise SpecError(
-                f"{where}: unknown key '{prefix}{key}'{hint} Allowed keys: {', '.join(keys)}"
-            )
-
-
 def load_spec(path: str | Path) -> SweepSpec:
     """Read, check and expand the spec at ``path``; imports its ``imports`` modules first (so
     that its schemes and plants are known). Raises :class:`SpecError`."""
     path = Path(path)
     where = str(path)
-    data = read_toml(path, "sweep spec")
-    check_keys(where, "", data, KEYS)
-    imports = tuple(_strings(where, "imports", data.get("imports", []), empty=True))
-    try:
-        import_modules(imports)
-    except ValueError as err:
-        raise SpecError(f"{where}: imports: {err}") from None
-    controller = data.get("controller", "train")
-    if controller not in CONTROLLERS:
-        raise SpecError(
-            f"{where}: controller = {controller!r} is unknown: allowed {', '.join(CONTROLLERS)}"
+    data = read_spec(path, "sweep spec")
+    with spec_errors(where):
+        reject_unknown("", data, KEYS, "key")
+        imports = check_names("imports", data.get("imports", []), empty=True)
+        try:
+            import_modules(imports)
+        except ValueError as err:
+            raise SpecError(f"{where}: imports: {err}") from None
+        controller = check_choice("controller", data.get("controller", "train"), CONTROLLERS)
+        if "schemes" not in data:
+            raise ConfigError('schemes is missing: give a list, e.g. schemes = ["reverb"]')
+        schemes = check_names("schemes", data["schemes"])
+        for i, scheme in enumerate(schemes):
+            check_scheme_name(f"schemes[{i}]", scheme, SCHEME_OF_YOUR_OWN)
+        grid = dotted_fields("grid", data.get("grid", {}))
+        for name, values in grid.items():
+            if not isinstance(values, list) or not values:
+                raise ConfigError(f"grid.{name} must be a non-empty list of values")
+        explicit = data.get("points", [])
+        if not isinstance(explicit, list) or not all(isinstance(t, dict) for t in explicit):
+            raise ConfigError("points must be an array of tables ([[points]])")
+        explicit = [dotted_fields(f"points[{i}]", t) for i, t in enumerate(explicit)]
+        overrides = dotted_fields("set", data.get("set", {}))
+        for name in grid:
+            if name in overrides:
+                raise ConfigError(f"{name} is both in [set] and in [grid]: keep one")
+        base = base_files(path, data.get("base", []))
+        seeds = check_integers("seeds", data.get("seeds", [0]), LEGACY_SEED, empty=False)
+        check_distinct("seeds", seeds)
+        spec = SweepSpec(
+            path=path,
+            base=base,
+            overrides=overrides,
+            grid=grid,
+            explicit=explicit,
+            schemes=schemes,
+            seeds=seeds,
+            runs=check_integer("runs", data.get("runs", 1000), COUNT),
+            eval_seed=check_integer("eval_seed", data.get("eval_seed", 1000), SEED),
+            controller=controller,
+            imports=imports,
+            points=(),
         )
-    schemes = _strings(where, "schemes", data.get("schemes"))
-    for i, scheme in enumerate(schemes):
-        if scheme not in scheme_names():
-            raise SpecError(
-                f"{where}: schemes[{i}] = {scheme!r} is unknown: allowed "
-                f"{', '.join(scheme_names())} (a scheme of your own: name its module in imports)"
-            )
-    grid = _fields(where, "grid", data.get("grid", {}))
-    for name, values in grid.items():
-        if not isinstance(values, list) or not values:
-            raise SpecError(f"{where}: grid.{name} must be a non-empty list of values")
-    explicit = data.get("points", [])
-    if not isinstance(explicit, list) or not all(isinstance(t, dict) for t in explicit):
-        raise SpecError(f"{where}: points must be an array of tables ([[points]])")
-    explicit = [_fields(where, f"points[{i}]", t) for i, t in enumerate(explicit)]
-    overrides = _fields(where, "set", data.get("set", {}))
-    for name in grid:
-        if name in overrides:
-            raise SpecError(f"{where}: {name} is both in [set] and in [grid]: keep one")
-    base = _base(path, data.get("base", []))
-    spec = SweepSpec(
-        path=path,
-        base=base,
-        overrides=overrides,
-        grid=grid,
-        explicit=explicit,
-        schemes=tuple(schemes),
-        seeds=tuple(_seeds(where, data.get("seeds", [0]))),
-        runs=_count(where, "runs", data.get("runs", 1000), low=1),
-        eval_seed=_count(where, "eval_seed", data.get("eval_seed", 1000), low=0),
-        controller=controller,
-        imports=imports,
-        points=(),
-    )
     return _with_points(spec)
-
-
-def _fields(where: str, name: str, table: Any) -> dict[str, Any]:
-    """A table of dotted fields. TOML reads an unquoted ``channel.path_loss_exponent = 3`` as
-    a nested table, so a key without a dot is a section, whose fields it holds."""
-    if not isinstance(table, dict):
-        raise SpecError(f"{where}: {name} must be a table of 'section.field' keys")
-    fields: dict[str, Any] = {}
-    for key, value in table.items():
-        if "." in key:
-            items = [(key, value)]
-        elif isinstance(value, dict):
-            items = [(f"{key}.{field}", v) for field, v in value.items()]
-        else:
-            raise SpecError(f"{where}: {name}.{key} must name a field as 'section.field'")
-        for field, v in items:
-            if field in fields:
-                raise SpecError(f"{where}: {name}.{field} is given twice")
-            fields[field] = v
-    return fields
-
-
-def _strings(where: str, name: str, value: Any, empty: bool = False) -> list[str]:
-    if value is None:
-        raise SpecError(f'{where}: {name} is missing: give a list, e.g. {name} = ["reverb"]')
-    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
-        raise SpecError(f"{where}: {name} must be a list of names, got {value!r}")
-    if not value and not empty:
-        raise SpecError(f"{where}: {name} is empty: give at least one")
-    if len(set(value)) != len(value):
-        raise SpecError(f"{where}: {name} names {_first_twice(value)!r} twice")
-    return value
-
-
-def _first_twice(values: Sequence[Any]) -> Any:
-    return next(v for i, v in enumerate(values) if v in values[:i])
-
-
-def _count(where: str, name: str, value: Any, low: int, high: int | None = None) -> int:
-    """An integer in [low, high] (high None: no bound)."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int)
-        or value < low
-        or (high is not None and value > high)
-    ):
-        allowed = f"[{low}, inf)" if high is None else f"[{low}, {high}]"
-        raise SpecError(f"{where}: {name} = {value!r} is out of range: allowed integers {allowed}")
-    return value
-
-
-def _seeds(where: str, value: Any) -> list[int]:
-    if not isinstance(value, list) or not value:
-        raise SpecError(f"{where}: seeds must be a non-empty list of integers, got {value!r}")
-    seeds = [_count(where, f"seeds[{i}]", s, low=0, high=MAX_SEED) for i, s in enumerate(value)]
-    if len(set(seeds)) != len(seeds):
-        raise SpecError(f"{where}: seeds names {_first_twice(seeds)!r} twice")
-    return seeds
-
-
-def _base(spec_path: Path, value: Any) -> tuple[Path, ...]:
-    """The base config file(s), relative to the spec's folder."""
-    names = [value] if isinstance(value, str) else value
-    if not isinstance(names, list) or not all(isinstance(n, str) and n.strip() for n in names):
-        raise SpecError(f"{spec_path}: base must be a config file name or a list of them")
-    paths = tuple(spec_path.parent / n for n in names)
-    for i, p in enumerate(paths):
-        if not p.is_file():
-            where = "base" if isinstance(value, str) else f"base[{i}]"
-            raise SpecError(f"{spec_path}: {where}: config file {str(p)!r} does not exist")
-    return paths
 
 
 def _with_points(spec: SweepSpec) -> SweepSpec:
