@@ -21,6 +21,7 @@ from reverb_twin.core.config.checks import (
     SEED,
     ConfigError,
     Range,
+    check_choice,
     check_integer,
     check_number,
 )
@@ -60,7 +61,8 @@ def _backend_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--backend",
-        choices=BACKENDS,
+        type=_argument(lambda text: check_choice("--backend", text, BACKENDS)),
+        choices=BACKENDS,  # for the help; the type refuses another name first
         default="local",
         help="where the work runs: local processes, or a Dask cluster (default: local)",
     )

@@ -35,7 +35,10 @@ def validate(config: Config) -> Config:
     gives a finite, positive power at the network's distances.
 
     :func:`reverb_twin.core.loading.load_config` and the twin call it; a config built by hand
-    from the dataclasses is checked section by section only, until then.
+    from the dataclasses is checked section by section only, until then. The power limit
+    ``channel.max_power_w`` is the twin's to check (:class:`~reverb_twin.core.twin.DigitalTwin`):
+    whether it leaves enough SAs depends on the network drawn or given, and on the scheme's
+    belief.
     :raises ConfigError: naming the field and what is allowed.
     """
     check_scheme_names(config.ppo)
