@@ -240,18 +240,17 @@ def test_a_wrong_type_names_the_range_unless_any_value_of_the_type_would_do():
         check_number("x", None)
 
 
-def test_check_names_refuses_a_non_list_an_empty_list_a_repeat_and_an_unknown_name():
-    assert check_names("s", ["a", "b"], ("a", "b", "c")) == ("a", "b")
-    assert check_names("s", [], empty=True) == ()
+def test_check_names_refuses_a_non_list_an_empty_name_an_empty_list_and_a_repeat():
+    assert check_names("s", ["a", "b"]) == ("a", "b")
+    assert check_names("s", []) == ()
     for value, message in (
         ("a", r"^s must be a list of names, got 'a'$"),
         (["a", ""], r"^s must be a list of names, got \['a', ''\]$"),
         ([], r"^s is empty: give at least one$"),
         (["a", "a"], r"^s names 'a' twice$"),
-        (["a", "d"], r"^s\[1\] = 'd' is unknown: allowed a, b, c \(say why\)$"),
     ):
         with pytest.raises(ConfigError, match=message):
-            check_names("s", value, ("a", "b", "c"), "say why")
+            check_names("s", value, empty=False)
 
 
 def test_reject_unknown_keeps_a_list_s_order_sorts_a_set_and_names_a_top_level_key_alone():

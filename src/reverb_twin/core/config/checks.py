@@ -138,22 +138,13 @@ def check_choice(name: str, value: Any, choices: Sequence[str], why: str = "") -
     return value
 
 
-def check_names(
-    name: str,
-    value: Any,
-    choices: Sequence[str] | None = None,
-    why: str = "",
-    empty: bool = False,
-) -> tuple[str, ...]:
-    """A list of distinct, non-empty names, each one of ``choices`` if given (and at least one
-    unless ``empty``)."""
+def check_names(name: str, value: Any, empty: bool = True) -> tuple[str, ...]:
+    """A list of distinct, non-empty names (and at least one unless ``empty``); the caller
+    checks each name against its registry."""
     check_list(name, value, "names", empty)
     if not all(isinstance(v, str) and v for v in value):
         raise ConfigError(f"{name} must be a list of names, got {show(value)}")
     check_distinct(name, value)
-    if choices is not None:
-        for i, item in enumerate(value):
-            check_choice(f"{name}[{i}]", item, choices, why)
     return tuple(value)
 
 

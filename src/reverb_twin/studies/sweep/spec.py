@@ -183,7 +183,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     data = read_spec(path, "sweep spec")
     with spec_errors(where):
         reject_unknown("", data, KEYS, "key")
-        imports = check_names("imports", data.get("imports", []), empty=True)
+        imports = check_names("imports", data.get("imports", []))
         try:
             import_modules(imports)
         except ValueError as err:
@@ -191,7 +191,7 @@ def load_spec(path: str | Path) -> SweepSpec:
         controller = check_choice("controller", data.get("controller", "train"), CONTROLLERS)
         if "schemes" not in data:
             raise ConfigError('schemes is missing: give a list, e.g. schemes = ["reverb"]')
-        schemes = check_names("schemes", data["schemes"])
+        schemes = check_names("schemes", data["schemes"], empty=False)
         for i, scheme in enumerate(schemes):
             check_scheme_name(f"schemes[{i}]", scheme, SCHEME_OF_YOUR_OWN)
         grid = dotted_fields("grid", data.get("grid", {}))
