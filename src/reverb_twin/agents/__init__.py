@@ -1,4 +1,5 @@
-"""Controllers of the DT: PPO through Stable-Baselines3, the heuristic, and the shipped policies."""
+"""Controllers of the DT: PPO through Stable-Baselines3, the heuristic, the shipped policies, and
+the resolver that builds any of them from its source (:mod:`reverb_twin.agents.resolver`)."""
 
 from reverb_twin.agents.heuristic import EnergyPumpingController
 from reverb_twin.agents.policy_file import (
@@ -7,13 +8,16 @@ from reverb_twin.agents.policy_file import (
     load_policy,
     shipped_policy_path,
 )
+from reverb_twin.agents.resolver import ControllerSource, resolve_controller
 
 __all__ = [
+    "ControllerSource",
     "EnergyPumpingController",
     "PolicyError",
     "TrainedPolicy",
     "TrainingDivergedError",
     "load_policy",
+    "resolve_controller",
     "shipped_policy_path",
 ]
 

@@ -316,21 +316,52 @@ _ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, Runtim
 RecursionError, too deeply nested, is a RuntimeError), an encrypted member."""
 
 
-def load_policy(
-    path: str | Path, config: Config | None = None, scheme: str | None = None
-) -> TrainedPolicy:
-    """Load a policy file; refuse it if its scheme or config does not match the ones given."""
+def file_name(path: str | Path) -> str:
+    """How errors name the policy file at ``path``."""
+    return f"policy file {str(path)!r}"
+
+
+def read_policy_file(path: str | Path) -> bytes:
+    """The bytes of the policy file at ``path``, read up to :data:`MAX_FILE_BYTES`; a
+    :class:`PolicyError` naming it when it is missing, too large or cannot be read."""
     path = Path(path)
-    name = f"policy file {str(path)!r}"
+    name = file_name(path)
     if not path.is_file():
         raise PolicyError(f"{name} does not exist")
     try:
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ValueError(f"it is larger than {MAX_FILE_BYTES} bytes")
-        data = path.read_bytes()
+        return path.read_bytes()
     except _ERRORS as err:
         raise _corrupted(name, err) from None
-    return policy_from_bytes(data, config, scheme, name)
+
+
+def load_policy(
+    path: str | Path, config: Config | None = None, scheme: str | None = None
+) -> TrainedPolicy:
+    """Load a policy file; refuse it if its scheme or config does not match the ones given."""
+    return policy_from_bytes(read_policy_file(path), config, scheme, file_name(path))
+
+
+def check_fit(
+    name: str,
+    trained_scheme: str,
+    trained_config: Config,
+    scheme: str | None = None,
+    config: Config | None = None,
+) -> None:
+    """Refuse a policy (called ``name``) trained for another scheme than ``scheme``, or under a
+    config whose :data:`COMPATIBLE_SECTIONS` differ from ``config``'s (None: not checked)."""
+    if scheme is not None and trained_scheme != scheme:
+        raise PolicyError(f"{name} was trained for scheme {trained_scheme!r}, not {scheme!r}")
+    if config is not None:
+        diffs = config_differences(trained_config, config)
+        if diffs:
+            raise PolicyError(
+                f"{name} was trained under another config; these fields "
+                f"differ (trained -> current): {'; '.join(diffs)}. Retrain with "
+                f"`reverb-twin train --scheme {trained_scheme}` under this config."
+            )
 
 
 def policy_from_bytes(
@@ -378,16 +409,7 @@ def policy_from_bytes(
         trained_config = validate(config_from_dict(meta["config"]))
     except (ConfigError, KeyError, TypeError, ValueError, AttributeError) as err:
         raise PolicyError(f"{name} holds an invalid config ({type(err).__name__}: {err})") from None
-    if scheme is not None and meta["scheme"] != scheme:
-        raise PolicyError(f"{name} was trained for scheme {meta['scheme']!r}, not {scheme!r}")
-    if config is not None:
-        diffs = config_differences(trained_config, config)
-        if diffs:
-            raise PolicyError(
-                f"{name} was trained under another config; these fields "
-                f"differ (trained -> current): {'; '.join(diffs)}. Retrain with "
-                f"`reverb-twin train --scheme {meta['scheme']}` under this config."
-            )
+    check_fit(name, meta["scheme"], trained_config, scheme, config)
     try:
         architecture = _architecture(meta)
         for key in ("clip_obs", "epsilon"):
