@@ -17,12 +17,14 @@ import optuna
 import pytest
 
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
+from reverb_twin.agents.resolver import resolve_controller, source_named
+from reverb_twin.agents.state_only import StateOnlyPolicy
+from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.cli import main
 from reverb_twin.core.loading import load_config
 from reverb_twin.results.tables import read_table
 from reverb_twin.simulation.montecarlo import run_monte_carlo
 from reverb_twin.studies.calibration import load_calibration_spec, run_calibration
-from reverb_twin.studies.calibration.controller import StateOnlyPolicy, make_controller
 from reverb_twin.studies.calibration.study import STUDY_NAME, open_storage
 
 STEPS = {"plant.max_episode_steps": 30}
@@ -232,6 +234,12 @@ def test_the_sensitivity_scan_and_elasticities_are_the_runs_they_say(tmp_path):
     assert elasticity > 0  # a higher path-loss exponent costs more power
     assert (out / "sensitivity.png").stat().st_size > 0
     assert "## Sensitivity" in (out / "report.md").read_text()
+
+
+def make_controller(scheme, config, data):
+    """The calibration's perfect-policy controller of ``scheme``, from the policy's bytes."""
+    source = source_named("perfect-policy")
+    return resolve_controller(source, scheme, config, PolicyBytes.of(data))
 
 
 def test_the_perfect_policy_acts_on_each_scheme_s_state_and_refuses_reverb():

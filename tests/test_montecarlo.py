@@ -12,7 +12,10 @@ from reverb_twin.simulation.montecarlo import (
     check_memory,
     chunk_tasks,
     in_run_order,
+    joined_columns,
+    run_chunk,
     run_generator,
+    run_jobs,
     run_monte_carlo,
 )
 from reverb_twin.stats.columns import SHADOW_SCHEMES
@@ -196,3 +199,54 @@ def test_a_bad_state_space_feature_is_refused(config):
         _run(config, runs=2, state_space=(0, 2))
     with pytest.raises(ValueError, match=r"state_space = \(1, 1\) is out of range"):
         _run(config, runs=2, state_space=(1, 1))
+
+
+class _Reversed:
+    """A backend that finishes its tasks last first, in this process."""
+
+    workers = 2
+
+    def run_unordered(self, fn, tasks):
+        results = [(i, fn(t)) for i, t in enumerate(tasks)]
+        return reversed(results)
+
+
+def test_run_jobs_gives_each_job_its_chunks_in_run_order(config):
+    """Two schemes' chunk tasks on one backend at once: each job comes back whole, in run order,
+    equal to run_monte_carlo's runs of it in the same chunks, however the chunks arrive."""
+    short = config.with_overrides({"plant.max_episode_steps": 40})
+    jobs = [
+        chunk_tasks(s, EnergyPumpingController(s, short), short, 7, 3, (), chunk_runs=3)
+        for s in ("cost", "error")
+    ]
+    finished = list(run_jobs(jobs, _Reversed()))
+    assert [j for j, _ in finished] == [1, 0]  # error's last chunk arrived first
+    for j, results in finished:
+        scheme = ("cost", "error")[j]
+        assert [(r.first, r.runs) for r in results] == [(0, 3), (3, 3), (6, 1)]
+        alone = _run(short, scheme, runs=7, seed=3, record=(), chunk_runs=3)
+        joined = joined_columns(results)
+        for name, column in alone.columns.items():
+            assert np.array_equal(joined[name], column), name
+
+
+def test_a_chunk_s_error_comes_back_as_its_result(config, monkeypatch):
+    """A calibration goes on past a run that is not finite: the chunk returns the error,
+    joined_columns raises it."""
+    from reverb_twin.core.world import World
+
+    real = World.advance
+
+    def poisoned(self, state, action, rngs):
+        out = real(self, state, action, rngs)
+        out[0, 0] = np.nan
+        return out
+
+    monkeypatch.setattr(World, "advance", poisoned)
+    (task,) = chunk_tasks("error", EnergyPumpingController("error", config), config, 2, record=())
+    result = run_chunk(task)
+    assert result.columns == {} and "error, run 0, QI 1: the true_state is not finite" in (
+        result.error
+    )
+    with pytest.raises(ValueError, match=r"error, run 0, QI 1: the true_state is not finite"):
+        joined_columns([result])

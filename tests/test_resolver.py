@@ -23,6 +23,7 @@ from reverb_twin.agents.resolver import (
 from reverb_twin.agents.state_only import StateOnlyPolicy
 from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.core.loading import load_config
+from reverb_twin.studies.reproduce import reproduce
 
 OBS = np.random.default_rng(0).uniform(-1.0, 1.0, (6, 4)).astype(np.float32)
 """A batch of observations of Error-based on Mountain Car: the state, then its log-std."""
@@ -171,3 +172,9 @@ def test_bad_sources_are_refused_in_one_line(config, tmp_path):
         with pytest.raises(ValueError) as err:
             resolve_controller(source, scheme, cfg)
         assert message in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_reproduce_names_its_controller_field(tmp_path):
+    with pytest.raises(ValueError, match=r"^controller = 'magic' is unknown: allowed shipped, "):
+        reproduce(tmp_path, runs=2, schemes=["error"], controller="magic", progress=False)
+    assert not tmp_path.joinpath("manifest.json").exists()

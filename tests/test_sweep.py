@@ -24,9 +24,9 @@ from reverb_twin.agents.policy_file import policy_from_bytes
 from reverb_twin.cli import main
 from reverb_twin.core.loading import load_config
 from reverb_twin.results import storage
+from reverb_twin.simulation import montecarlo
 from reverb_twin.studies.evaluation import evaluate
 from reverb_twin.studies.sweep import load_spec, run_sweep
-from reverb_twin.studies.sweep import tasks as sweep_tasks
 from reverb_twin.studies.sweep.cache import policy_fingerprint
 
 TINY = {
@@ -332,7 +332,7 @@ def test_training_seeds_are_pooled_in_the_summary(tmp_path, monkeypatch):
         .replace("seeds = [0]", "seeds = [0, 1]"),
         encoding="utf-8",
     )
-    monkeypatch.setattr(sweep_tasks, "TASK_RUNS", 20)  # three tasks per seed: 20, 20, 10 runs
+    monkeypatch.setattr(montecarlo, "CHUNK_RUNS", 20)  # three chunks per seed: 20, 20, 10 runs
     run_sweep(spec, tmp_path / "out", workers=1, progress=False, log=quiet)
     episodes = pd.read_parquet(tmp_path / "out" / "episodes.parquet")
     assert list(zip(episodes.seed, episodes.run, strict=True)) == [

@@ -4,11 +4,15 @@ refused."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from reverb_twin.agents import transport
-from reverb_twin.agents.policy_file import PolicyError, shipped_policy_path
+from reverb_twin.agents import EnergyPumpingController, transport
+from reverb_twin.agents.policy_file import PolicyError, load_policy, shipped_policy_path
 from reverb_twin.agents.transport import PolicyBytes, sha256
+from reverb_twin.core.loading import load_config
+from reverb_twin.simulation.backends import make_backend
+from reverb_twin.simulation.montecarlo import run_monte_carlo
 
 
 @pytest.fixture
@@ -61,3 +65,18 @@ def test_bytes_that_do_not_match_their_digest_are_refused(loads):
     with pytest.raises(PolicyError, match="not those sent"):
         damaged.load()
     assert loads == [sent.digest]
+
+
+def test_a_policy_on_a_backend_is_loaded_once_for_all_its_chunks(loads):
+    config = load_config()
+    policy = load_policy(shipped_policy_path("error"), config, "error")
+    backend = make_backend("local", workers=1)  # a worker in this process: its cache is ours
+    runs = dict(runs=12, seed=4, progress=False, record=(), chunk_runs=4)
+    there = run_monte_carlo("error", policy, config, **runs, backend=backend)
+    here = run_monte_carlo("error", policy, config, **runs)
+    assert len(loads) == 1  # three chunks, one load
+    for name, column in here.columns.items():
+        assert np.array_equal(column, there.columns[name]), name
+    heuristic = EnergyPumpingController("error", config)
+    run_monte_carlo("error", heuristic, config, **runs, backend=backend)
+    assert len(loads) == 1  # nothing to load

@@ -55,6 +55,10 @@ MOVED: dict[str, tuple[str, ...]] = {
     "reverb_twin.experiments.report": ("reverb_twin.reporting.report",),
     "reverb_twin.experiments.sweep": ("reverb_twin.studies.sweep",),
     "reverb_twin.experiments.calibration": ("reverb_twin.studies.calibration",),
+    "reverb_twin.experiments.calibration.controller": (
+        "reverb_twin.agents.state_only",
+        "reverb_twin.studies.calibration.spec",
+    ),
     "reverb_twin.experiments.paper": ("reverb_twin.reporting.paper",),
     "reverb_twin.experiments.storage": (
         "reverb_twin.results.storage",

@@ -285,15 +285,17 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
+    from reverb_twin.agents.resolver import resolve_controller, source_named
     from reverb_twin.studies.evaluation import print_evaluation
 
     config = _load(args)
-    if args.policy == "heuristic":
-        controller = EnergyPumpingController(args.scheme, config)
+    if args.policy is None:
+        source = source_named("shipped")
+    elif args.policy == "heuristic":
+        source = source_named("heuristic")
     else:
-        path = args.policy or shipped_policy_path(args.scheme, config.plant.name)
-        controller = load_policy(path, config, args.scheme)
+        source = source_named("file", args.policy)
+    controller = resolve_controller(source, args.scheme, config)
     with _monte_carlo_backend(args, args.episodes) as backend:
         print_evaluation(
             args.scheme,

@@ -14,16 +14,20 @@ solved again by other schedulers (``optimal``, ``energy``) whose choice is never
 run is also scored against them under its own policy: the optimality gap of its scheduler
 (:func:`reverb_twin.stats.columns.shadow_columns`).
 
-A chunk is a picklable task (:class:`ChunkTask` -> :func:`run_chunk`), so the chunks of one job
-can run on any backend (:mod:`reverb_twin.simulation.backends`); a PPO policy travels as the
-bytes of its safe policy file (:class:`PolicyBytes`). The driver takes them as they
+A chunk of at most :data:`CHUNK_RUNS` runs is the one task of all Monte Carlo work
+(:class:`ChunkTask` -> :func:`run_chunk`): ``evaluate`` and ``reproduce`` hand one scheme's
+chunks to a backend (:func:`run_monte_carlo`), a sweep and a calibration the chunks of many
+schemes and configs at once (:func:`run_jobs`), so any backend runs them
+(:mod:`reverb_twin.simulation.backends`). A task's controller travels as it is, or built on the
+worker from its source (a PPO policy as the bytes of its safe policy file,
+:class:`~reverb_twin.agents.resolver.PortableController`). The driver takes the chunks as they
 finish but hands them on strictly in run order, so the result is the same, bit for bit, on every
 backend and worker count. A caller that streams the chunks (``on_chunk``) holds one chunk's
 columns at a time, whatever the number of runs."""
 
 from __future__ import annotations
 
-import functools
+import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -32,7 +36,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from reverb_twin.agents.base import Controller
-from reverb_twin.agents.policy_file import TrainedPolicy, policy_from_bytes
+from reverb_twin.agents.resolver import PortableController, portable
 from reverb_twin.core.beliefs import KalmanBelief
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import TwinEngine
@@ -105,42 +109,18 @@ class MonteCarloResult:
 
 
 @dataclass(frozen=True)
-class PolicyBytes:
-    """A PPO policy on its way to a worker: the bytes of its safe policy file
-    (:meth:`TrainedPolicy.to_bytes`). A torch policy that has acted does not pickle (its gSDE
-    noise holds tensors that require grad), and these bytes are the format it is checked in."""
-
-    data: bytes
-    scheme: str
-
-    @classmethod
-    def of(cls, controller: Controller) -> Controller | PolicyBytes:
-        """What carries ``controller`` to a worker: a policy's bytes, any other as it is."""
-        if isinstance(controller, TrainedPolicy):
-            return cls(controller.to_bytes(), controller.scheme)
-        return controller
-
-    def load(self) -> TrainedPolicy:
-        """The policy, loaded once per worker process and reused by its later chunks."""
-        return _policy_from_bytes(self.data, self.scheme)
-
-
-@functools.lru_cache(maxsize=4)
-def _policy_from_bytes(data: bytes, scheme: str) -> TrainedPolicy:
-    return policy_from_bytes(data, scheme=scheme)
-
-
-@dataclass(frozen=True)
 class ChunkTask:
     """Runs ``first`` .. ``first + runs - 1`` of one scheme: everything a worker needs.
 
-    ``record`` holds the runs of this chunk whose trajectories are kept; ``state_space`` the two
-    features the grid bins over, or None for no grid; ``shadow`` the schedulers each QI is also
-    solved by (:func:`check_shadow`).
+    ``controller`` is the controller itself (it must pickle to reach a worker) or what builds
+    it on the worker (:func:`~reverb_twin.agents.resolver.portable`); ``record`` holds the runs
+    of this chunk whose trajectories are kept; ``state_space`` the two features the grid bins
+    over, or None for no grid; ``shadow`` the schedulers each QI is also solved by
+    (:func:`check_shadow`).
     """
 
     scheme: str
-    controller: Controller | PolicyBytes
+    controller: Controller | PortableController
     config: Config
     seed: int
     first: int
@@ -153,18 +133,30 @@ class ChunkTask:
 @dataclass
 class ChunkResult:
     """What one chunk returns: its episode columns (one entry per run, in run order), the
-    trajectories of its recorded runs (by run index) and its own state-space grid."""
+    trajectories of its recorded runs (by run index) and its own state-space grid; or the
+    ``error`` that stopped its runs (a number not finite, a config the engine refuses), the
+    columns then empty. ``seconds`` and ``pid`` say how long it ran, and where."""
 
     first: int
     runs: int
     columns: dict[str, np.ndarray]
     trajectories: dict[int, dict[str, np.ndarray]]
     state_space: StateSpaceGrid | None
+    error: str | None = None
+    seconds: float = 0.0
+    pid: int = 0
+
+    def checked(self) -> ChunkResult:
+        """This result; its error raised as a ValueError if it has one."""
+        if self.error is not None:
+            raise ValueError(self.error)
+        return self
 
 
 CHUNK_RUNS = 4096
-"""Runs stepped side by side at most. Larger batches gain little speed and cost memory in
-proportion; chunks keep the peak memory of any ``runs`` at that of one chunk plus the results."""
+"""Runs stepped side by side at most, in every Monte Carlo job. Larger batches gain little speed
+and cost memory in proportion; chunks keep the peak memory of any ``runs`` at that of one chunk
+plus the results, and give every worker a share of a large job."""
 
 _COLUMN_BYTES = 8 * 3  # per column and run: 8 bytes, and copies when merging
 _COLUMNS = 14  # 13 metric columns and the run ids, before any shadow's
@@ -217,17 +209,22 @@ def check_memory(
 
 def chunk_tasks(
     scheme: str,
-    controller: Controller | PolicyBytes,
+    controller: Controller | PortableController,
     config: Config,
     runs: int,
     seed: int = 0,
     record: Iterable[int] = (0,),
     run_offset: int = 0,
-    chunk_runs: int = CHUNK_RUNS,
+    chunk_runs: int | None = None,
     state_space: tuple[int, int] | None = (0, 1),
-    shadow: tuple[str, ...] = (),
+    shadow: Sequence[str] = (),
 ) -> list[ChunkTask]:
-    """The chunks of runs run_offset .. run_offset + runs - 1, in run order."""
+    """The chunks of runs run_offset .. run_offset + runs - 1, in run order, ``chunk_runs``
+    runs each at most (default :data:`CHUNK_RUNS`). A run's numbers depend on its index alone,
+    so the chunking never changes them."""
+    check_runs(runs)
+    shadow = check_shadow(scheme, shadow)
+    chunk_runs = check_runs(CHUNK_RUNS if chunk_runs is None else chunk_runs)
     record = sorted(set(record))
     stop = run_offset + runs
     return [
@@ -247,16 +244,50 @@ def chunk_tasks(
 
 
 def run_chunk(task: ChunkTask) -> ChunkResult:
-    """Run one chunk to the end of its episodes, as one batch (a worker's task)."""
-    engine = TwinEngine(task.config, task.scheme, n_episodes=task.runs)
-    grid = None if task.state_space is None else StateSpaceGrid.over(engine.plant, task.state_space)
+    """Run one chunk to the end of its episodes, as one batch (a worker's task). A ValueError
+    of its runs comes back as the result's ``error``: a calibration records it and goes on, the
+    others raise it (:meth:`ChunkResult.checked`)."""
+    started = time.perf_counter()
     controller = task.controller
-    if isinstance(controller, PolicyBytes):
-        controller = controller.load()
-    columns, trajectories = _run_chunk(
-        engine, controller, task.seed, task.first, task.record, grid, task.shadow
+    if isinstance(controller, PortableController):
+        controller = controller.build(task.scheme, task.config)
+    try:
+        engine = TwinEngine(task.config, task.scheme, n_episodes=task.runs)
+        features = task.state_space
+        grid = None if features is None else StateSpaceGrid.over(engine.plant, features)
+        columns, trajectories = _run_chunk(
+            engine, controller, task.seed, task.first, task.record, grid, task.shadow
+        )
+    except ValueError as err:
+        seconds = time.perf_counter() - started
+        return ChunkResult(task.first, task.runs, {}, {}, None, str(err), seconds, os.getpid())
+    seconds = time.perf_counter() - started
+    return ChunkResult(
+        task.first, task.runs, columns, trajectories, grid, None, seconds, os.getpid()
     )
-    return ChunkResult(task.first, task.runs, columns, trajectories, grid)
+
+
+def joined_columns(results: Sequence[ChunkResult]) -> dict[str, np.ndarray]:
+    """The episode columns of chunk results in run order, joined; the first error raised."""
+    parts = [r.checked().columns for r in results]
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]} if parts else {}
+
+
+def run_jobs(
+    jobs: Sequence[Sequence[ChunkTask]], backend: Backend
+) -> Iterator[tuple[int, list[ChunkResult]]]:
+    """The chunks of many jobs (each a list of :func:`chunk_tasks`) on ``backend`` at once, so
+    that every worker stays busy; yields ``(job index, its results in run order)`` as each
+    job's last chunk arrives."""
+    tasks = [task for job in jobs for task in job]
+    owner = [j for j, job in enumerate(jobs) for _ in job]
+    arrived: dict[int, dict[int, ChunkResult]] = {j: {} for j in set(owner)}
+    for i, result in backend.run_unordered(run_chunk, tasks):
+        j = owner[i]
+        arrived[j][i] = result
+        if len(arrived[j]) == len(jobs[j]):
+            done = arrived.pop(j)
+            yield j, [done[k] for k in sorted(done)]
 
 
 def in_run_order(results: Iterable[tuple[int, ChunkResult]]) -> Iterator[ChunkResult]:
@@ -314,7 +345,8 @@ def monte_carlo_chunks(
             yield index, result
 
     with bar:
-        yield from in_run_order(arrived(results))
+        for result in in_run_order(arrived(results)):
+            yield result.checked()
 
 
 def run_monte_carlo(
@@ -338,8 +370,9 @@ def run_monte_carlo(
     The runs go in chunks of at most ``chunk_runs`` (default :data:`CHUNK_RUNS`), on
     ``backend`` (None: in this process); a
     run's numbers depend only on its index, so the result equals one batch of all runs, and the
-    chunks are merged in run order, so it is the same on every backend (whose workers need a
-    picklable controller: a PPO policy travels as its file's bytes). With ``on_chunk``, each
+    chunks are merged in run order, so it is the same on every backend (a PPO policy travels
+    to the workers as its file's bytes, :func:`~reverb_twin.agents.resolver.portable`; any
+    other controller must pickle). With ``on_chunk``, each
     chunk's columns go to it in run order and are not kept (the result's ``columns`` stay
     empty), so memory holds one chunk's whatever ``runs`` is. With ``log``, a job expected to
     take over a minute says how long. ``state_space`` names the two features (by index) whose
@@ -361,7 +394,7 @@ def run_monte_carlo(
         grid = StateSpaceGrid.over(plant, state_space)
     tasks = chunk_tasks(
         scheme,
-        controller if backend is None else PolicyBytes.of(controller),
+        controller if backend is None else portable(controller),
         config,
         runs,
         seed,
@@ -371,18 +404,17 @@ def run_monte_carlo(
         None if grid is None else grid.features,
         shadow,
     )
-    parts: list[dict[str, np.ndarray]] = []
+    kept: list[ChunkResult] = []
     trajectories: dict[int, dict[str, np.ndarray]] = {}
     for chunk in monte_carlo_chunks(tasks, backend, progress, log):
         if on_chunk is None:
-            parts.append(chunk.columns)
+            kept.append(chunk)
         else:
             on_chunk(chunk.columns)
         trajectories |= chunk.trajectories
         if grid is not None and chunk.state_space is not None:
             grid.merge(chunk.state_space)
-    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]} if parts else {}
-    return MonteCarloResult(scheme, columns, trajectories, grid)
+    return MonteCarloResult(scheme, joined_columns(kept), trajectories, grid)
 
 
 def _run_chunk(

@@ -87,6 +87,13 @@ def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> tuple[fl
     return _t_interval(float(mean), float(((x - mean) ** 2).sum()), x.size, confidence)
 
 
+def metric_means(columns: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """The mean of every summary metric (:func:`summary_metrics`) over an episode table of one
+    scheme: the means of :func:`mean_ci`, without their intervals."""
+    metrics = summary_metrics(features_of(columns))
+    return {metric: mean_ci(columns[column])[0] for metric, column in metrics.items()}
+
+
 def _check_confidence(confidence: float) -> None:
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence = {confidence} is out of range: allowed (0, 1)")

@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
+from reverb_twin.agents import load_policy, shipped_policy_path
 from reverb_twin.agents.base import Controller
+from reverb_twin.agents.resolver import ControllerSource, resolve_controller, source_named
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import check_scheme
 from reverb_twin.core.loading import load_config
@@ -47,6 +48,8 @@ from reverb_twin.simulation.montecarlo import (
 from reverb_twin.stats.columns import SHADOW_SCHEMES
 
 CONTROLLERS = ("shipped", "train", "heuristic")
+"""How every scheme acts (controller sources, :mod:`reverb_twin.agents.resolver`); a scheme given
+a policy file (``policy_files``) acts with that instead."""
 GAP_RUNS = 20
 """Runs whose trajectories a shadowed scheme keeps (run 0 onwards), the QIs of the optimality
 gap figure; every other scheme keeps run 0's."""
@@ -81,17 +84,15 @@ def controller_id(how: str, policy_files: Mapping[str, Path]) -> str:
 
 
 def _ready_controller(
-    scheme: str, how: str, config: Config, policy_files: Mapping[str, Path]
+    scheme: str, how: ControllerSource, config: Config, policy_files: Mapping[str, Path]
 ) -> Controller | None:
     """The controller of a scheme that needs no training: a given policy file, the shipped
     policy or the heuristic; None for a scheme that is to be trained here."""
     if scheme in policy_files:
-        return load_policy(policy_files[scheme], config, scheme)
-    if how == "heuristic":
-        return EnergyPumpingController(scheme, config)
-    if how == "shipped":
-        return load_policy(shipped_policy_path(scheme, config.plant.name), config, scheme)
-    return None
+        return resolve_controller(ControllerSource("file", policy_files[scheme]), scheme, config)
+    if how.kind == "train":
+        return None
+    return resolve_controller(how, scheme, config)
 
 
 def _trained_controller(
@@ -259,12 +260,11 @@ def reproduce(
     if schemes is None:
         schemes = default_schemes(config.plant.name, controller, log)
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller {controller!r} is unknown: allowed {CONTROLLERS}")
+    how = source_named(controller, allowed=CONTROLLERS)
     policy_files = {check_scheme(s): Path(p) for s, p in (policy_files or {}).items()}
     # Every controller that needs no training is built now, so a bad policy file or a
     # controller unfit for the plant is refused before anything is written.
-    ready = {s: _ready_controller(s, controller, config, policy_files) for s in schemes}
+    ready = {s: _ready_controller(s, how, config, policy_files) for s in schemes}
     check_runs(runs)
     workers = backend.workers if backend else 1
     check_memory(runs, config, keep_columns=False, workers=workers, shadow=SHADOW_SCHEMES)

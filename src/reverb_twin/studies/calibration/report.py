@@ -19,7 +19,7 @@ CONTROLLER_NOTE = {
     "perfect-policy": "Every scheme is steered by the Perfect policy, certainty-"
     "equivalently: it is shown the state part of each scheme's observation (the EKF mean for "
     "Cost- and Error-based, the least-squares readings for Traditional), not the uncertainty "
-    "the filtering schemes also observe (calibration.controller.StateOnlyPolicy). No policy is "
+    "the filtering schemes also observe (agents.state_only.StateOnlyPolicy). No policy is "
     "retrained per trial, so the figures measure what the sensing does under one controller.",
     "heuristic": "Every scheme is steered by the energy-pumping heuristic (no learning): the "
     "figures measure what the sensing does under one fixed controller.",

@@ -28,6 +28,7 @@ from pathlib import Path
 import optuna
 from tqdm.auto import tqdm
 
+from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, make_backend
 from reverb_twin.studies.calibration import outputs, sensitivity, study
@@ -80,7 +81,7 @@ def _search(
     storage: optuna.storages.JournalStorage,
     spec: CalibrationSpec,
     pool: Backend,
-    policy: bytes | None,
+    policy: PolicyBytes | None,
     progress: bool,
 ) -> None:
     """Ask, evaluate and tell trials until the study has ``spec.trials`` counted ones."""

@@ -3,7 +3,7 @@
 ::
 
     base = "scenario.toml"           # optional config file(s), layered as everywhere
-    controller = "perfect-policy"    # or "heuristic" (calibration.controller)
+    controller = "perfect-policy"    # or "heuristic" (CONTROLLERS)
     runs = 200                       # Monte Carlo runs per scheme per trial
     eval_seed = 1000                 # every trial runs the same runs (common random numbers)
     trials = 100                     # trials of the search (--trials overrides it)
@@ -51,17 +51,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from reverb_twin.agents.resolver import (
+    ControllerSource,
+    read_policy,
+    resolve_controller,
+    source_named,
+)
+from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.schemes import scheme_names
 from reverb_twin.stats.metrics import summary_metrics
-from reverb_twin.studies.calibration.controller import (
-    CONTROLLERS,
-    controller_bytes,
-    make_controller,
-    policy_sha256,
-)
 from reverb_twin.studies.sweep.spec import (
     MAX_SEED,
     SpecError,
@@ -88,6 +89,11 @@ KEYS = (
     "sensitivity_points",
 )
 """The keys a calibration spec may hold."""
+CONTROLLERS = ("heuristic", "perfect-policy")
+"""The controllers a calibration spec may name: the energy-pumping heuristic, or the Perfect
+policy acting on each scheme's own state part (the shipped one, or the spec's ``policy`` file).
+No policy is retrained per trial: the trials measure what the sensing does to each scheme with
+the control held fixed (:mod:`reverb_twin.agents.resolver`)."""
 PARAMETER_KEYS = ("low", "high", "log", "integer")
 TARGET_KEYS = ("scheme", "metric", "value", "relative_to", "weight")
 NOT_A_TARGET = "reverb"
@@ -187,6 +193,7 @@ class CalibrationSpec:
 
     def resolved(self) -> dict[str, Any]:
         """The spec as ``calibration.json`` and the study record it."""
+        policy = self.controller_bytes()
         return {
             "path": str(self.path.resolve()),
             "base": [str(p.resolve()) for p in self.base],
@@ -195,7 +202,7 @@ class CalibrationSpec:
             "targets": [vars(t) for t in self.targets],
             "controller": self.controller,
             "policy": None if self.policy is None else str(self.policy.resolve()),
-            "policy_sha256": policy_sha256(self.controller, self.plant, self.policy),
+            "policy_sha256": None if policy is None else policy.digest,
             "runs": self.runs,
             "eval_seed": self.eval_seed,
             "sampler_seed": self.sampler_seed,
@@ -212,9 +219,15 @@ class CalibrationSpec:
     def plant(self) -> str:
         return self.base_config.plant.name
 
-    def controller_bytes(self) -> bytes | None:
-        """What a worker needs to build the controller (:func:`controller_bytes`)."""
-        return controller_bytes(self.controller, self.plant, self.policy)
+    @property
+    def source(self) -> ControllerSource:
+        """Where every scheme's controller comes from."""
+        return source_named(self.controller, self.policy, CONTROLLERS)
+
+    def controller_bytes(self) -> PolicyBytes | None:
+        """The policy every scheme acts with, read now (a changed file is another search);
+        None for the heuristic."""
+        return read_policy(self.source, self.plant)
 
 
 def _policy(spec_path: Path, controller: str, value: Any) -> Path | None:
@@ -240,10 +253,10 @@ def load_calibration_spec(path: str | Path) -> CalibrationSpec:
     data = read_toml(path, "calibration spec")
     check_keys(where, "", data, KEYS)
     controller = data.get("controller", "perfect-policy")
-    if controller not in CONTROLLERS:
-        raise SpecError(
-            f"{where}: controller = {controller!r} is unknown: allowed {', '.join(CONTROLLERS)}"
-        )
+    try:
+        source_named(controller, allowed=CONTROLLERS)
+    except ValueError as err:
+        raise SpecError(f"{where}: {err}") from None
     spec = CalibrationSpec(
         path=path,
         base=_base(path, data.get("base", [])),
@@ -403,6 +416,6 @@ def _check_configs(spec: CalibrationSpec) -> None:
     try:
         policy = spec.controller_bytes()
         for scheme in spec.schemes:
-            make_controller(scheme, config, policy)
+            resolve_controller(spec.source, scheme, config, policy)
     except ValueError as err:
-        raise SpecError(f"{where}: {err}") from None
+        raise SpecError(f"{where}: controller = {spec.controller!r}: {err}") from None

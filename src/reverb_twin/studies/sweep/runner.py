@@ -8,8 +8,9 @@ Under the folder's lock, for the whole run, the driver
 3. trains every policy that the missing points need and the cache lacks, one task per
    (fingerprint of what the agent sees and learns, scheme, seed); each is written to
    ``policies/`` and recorded as it arrives;
-4. evaluates the missing points (one task per point, scheme, training seed and range of runs);
-   a point's file is written, and recorded, when its last task arrives;
+4. evaluates the missing points: the Monte Carlo chunks of every point, scheme and training
+   seed (:func:`~reverb_twin.simulation.montecarlo.run_jobs`); a point's file is written, and
+   recorded, when its last chunk arrives;
 5. combines the point files into ``episodes.parquet`` and ``summary.parquet``.
 
 Two phases, all trainings then all evaluations, keep every worker busy but for the tail of
@@ -30,10 +31,11 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from reverb_twin.agents import EnergyPumpingController, shipped_policy_path
-from reverb_twin.agents.policy_file import COMPATIBLE_SECTIONS, PolicyError, policy_from_bytes
+from reverb_twin.agents.resolver import PortableController, read_policy, resolve_controller
+from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, make_backend
+from reverb_twin.simulation.montecarlo import ChunkTask, chunk_tasks, joined_columns, run_jobs
 from reverb_twin.studies.sweep import cache, manifest, results
 from reverb_twin.studies.sweep.spec import (
     SpecError,
@@ -42,13 +44,7 @@ from reverb_twin.studies.sweep.spec import (
     load_spec,
     override_text,
 )
-from reverb_twin.studies.sweep.tasks import (
-    EvalTask,
-    TrainTask,
-    evaluate_runs,
-    run_ranges,
-    train_policy,
-)
+from reverb_twin.studies.sweep.tasks import TrainTask, train_policy
 
 FIGURES = "figures"
 
@@ -100,29 +96,20 @@ def run_sweep(
     return out
 
 
-def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], bytes]:
-    """Every controller that needs no training, checked against every point before any work:
-    the shipped policies' bytes by (scheme, plant); the heuristic is built once per point."""
-    policies: dict[tuple[str, str], bytes] = {}
-    checked = set()
+def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], PolicyBytes | None]:
+    """Every controller that needs no training, built for every point before any work (a
+    policy is loaded once, and checked against each point's config): the policies' bytes by
+    (scheme, plant), None for the heuristic."""
+    policies: dict[tuple[str, str], PolicyBytes | None] = {}
+    if spec.controller == "train":
+        return policies
     for point in spec.points:
         for scheme in spec.schemes:
             try:
-                if spec.controller == "heuristic":
-                    EnergyPumpingController(scheme, point.config)
-                elif spec.controller == "shipped":
-                    plant = point.config.plant.name
-                    path = shipped_policy_path(scheme, plant)
-                    if not path.is_file():
-                        raise PolicyError(f"no policy for {scheme!r} on {plant} is shipped")
-                    if (scheme, plant) not in policies:
-                        policies[scheme, plant] = path.read_bytes()
-                    # Loading checks the policy against the config; once per config it sees.
-                    key = (scheme, point.config.fingerprint(COMPATIBLE_SECTIONS))
-                    if key not in checked:
-                        name = f"policy file {str(path)!r}"
-                        policy_from_bytes(policies[scheme, plant], point.config, scheme, name)
-                        checked.add(key)
+                key = (scheme, point.config.plant.name)
+                if key not in policies:
+                    policies[key] = read_policy(spec.source, key[1], scheme)
+                resolve_controller(spec.source, scheme, point.config, policies[key])
             except ValueError as err:
                 raise SpecError(
                     f"{spec.path}: point {point.id} ({override_text(point.overrides)}), "
@@ -166,7 +153,7 @@ class _Driver:
         out: Path,
         spec: SweepSpec,
         state: dict,
-        shipped: dict[tuple[str, str], bytes],
+        shipped: dict[tuple[str, str], PolicyBytes | None],
         progress: bool,
         log: Callable[[str], None],
     ) -> None:
@@ -174,15 +161,15 @@ class _Driver:
         self.shipped = shipped
         self.progress = progress
         self.fields = spec.field_values()
+        self.carried: dict[str, PolicyBytes] = {}  # the trained policies, by fingerprint
 
     def run(self, pool: Backend, missing: list[SweepPoint]) -> None:
         trainings, policies = self._trainings(missing)
         evaluations = [
-            (point, scheme, seed, first, runs)
+            (point, scheme, seed)
             for point in missing
             for scheme in self.spec.schemes
             for seed in self.spec.train_seeds
-            for first, runs in run_ranges(self.spec.runs)
         ]
         with tqdm(
             total=len(trainings) + len(evaluations),
@@ -196,25 +183,32 @@ class _Driver:
                 policies[trainings[i].fingerprint] = data
                 self._save_policy(trainings[i], data)
                 bar.update()
-            tasks = [
-                EvalTask(
-                    *(p.id, scheme, seed, p.config, first, runs, self.spec.eval_seed),
-                    policy=self._policy(p, scheme, seed, policies),
+            jobs = [
+                chunk_tasks(
+                    scheme,
+                    PortableController(self.spec.source, self._policy(p, scheme, seed, policies)),
+                    p.config,
+                    self.spec.runs,
+                    seed=self.spec.eval_seed,
+                    record=(),
+                    state_space=None,
                     shadow=self.spec.shadow,
                 )
-                for p, scheme, seed, first, runs in evaluations
+                for p, scheme, seed in evaluations
             ]
-            self._evaluate(pool, tasks, bar)
+            self._evaluate(pool, evaluations, jobs, bar)
 
     def _policy(
         self, point: SweepPoint, scheme: str, seed: int, trained: dict[str, bytes]
-    ) -> bytes | None:
-        """The policy file's bytes an evaluation acts with; None for the heuristic."""
-        if self.spec.controller == "train":
-            return trained[cache.policy_fingerprint(point.config, scheme, seed)]
-        if self.spec.controller == "shipped":
+    ) -> PolicyBytes | None:
+        """The policy an evaluation acts with (one object per policy, whose digest is taken
+        once); None for the heuristic."""
+        if self.spec.controller != "train":
             return self.shipped[scheme, point.config.plant.name]
-        return None
+        fp = cache.policy_fingerprint(point.config, scheme, seed)
+        if fp not in self.carried:
+            self.carried[fp] = PolicyBytes.of(trained[fp], f"the {scheme} policy of seed {seed}")
+        return self.carried[fp]
 
     def _trainings(self, missing: list[SweepPoint]) -> tuple[list[TrainTask], dict[str, bytes]]:
         """The trainings the missing points need, and the cached policies they reuse.
@@ -252,19 +246,26 @@ class _Driver:
         self.state["policies"][task.fingerprint] = record
         manifest.write_manifest(self.out, self.state)
 
-    def _evaluate(self, pool: Backend, tasks: list[EvalTask], bar: tqdm) -> None:
-        """Run the evaluations; write each point's file when its last task arrives."""
+    def _evaluate(
+        self,
+        pool: Backend,
+        evaluations: list[tuple[SweepPoint, str, int]],
+        jobs: list[list[ChunkTask]],
+        bar: tqdm,
+    ) -> None:
+        """Run the evaluations (a job of chunks each); write each point's file when its last
+        evaluation arrives."""
         left: dict[int, int] = {}
-        for task in tasks:
-            left[task.point] = left.get(task.point, 0) + 1
+        for point, _, _ in evaluations:
+            left[point.id] = left.get(point.id, 0) + 1
         arrived: dict[int, dict[int, dict[str, np.ndarray]]] = {p: {} for p in left}
-        for i, columns in pool.run_unordered(evaluate_runs, tasks):
-            point = tasks[i].point
-            arrived[point][i] = columns
+        for i, chunks in run_jobs(jobs, pool):
+            point = evaluations[i][0].id
+            arrived[point][i] = joined_columns(chunks)
             bar.update()
             if len(arrived[point]) == left[point]:
                 done = arrived.pop(point)
-                parts = [(tasks[j].seed, done[j]) for j in sorted(done)]
+                parts = [(evaluations[j][2], done[j]) for j in sorted(done)]
                 table = results.point_table(
                     point, self.fields, parts, self.spec.features, self.spec.shadow
                 )

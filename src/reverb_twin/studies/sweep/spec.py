@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from reverb_twin.agents.resolver import ControllerSource, source_named
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
@@ -35,8 +36,8 @@ from reverb_twin.core.schemes import scheme_names
 from reverb_twin.plugins import import_modules
 
 CONTROLLERS = ("train", "heuristic", "shipped")
-"""How each scheme acts: a PPO policy trained here, the energy-pumping heuristic, or the policy
-shipped with the package."""
+"""How each scheme acts (controller sources, :mod:`reverb_twin.agents.resolver`): a PPO policy
+trained here, the energy-pumping heuristic, or the policy shipped with the package."""
 
 KEYS = (
     "base",
@@ -87,6 +88,11 @@ class SweepSpec:
     controller: str
     imports: tuple[str, ...]
     points: tuple[SweepPoint, ...]
+
+    @property
+    def source(self) -> ControllerSource:
+        """Where every scheme's controller comes from."""
+        return source_named(self.controller, allowed=CONTROLLERS)
 
     @property
     def train_seeds(self) -> tuple[int, ...]:
