@@ -31,6 +31,7 @@ from pathlib import Path
 import optuna
 from tqdm.auto import tqdm
 
+from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.formats import CALIBRATE
 from reverb_twin.results.lifecycle import open_results
 from reverb_twin.results.manifest import write_manifest
@@ -88,7 +89,7 @@ def _search(
     storage: optuna.storages.JournalStorage,
     spec: CalibrationSpec,
     pool: Backend,
-    policy: bytes | None,
+    policy: PolicyBytes | None,
     progress: bool,
 ) -> None:
     """Ask, evaluate and tell trials until the study has ``spec.trials`` counted ones."""
