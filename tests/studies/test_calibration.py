@@ -26,7 +26,7 @@ from reverb_twin.studies.calibration.controller import StateOnlyPolicy, make_con
 from reverb_twin.studies.calibration.study import STUDY_NAME, open_storage
 
 STEPS = {"plant.max_episode_steps": 30}
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RUNS = 4
 QUIET = {"progress": False, "log": lambda _: None, "workers": 1}  # in this process
 
