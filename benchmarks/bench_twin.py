@@ -102,7 +102,7 @@ def stacked(network, chosen):
 
 
 def algorithm_1(prior, network, xi2_bar, c, measures, variance):
-    """Plain Algorithm 1 for one episode (as in tests/test_scheduling.py)."""
+    """Plain Algorithm 1 for one episode (as in tests/core/test_scheduling.py)."""
     k_dim = len(prior)
     if all(prior[k, k] <= xi2_bar[k] for k in range(k_dim)):
         return []

@@ -1,11 +1,20 @@
 #!/usr/bin/env bash
 # Install reverb-twin with its test extras into .venv (CPU torch pinned by constraints.txt),
-# then lint and run the test suite.
+# lint, check the import layers, then run the fast tier of the tests: every test not marked
+# `slow`, on all cores. Arguments go to pytest (`bash scripts/test.sh tests/core -n 0`); the slow
+# tier is `.venv/bin/python -m pytest -m slow -n 2`, which .ci/run adds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
 .venv/bin/pip install --quiet --upgrade pip
 .venv/bin/pip install --quiet -c constraints.txt -e ".[test]"
-.venv/bin/ruff check src tests benchmarks
-.venv/bin/ruff format --check src tests benchmarks
-.venv/bin/python -m pytest -q "$@"
+.venv/bin/ruff check src tests benchmarks examples
+.venv/bin/ruff format --check src tests benchmarks examples
+.venv/bin/lint-imports
+status=0
+.venv/bin/python -m pytest -q -m "not slow" -n auto "$@" || status=$?
+if [ "$status" -eq 5 ] && [ "$#" -gt 0 ]; then  # 5: what the arguments chose is all slow
+    echo "scripts/test.sh: no fast test among them; run: .venv/bin/python -m pytest -m slow $*"
+    status=0
+fi
+exit "$status"

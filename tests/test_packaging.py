@@ -4,6 +4,7 @@ leave the choice of torch build to the user (the CPU pin lives only in constrain
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -25,6 +26,7 @@ def test_version_is_the_packages_single_source():
     assert "Value-Based Reinforcement Learning" in (ROOT / "CITATION.cff").read_text()
 
 
+@pytest.mark.slow
 def test_python_dash_m_runs_the_cli():
     done = subprocess.run(
         [sys.executable, "-m", "reverb_twin", "--help"], capture_output=True, text=True, timeout=60
@@ -38,8 +40,14 @@ def test_the_package_is_typed():
 
 @pytest.mark.slow
 def test_the_wheel_does_not_pin_torch(tmp_path):
+    # Built from a copy: setuptools writes build/ and an egg-info beside the sources it builds.
+    source = tmp_path / "source"
+    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info")
+    shutil.copytree(ROOT / "src", source / "src", ignore=ignore)
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy2(ROOT / name, source)
     done = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(source)],
         capture_output=True,
         text=True,
         timeout=300,

@@ -124,6 +124,7 @@ def parameters(policy: TrainedPolicy) -> dict[str, torch.Tensor]:
     return dict(policy.actor_critic.state_dict())
 
 
+@pytest.mark.slow
 def test_training_smoke_run_gives_a_policy_that_acts(trained, small_config):
     policy = trained["plain"]
     assert isinstance(policy, TrainedPolicy) and policy.scheme == "reverb"
@@ -142,6 +143,7 @@ def test_training_smoke_run_gives_a_policy_that_acts(trained, small_config):
     assert np.all(policy.obs_var > 0) and not np.allclose(policy.obs_mean, 0.0)
 
 
+@pytest.mark.slow
 def test_same_scheme_and_seed_train_the_same_policy(trained):
     a, b = parameters(trained["plain"]), parameters(trained["logged"])
     assert a.keys() == b.keys()
@@ -151,12 +153,14 @@ def test_same_scheme_and_seed_train_the_same_policy(trained):
     np.testing.assert_array_equal(trained["plain"].obs_var, trained["logged"].obs_var)
 
 
+@pytest.mark.slow
 def test_another_seed_trains_another_policy(trained):
     a, c = parameters(trained["plain"]), parameters(trained["other"])
     assert any(not torch.equal(a[name], c[name]) for name in a)
     assert not np.array_equal(trained["plain"].obs_mean, trained["other"].obs_mean)
 
 
+@pytest.mark.slow
 def test_checkpoints_and_csv_logs(trained, small_config):
     out = trained["out"]
     checkpoint = out / "reverb-checkpoint.zip"
@@ -187,6 +191,7 @@ def test_train_bad_arguments(small_config, tmp_path):
 TINY_PPO = {"ppo.n_envs": 2, "ppo.n_steps": 64, "ppo.batch_size": 64, "ppo.n_epochs": 1}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["cost", "reverb"])
 @pytest.mark.parametrize("override", [{"ppo.learning_rate": 1e10}, {"ppo.log_std_init": 700.0}])
 def test_a_diverged_training_is_named_in_one_line(override, scheme):
@@ -207,6 +212,7 @@ def test_a_diverged_training_is_named_in_one_line(override, scheme):
     assert isinstance(err.value, ValueError)
 
 
+@pytest.mark.slow
 def test_a_diverged_training_clears_its_progress_bar(capsys):
     """On a terminal, the one-line error that follows then stands alone."""
     config = load_config(overrides=TINY_PPO | {"ppo.learning_rate": 1e10})
@@ -217,6 +223,7 @@ def test_a_diverged_training_clears_its_progress_bar(capsys):
     assert err.rsplit("\r", 1)[-1] == ""  # and then erased: the line ends blank
 
 
+@pytest.mark.slow
 def test_a_divergence_inside_an_update_is_named_too(monkeypatch):
     """Without the check before each rollout, torch's Normal fails mid-update on NaN weights."""
     monkeypatch.setattr(ppo._DivergenceGuard, "_on_rollout_start", lambda self: None)
@@ -225,6 +232,7 @@ def test_a_divergence_inside_an_update_is_named_too(monkeypatch):
         train("reverb", config, seed=0, total_timesteps=512, progress=False)
 
 
+@pytest.mark.slow
 def test_other_value_errors_in_training_are_not_called_divergence(monkeypatch):
     def fail(*args, **kwargs):
         raise ValueError("not a divergence")
@@ -236,6 +244,7 @@ def test_other_value_errors_in_training_are_not_called_divergence(monkeypatch):
     assert not isinstance(err.value, TrainingDivergedError)
 
 
+@pytest.mark.slow
 def test_cli_train_exits_2_with_one_line_for_a_diverged_training(tmp_path):
     argv = [
         sys.executable, "-m", "reverb_twin.cli", "train", "--scheme", "perfect",
@@ -252,6 +261,7 @@ def test_cli_train_exits_2_with_one_line_for_a_diverged_training(tmp_path):
     assert not (tmp_path / "perfect.zip").exists()
 
 
+@pytest.mark.slow
 def test_train_passes_user_callbacks_through(small_config):
     """An SB3 callback of the user's sees every step and the end of training."""
     from stable_baselines3.common.callbacks import BaseCallback

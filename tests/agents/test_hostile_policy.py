@@ -234,6 +234,7 @@ def test_cli_evaluate_exits_2_with_one_line(hostile, case, capsys):
     assert err.count("\n") == 1 and err.startswith("reverb-twin: error: policy file ")
 
 
+@pytest.mark.slow
 def test_cli_evaluate_in_a_fresh_process(hostile, tmp_path):
     argv = [sys.executable, "-m", "reverb_twin.cli", "evaluate", "--scheme", "reverb"]
     argv += ["--policy", str(hostile["everywhere at once"]), "--episodes", "1"]
@@ -243,6 +244,7 @@ def test_cli_evaluate_in_a_fresh_process(hostile, tmp_path):
     assert "Traceback" not in done.stderr
 
 
+@pytest.mark.slow
 def test_a_checkpoint_swapped_for_a_hostile_file(tmp_path, sentinel, capsys):
     config = load_config(overrides=TINY_PPO)
     train(
@@ -300,6 +302,7 @@ def interrupted(interrupted_once, tmp_path) -> tuple[Path, dict]:
     return Path(shutil.copytree(folder, tmp_path / "results")), kwargs
 
 
+@pytest.mark.slow
 def test_a_resumed_folder_with_a_swapped_policy_retrains_it(interrupted, hostile):
     out, kwargs = interrupted
     policy = out / "policies" / "reverb.zip"
@@ -310,6 +313,7 @@ def test_a_resumed_folder_with_a_swapped_policy_retrains_it(interrupted, hostile
     assert load_policy(policy).scheme == "reverb"  # a valid policy again
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
 def test_a_resumed_folder_whose_manifest_vouches_for_the_swap_is_refused(
     interrupted, hostile, case

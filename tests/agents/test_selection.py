@@ -63,6 +63,7 @@ def test_attempt_seeds_are_the_seed_then_distinct_draws():
     assert attempt_seed(3, 2) == attempt_seed(3, 2)
 
 
+@pytest.mark.slow
 def test_a_training_that_never_passes_records_every_attempt_and_keeps_the_best():
     # 20 QIs are too few to reach the goal: no score can pass, so every attempt runs.
     config = load_config(overrides={**TINY, "plant.max_episode_steps": 20, "ppo.max_attempts": 2})
@@ -78,6 +79,7 @@ def test_a_training_that_never_passes_records_every_attempt_and_keeps_the_best()
     assert selection["chosen_attempt"] == 0 and policy.meta["seed"] == 5
 
 
+@pytest.mark.slow
 def test_the_first_passing_attempt_is_kept_and_its_score_reproduces():
     config = load_config(overrides={**TINY, "ppo.select_min_success": 0.0})
     policy = train("perfect", config, seed=2, progress=False)
@@ -90,6 +92,7 @@ def test_the_first_passing_attempt_is_kept_and_its_score_reproduces():
     assert policy.meta["total_timesteps"] == best["best_timesteps"]
 
 
+@pytest.mark.slow
 def test_an_unselected_scheme_trains_as_before():
     config = load_config(overrides=TINY)
     assert "selection" not in train("cost", config, seed=0, progress=False).meta
@@ -116,6 +119,7 @@ def test_bad_selection_counts_name_the_field():
         load_config(overrides={"ppo.select_min_success": 1.5})
 
 
+@pytest.mark.slow
 def test_train_reports_every_attempt(tmp_path, capsys):
     from reverb_twin.cli import main
 

@@ -84,6 +84,7 @@ def test_evaluate_heuristic_prints_success_rate_and_cis(capsys):
     assert shown["success rate"][1] < 1.0  # 20 episodes cannot prove a rate of 1
 
 
+@pytest.mark.slow
 def test_train_writes_the_policy_file(capsys, tmp_path):
     out_dir = tmp_path / "tmp"
     code, out, _ = run(
@@ -197,6 +198,7 @@ def test_an_empty_policy_is_an_error_not_the_shipped_one(capsys, policy):
     )
 
 
+@pytest.mark.slow
 def test_a_closed_stdout_exits_quietly():
     import subprocess
     import sys
@@ -212,6 +214,7 @@ def test_a_closed_stdout_exits_quietly():
     assert done.stderr == ""  # no BrokenPipeError traceback
 
 
+@pytest.mark.slow
 def test_reproduce_evaluates_a_given_policy_file(capsys, tmp_path):
     policy = tmp_path / "perfect.zip"
     load_policy_path = __import__("reverb_twin.agents", fromlist=["x"]).shipped_policy_path

@@ -19,6 +19,8 @@ import textwrap
 
 import pytest
 
+pytestmark = pytest.mark.slow  # every test judges one fresh interpreter's report
+
 SCHEMES = ("reverb", "perfect", "cost", "error", "traditional")
 LIMIT = 37  # an odd step limit, far from every plant's default
 

@@ -32,6 +32,7 @@ def _cli(*argv: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_a_users_scheme_end_to_end_through_the_cli(tmp_path):
     policies = tmp_path / "policies"
     done = _cli(
@@ -61,6 +62,7 @@ def test_a_users_scheme_end_to_end_through_the_cli(tmp_path):
     assert done.returncode == 2 and "--import MODULE" in done.stderr
 
 
+@pytest.mark.slow
 def test_an_unimportable_module_is_a_clear_error():
     done = _cli("--import", "no_such_module_here", "config")
     assert done.returncode == 2
@@ -83,6 +85,7 @@ def test_entry_point_plugins_are_loaded(monkeypatch):
         plugins.load_entry_points()
 
 
+@pytest.mark.slow
 def test_a_users_scheme_end_to_end_through_the_python_api(tmp_path, monkeypatch):
     """Register, train, save, load, evaluate and reproduce, all in this process."""
     from reverb_twin.agents import load_policy

@@ -46,6 +46,7 @@ def test_twin_and_env_with_three_features(config):
     assert obs.shape == (3, 2 * 3)
 
 
+@pytest.mark.slow
 def test_reproduce_trains_runs_and_reports_every_feature(config, tmp_path):
     out = reproduce(
         tmp_path / "toy",

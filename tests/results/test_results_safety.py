@@ -109,6 +109,7 @@ def _refused_then_repaired(folder, pristine, path, capsys) -> None:
     assert _same_results(folder, pristine)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", DAMAGE.values(), ids=DAMAGE.keys())
 def test_damaged_episodes_are_refused_by_plot_and_repaired_by_resume(
     folder, pristine, damage, capsys
@@ -118,12 +119,14 @@ def test_damaged_episodes_are_refused_by_plot_and_repaired_by_resume(
     _refused_then_repaired(folder, pristine, path, capsys)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("edit", WRONG_TABLES.values(), ids=WRONG_TABLES.keys())
 def test_wrong_tables_with_their_checksum_are_refused_and_repaired(folder, pristine, edit, capsys):
     path = rewrite_episodes(folder, "error", edit)
     _refused_then_repaired(folder, pristine, path, capsys)
 
 
+@pytest.mark.slow
 def test_the_first_bytes_of_a_results_folder_do_not_pass_as_complete(folder, pristine):
     """The folder as a copy cut short would leave it: the first scheme whole, the second
     partly, the rest gone."""
@@ -134,6 +137,7 @@ def test_the_first_bytes_of_a_results_folder_do_not_pass_as_complete(folder, pri
     assert _same_results(folder, pristine)
 
 
+@pytest.mark.slow
 def test_a_folder_with_csv_episodes_is_refused_by_plot_and_rerun_by_resume(
     folder, pristine, capsys
 ):
@@ -156,6 +160,7 @@ def test_a_folder_with_csv_episodes_is_refused_by_plot_and_rerun_by_resume(
     assert _same_results(folder, pristine)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text", ["{}", "[1, 2]", "garbage", ""])
 def test_a_damaged_summary_is_recomputed_from_the_episodes(folder, pristine, text):
     (folder / "summary.json").write_text(text)
@@ -163,6 +168,7 @@ def test_a_damaged_summary_is_recomputed_from_the_episodes(folder, pristine, tex
     assert _same_results(folder, pristine)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text", ["[]", "{broken", "{}"])
 def test_a_damaged_manifest_is_refused_by_plot_and_repaired_by_resume(
     folder, pristine, text, capsys
@@ -175,6 +181,7 @@ def test_a_damaged_manifest_is_refused_by_plot_and_repaired_by_resume(
     assert _same_results(folder, pristine)
 
 
+@pytest.mark.slow
 def test_a_truncated_trajectory_file_reruns_only_its_scheme(folder, pristine, capsys):
     path = folder / "trajectories" / "cost.npz"
     path.write_bytes(path.read_bytes()[:100])
@@ -188,6 +195,7 @@ def test_a_truncated_trajectory_file_reruns_only_its_scheme(folder, pristine, ca
     assert _same_results(folder, pristine)
 
 
+@pytest.mark.slow
 def test_plot_refuses_an_unfinished_run(folder, capsys):
     manifest = read_manifest(folder)
     del manifest["completed"]["cost"]
@@ -197,6 +205,7 @@ def test_plot_refuses_an_unfinished_run(folder, capsys):
 
 
 # --- one run, one controller ------------------------------------------------------------------
+@pytest.mark.slow
 def test_resume_refuses_a_change_of_controller(tmp_path, monkeypatch, capsys):
     real, calls = montecarlo.run_monte_carlo, []
 
@@ -224,6 +233,7 @@ def test_resume_refuses_a_change_of_controller(tmp_path, monkeypatch, capsys):
 
 
 # --- one writer per folder --------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path, capsys):
     out = tmp_path / "busy"
     with folder_lock(out, "reverb-twin reproduce --out busy"):
@@ -260,6 +270,7 @@ sys.exit(cli.main(sys.argv[2:]))
 OTHER_ALPHA = "channel.path_loss_exponent=3"
 
 
+@pytest.mark.slow
 def test_two_processes_one_folder(tmp_path):
     """The probe as written: a long run, then a forced run of another config into its folder."""
     out, go = tmp_path / "shared", tmp_path / "go"

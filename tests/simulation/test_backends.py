@@ -95,7 +95,15 @@ def test_chunks_equal_one_batch(chunked, single_batch):
     _assert_identical(chunked, single_batch, grid_sums_exact=False)
 
 
-@pytest.mark.parametrize("backend", ["serial", "processes", "dask", "reversed"])
+@pytest.mark.parametrize(
+    "backend",
+    [
+        "serial",
+        pytest.param("processes", marks=pytest.mark.slow),
+        pytest.param("dask", marks=pytest.mark.slow),
+        "reversed",
+    ],
+)
 def test_every_backend_gives_the_serial_result_bit_for_bit(backend, chunked, request):
     chosen = {
         "serial": lambda: make_backend("local", workers=1),
@@ -106,6 +114,7 @@ def test_every_backend_gives_the_serial_result_bit_for_bit(backend, chunked, req
     _assert_identical(_heuristic_run(chosen), chunked)
 
 
+@pytest.mark.slow
 def test_a_ppo_policy_travels_to_the_workers(processes):
     config = load_config()
     policy = load_policy(shipped_policy_path("reverb", config.plant.name), config, "reverb")
@@ -117,6 +126,7 @@ def test_a_ppo_policy_travels_to_the_workers(processes):
     np.testing.assert_array_equal(here.trajectories[3]["action"], there.trajectories[3]["action"])
 
 
+@pytest.mark.slow
 def test_evaluate_on_a_backend_equals_evaluate_here(processes):
     config = load_config().with_overrides({"plant.max_episode_steps": 60})
     controller = EnergyPumpingController("error", config)
@@ -134,6 +144,7 @@ def _die(_task: int) -> int:
     os._exit(1)
 
 
+@pytest.mark.slow
 def test_a_dead_worker_is_a_worker_lost_error():
     backend = make_backend("local", workers=2)
     try:

@@ -200,6 +200,7 @@ def _assert_same(a, b, exact: bool) -> None:
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15, err_msg=str(name))
 
 
+@pytest.mark.slow
 def test_chunks_and_two_workers_give_the_result_of_one_batch():
     config = load_config().with_overrides({"plant.max_episode_steps": 60})
     whole = _run(config, record=(0, 5))
@@ -263,6 +264,7 @@ def _tables(text: str) -> list[dict[str, list[str]]]:
     return tables
 
 
+@pytest.mark.slow
 def test_the_report_gap_section_equals_the_episode_columns(folder):
     text = (folder / "report.md").read_text()
     section = text[text.index("## Optimality gap (REVERB's runs)") : text.index("## Figures")]
@@ -304,6 +306,7 @@ def test_the_report_gap_section_equals_the_episode_columns(folder):
     assert "](fig_optimality_gap.png)" in text
 
 
+@pytest.mark.slow
 def test_the_gap_figure_draws_every_recorded_qi(folder):
     fig = figures.optimality_gap_figure(folder)
     runs = figures.trajectory_runs(folder, "reverb")
@@ -327,6 +330,7 @@ def _marks(order: np.ndarray) -> list[tuple[float, float]]:
     return sorted(zip((qi + 1.0).tolist(), order[qi, slot].astype(float).tolist(), strict=True))
 
 
+@pytest.mark.slow
 def test_fig5_marks_the_chosen_sas_and_optimal_choice_on_the_same_qi(folder):
     episode = figures.load_trajectory(folder, "reverb", 0)
     assert episode["sensor_measures"].shape == (load_config().network.n_sensors, 2)
@@ -338,11 +342,13 @@ def test_fig5_marks_the_chosen_sas_and_optimal_choice_on_the_same_qi(folder):
     assert sorted(map(tuple, shadow)) == _marks(episode["shadow_optimal_order"])
 
 
+@pytest.mark.slow
 def test_only_the_shadowed_scheme_has_gap_columns(folder):
     assert "shadow_optimal_power_sum_w" not in read_table(folder / "episodes" / "perfect.parquet")
     assert re.search(r"## Optimality gap \(Perfect", (folder / "report.md").read_text()) is None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "edit",
     [

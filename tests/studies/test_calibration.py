@@ -88,6 +88,7 @@ def _study(folder):
     return optuna.load_study(study_name=STUDY_NAME, storage=open_storage(folder))
 
 
+@pytest.mark.slow
 def test_a_known_optimum_is_recovered_at_least_as_well_as_a_brute_force_grid(tmp_path):
     true_alpha = 3.1
     target = _error_power(true_alpha)
@@ -110,6 +111,7 @@ def test_a_known_optimum_is_recovered_at_least_as_well_as_a_brute_force_grid(tmp
         assert (out / name).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_search_and_the_loss_is_the_weighted_log_residuals(
     tmp_path,
 ):
@@ -132,6 +134,7 @@ def test_the_same_seed_gives_the_same_search_and_the_loss_is_the_weighted_log_re
     assert not np.array_equal(changed, a["channel.path_loss_exponent"])
 
 
+@pytest.mark.slow
 def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_trial(
     tmp_path, capsys
 ):
@@ -185,6 +188,7 @@ def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_tr
     assert len(_study(out).trials) == 5
 
 
+@pytest.mark.slow
 def test_two_workers_share_one_study(tmp_path):
     spec = _spec(tmp_path, ALPHA + TWO_TARGETS, "trials = 4\nstartup_trials = 2")
     out = run_calibration(spec, tmp_path / "out", **{**QUIET, "workers": 2})
@@ -195,6 +199,7 @@ def test_two_workers_share_one_study(tmp_path):
     assert json.loads((out / "calibration.json").read_text())["trials"]["complete"] == 4
 
 
+@pytest.mark.slow
 def test_a_refused_combination_fails_its_trial_with_the_reason_and_counts(tmp_path):
     body = """
         [parameters.network.noise_std_range.1.0]
@@ -215,6 +220,7 @@ def test_a_refused_combination_fails_its_trial_with_the_reason_and_counts(tmp_pa
         assert "network.noise_std_range[1]" in error and "low <= high" in error
 
 
+@pytest.mark.slow
 def test_the_sensitivity_scan_and_elasticities_are_the_runs_they_say(tmp_path):
     spec = _spec(tmp_path, ALPHA + ERROR_POWER, "trials = 2\nsensitivity_points = 3")
     out = run_calibration(spec, tmp_path / "out", **QUIET)
@@ -363,6 +369,7 @@ def test_calibrate_without_optuna_says_what_to_install(monkeypatch, tmp_path, ca
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", [b"garbage\x00\x01", b'{"op_code": 0, "worker_', b"\n\n"])
 def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path, capsys, damage):
     spec = _spec(tmp_path, ALPHA + TWO_TARGETS, "trials = 1\nstartup_trials = 1")
@@ -378,6 +385,7 @@ def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path
     assert len(read_table(out / "trials.parquet")["loss"]) == 1
 
 
+@pytest.mark.slow
 def test_a_named_policy_file_is_the_controller_and_part_of_the_search(tmp_path, capsys):
     import shutil
 

@@ -38,6 +38,7 @@ def test_comparison_table_has_one_row_per_scheme_with_the_means():
     assert steps == pytest.approx(summaries["reverb"]["steps"]["mean"], abs=0.05)
 
 
+@pytest.mark.slow
 def test_cli_evaluate_on_two_workers_prints_what_one_prints(monkeypatch, capsys):
     monkeypatch.setattr(montecarlo, "CHUNK_RUNS", 8)  # three chunks
     args = ["evaluate", "--scheme", "cost", "--policy", "heuristic", "--episodes", "20"]

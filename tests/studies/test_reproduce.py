@@ -58,6 +58,7 @@ def _same_npz(a: Path, b: Path) -> bool:
     )
 
 
+@pytest.mark.slow
 def test_every_file_is_written_and_recorded(results):
     for name in FILES:
         assert (results / name).is_file(), name
@@ -80,6 +81,7 @@ def test_every_file_is_written_and_recorded(results):
     ]
 
 
+@pytest.mark.slow
 def test_reverb_alone_is_scored_against_the_shadows_and_keeps_the_gap_runs(results):
     m = load_config().network.n_sensors
     for scheme in SCHEMES:
@@ -94,6 +96,7 @@ def test_reverb_alone_is_scored_against_the_shadows_and_keeps_the_gap_runs(resul
     assert "## Optimality gap (REVERB's runs)" in (results / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_summary_agrees_with_episodes(results):
     summary = read_summary(results)
     for scheme in SCHEMES:
@@ -110,6 +113,7 @@ def test_summary_agrees_with_episodes(results):
         assert summary[scheme]["success_rate"]["mean"] == pytest.approx(np.mean(mine["success"]))
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_files(results, tmp_path):
     again = _reproduce(tmp_path / "again")
     for name in (
@@ -124,6 +128,7 @@ def test_same_seed_gives_identical_files(results, tmp_path):
         assert _same_npz(results / name, again / name), name
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_path, monkeypatch):
     real = montecarlo.run_monte_carlo
     calls = []
@@ -152,6 +157,7 @@ def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_
     assert _same_npz(out / "state_space.npz", results / "state_space.npz")
 
 
+@pytest.mark.slow
 def test_a_folder_of_another_config_is_refused_unless_forced(results, tmp_path):
     out = _reproduce(tmp_path / "other", schemes=["perfect"])
     other = load_config().with_overrides({"twin.max_sensors": 4})
@@ -161,6 +167,7 @@ def test_a_folder_of_another_config_is_refused_unless_forced(results, tmp_path):
     assert read_manifest(out)["config"]["twin"]["max_sensors"] == 4
 
 
+@pytest.mark.slow
 def test_cli_reproduce_refuses_a_conflict_with_exit_code_2(tmp_path, capsys):
     out = tmp_path / "cli"
     args = [
@@ -180,6 +187,7 @@ def test_cli_reproduce_refuses_a_conflict_with_exit_code_2(tmp_path, capsys):
     assert cli.main([*args, "--set", "twin.max_sensors=4", "--force"]) == 0
 
 
+@pytest.mark.slow
 def test_plot_redraws_from_saved_results(results, tmp_path, capsys):
     figure = results / "fig4_power_mrmse.png"
     before = figure.read_bytes()
@@ -189,6 +197,7 @@ def test_plot_redraws_from_saved_results(results, tmp_path, capsys):
     assert "fig4_power_mrmse.png" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_shipped_policies_drive_a_small_reproduction(tmp_path):
     out = reproduce.reproduce(
         tmp_path / "shipped",
@@ -207,6 +216,7 @@ def test_shipped_policies_drive_a_small_reproduction(tmp_path):
         assert policy.meta["scheme"] == scheme and policy.meta["seed"] == 0
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_loses_nothing(tmp_path):
     """Kill the real command after its first scheme, then resume: equal to an unbroken run."""
     import signal
@@ -239,6 +249,7 @@ def test_resume_after_sigkill_loses_nothing(tmp_path):
         assert (killed / name).read_bytes() == (whole / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_two_workers_write_what_one_writes(tmp_path, monkeypatch):
     monkeypatch.setattr(montecarlo, "CHUNK_RUNS", 5)  # three chunks per scheme, one short
     schemes = ["reverb", "error"]

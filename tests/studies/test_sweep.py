@@ -29,6 +29,8 @@ from reverb_twin.studies.sweep import load_spec, run_sweep
 from reverb_twin.studies.sweep import tasks as sweep_tasks
 from reverb_twin.studies.sweep.cache import policy_fingerprint
 
+pytestmark = pytest.mark.slow  # whole sweeps: most train their points (PPO), two kill a CLI run
+
 TINY = {
     "ppo.total_timesteps": 512,
     "ppo.n_steps": 64,
@@ -295,7 +297,6 @@ def worker_processes(parent: int) -> list[int]:
     return found
 
 
-@pytest.mark.slow
 def test_a_driver_killed_then_resumed_gives_the_same_summary(spec_path, reference, tmp_path):
     proc = start_cli(spec_path, tmp_path, workers=1)
     wait_for(proc, tmp_path / "points", "[0-9]*.parquet")
@@ -308,7 +309,6 @@ def test_a_driver_killed_then_resumed_gives_the_same_summary(spec_path, referenc
     same_results(reference[0], tmp_path)
 
 
-@pytest.mark.slow
 def test_a_worker_killed_then_resumed_gives_the_same_summary(spec_path, reference, tmp_path):
     proc = start_cli(spec_path, tmp_path, workers=2)
     wait_for(proc, tmp_path / "policies", "*.zip")
