@@ -28,7 +28,7 @@ from reverb_twin.studies.calibration import load_calibration_spec, run_calibrati
 from reverb_twin.studies.calibration.study import STUDY_NAME, open_storage
 
 STEPS = {"plant.max_episode_steps": 30}
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RUNS = 4
 QUIET = {"progress": False, "log": lambda _: None, "workers": 1}  # in this process
 
@@ -90,6 +90,7 @@ def _study(folder):
     return optuna.load_study(study_name=STUDY_NAME, storage=open_storage(folder))
 
 
+@pytest.mark.slow
 def test_a_known_optimum_is_recovered_at_least_as_well_as_a_brute_force_grid(tmp_path):
     true_alpha = 3.1
     target = _error_power(true_alpha)
@@ -112,6 +113,7 @@ def test_a_known_optimum_is_recovered_at_least_as_well_as_a_brute_force_grid(tmp
         assert (out / name).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_search_and_the_loss_is_the_weighted_log_residuals(
     tmp_path,
 ):
@@ -134,6 +136,7 @@ def test_the_same_seed_gives_the_same_search_and_the_loss_is_the_weighted_log_re
     assert not np.array_equal(changed, a["channel.path_loss_exponent"])
 
 
+@pytest.mark.slow
 def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_trial(
     tmp_path, capsys
 ):
@@ -187,6 +190,7 @@ def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_tr
     assert len(_study(out).trials) == 5
 
 
+@pytest.mark.slow
 def test_two_workers_share_one_study(tmp_path):
     spec = _spec(tmp_path, ALPHA + TWO_TARGETS, "trials = 4\nstartup_trials = 2")
     out = run_calibration(spec, tmp_path / "out", **{**QUIET, "workers": 2})
@@ -197,6 +201,7 @@ def test_two_workers_share_one_study(tmp_path):
     assert json.loads((out / "calibration.json").read_text())["trials"]["complete"] == 4
 
 
+@pytest.mark.slow
 def test_a_refused_combination_fails_its_trial_with_the_reason_and_counts(tmp_path):
     body = """
         [parameters.network.noise_std_range.1.0]
@@ -217,6 +222,7 @@ def test_a_refused_combination_fails_its_trial_with_the_reason_and_counts(tmp_pa
         assert "network.noise_std_range[1]" in error and "low <= high" in error
 
 
+@pytest.mark.slow
 def test_the_sensitivity_scan_and_elasticities_are_the_runs_they_say(tmp_path):
     spec = _spec(tmp_path, ALPHA + ERROR_POWER, "trials = 2\nsensitivity_points = 3")
     out = run_calibration(spec, tmp_path / "out", **QUIET)
@@ -372,6 +378,7 @@ def test_calibrate_without_optuna_says_what_to_install(monkeypatch, tmp_path, ca
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", [b"garbage\x00\x01", b'{"op_code": 0, "worker_', b"\n\n"])
 def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path, capsys, damage):
     spec = _spec(tmp_path, ALPHA + TWO_TARGETS, "trials = 1\nstartup_trials = 1")
@@ -387,6 +394,7 @@ def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path
     assert len(read_table(out / "trials.parquet")["loss"]) == 1
 
 
+@pytest.mark.slow
 def test_a_named_policy_file_is_the_controller_and_part_of_the_search(tmp_path, capsys):
     import shutil
 
