@@ -20,6 +20,8 @@ from reverb_twin.results.lock import LOCK_FILE
 from reverb_twin.results.storage import read_manifest, scheme_records
 from reverb_twin.studies.calibration.study import STUDY_NAME, open_storage
 
+pytestmark = pytest.mark.slow  # reproduce, sweep and calibrate (Optuna) runs, three of each
+
 SWEEP_SPEC = """
     schemes = ["error"]
     seeds = [0]
