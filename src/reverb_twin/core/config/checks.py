@@ -29,7 +29,7 @@ class ConfigError(ValueError):
 
 # --------------------------------------------------------------------------------------------
 # Allowed ranges. Each says why its ends are where they are. The model's limits were found by
-# test: tests/test_config.py computes Lemma 1's power at the ends of the channel's ranges and
+# test: tests/core/test_config.py computes Lemma 1's power at the ends of the channel's ranges and
 # refuses just beyond them, and shows where the inverse Marcum Q and the EKF stop being finite.
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
