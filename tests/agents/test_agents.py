@@ -23,7 +23,7 @@ from reverb_twin.agents import (
 from reverb_twin.agents.ppo import train
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
-from reverb_twin.envs import TwinEnv, TwinVectorEnv
+from reverb_twin.envs import TwinEnv, TwinVecEnv, TwinVectorEnv
 
 SMALL_PPO = {"ppo.n_envs": 4, "ppo.n_steps": 128, "ppo.batch_size": 128, "ppo.n_epochs": 2}
 TIMESTEPS = 2048
@@ -118,6 +118,24 @@ def trained(small_config, tmp_path_factory):
     )
     other = train("reverb", small_config, seed=1, total_timesteps=TIMESTEPS, progress=False)
     return {"plain": plain, "logged": logged, "other": other, "out": out}
+
+
+def test_make_model_passes_the_ppo_block_through():
+    """Every name of SB3_HYPERPARAMETERS is a [ppo] field that reaches PPO as it is."""
+    config = load_config(
+        overrides={
+            **SMALL_PPO,
+            "ppo.learning_rate": 1e-3,
+            "ppo.gae_lambda": 0.8,
+            "ppo.ent_coef": 0.01,
+        }
+    )
+    _, model = ppo.make_model(TwinVecEnv(4, "reverb", config), config)
+    for name in ppo.SB3_HYPERPARAMETERS:
+        value = getattr(model, name)
+        passed = value(1.0) if callable(value) else value  # clip_range becomes a schedule
+        assert passed == getattr(config.ppo, name), name
+    assert model.policy.log_std.detach().eq(config.ppo.log_std_init).all()
 
 
 def parameters(policy: TrainedPolicy) -> dict[str, torch.Tensor]:

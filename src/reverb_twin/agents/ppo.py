@@ -104,6 +104,24 @@ class _Checkpoint(BaseCallback):
         return True
 
 
+SB3_HYPERPARAMETERS = (
+    "learning_rate",
+    "n_steps",
+    "batch_size",
+    "n_epochs",
+    "gamma",
+    "gae_lambda",
+    "clip_range",
+    "ent_coef",
+    "vf_coef",
+    "max_grad_norm",
+    "use_sde",
+    "sde_sample_freq",
+)
+"""The fields of the config's ``[ppo]`` block that are ``PPO``'s own keyword arguments, passed
+through as they are (the others build the policy, the VecNormalize and the training loop)."""
+
+
 def make_model(base: VecEnv, config: Config, seed: int = 0) -> tuple[VecNormalize, PPO]:
     """VecNormalize around ``base`` and the PPO agent on it, with the config's ``[ppo]`` block.
 
@@ -120,18 +138,7 @@ def make_model(base: VecEnv, config: Config, seed: int = 0) -> tuple[VecNormaliz
     model = PPO(
         "MlpPolicy",
         venv,
-        learning_rate=hp.learning_rate,
-        n_steps=hp.n_steps,
-        batch_size=hp.batch_size,
-        n_epochs=hp.n_epochs,
-        gamma=hp.gamma,
-        gae_lambda=hp.gae_lambda,
-        clip_range=hp.clip_range,
-        ent_coef=hp.ent_coef,
-        vf_coef=hp.vf_coef,
-        max_grad_norm=hp.max_grad_norm,
-        use_sde=hp.use_sde,
-        sde_sample_freq=hp.sde_sample_freq,
+        **{name: getattr(hp, name) for name in SB3_HYPERPARAMETERS},
         policy_kwargs={"log_std_init": hp.log_std_init, "net_arch": list(hp.net_arch)},
         seed=seed,
         device="cpu",
