@@ -10,7 +10,7 @@ import json
 import os
 import shlex
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -135,6 +135,26 @@ def _read(text: str) -> Any:
         except ValueError:
             pass
     return text
+
+
+def _study_arguments(
+    parser: argparse.ArgumentParser,
+    spec: str,
+    resume: str,
+    force: str,
+    options: Mapping[str, Mapping[str, Any]] | None = None,
+) -> None:
+    """A study command's arguments (sweep, calibrate): its spec file, --out, the command's own
+    ``options`` (flag: add_argument's keywords), --resume, --force, --quiet and the back-end;
+    ``spec``, ``resume`` and ``force`` are their help."""
+    parser.add_argument("spec", type=Path, help=spec)
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    for flag, keywords in (options or {}).items():
+        parser.add_argument(flag, **keywords)
+    parser.add_argument("--resume", action="store_true", help=resume)
+    parser.add_argument("--force", action="store_true", help=force)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_arguments(parser)
 
 
 def _integer(option: str, allowed: Range = COUNT) -> Callable[[str], int]:
@@ -427,50 +447,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sweep", help="run a scenario sweep: each point's schemes trained once, then evaluated"
     )
-    p.add_argument(
-        "spec",
-        type=Path,
-        help="the sweep's spec (TOML): base, schemes, seeds, runs, eval_seed, controller, "
+    _study_arguments(
+        p,
+        spec="the sweep's spec (TOML): base, schemes, seeds, runs, eval_seed, controller, "
         "imports, [set], [grid], [[points]]",
+        resume="keep the points verified complete and the cached policies, run the rest",
+        force="replace the sweep already in the folder",
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="keep the points verified complete and the cached policies, run the rest",
-    )
-    p.add_argument("--force", action="store_true", help="replace the sweep already in the folder")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    _backend_arguments(p)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser(
         "calibrate",
         help="fit config fields to the paper's baseline figures (an Optuna search)",
     )
-    p.add_argument(
-        "spec",
-        type=Path,
-        help="the calibration's spec (TOML): base, [set], [parameters.*], [[targets]], "
+    _study_arguments(
+        p,
+        spec="the calibration's spec (TOML): base, [set], [parameters.*], [[targets]], "
         "controller, runs, eval_seed, trials, sampler_seed",
+        resume="continue the study in OUT/study.journal up to --trials; finished trials are kept",
+        force="start afresh in a folder that holds a study",
+        options={
+            "--trials": {
+                "type": _integer("--trials"),
+                "default": None,
+                "help": "trials to reach in the study (default: the spec's trials)",
+            }
+        },
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument(
-        "--trials",
-        type=_integer("--trials"),
-        default=None,
-        help="trials to reach in the study (default: the spec's trials)",
-    )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the study in OUT/study.journal up to --trials; finished trials are kept",
-    )
-    p.add_argument(
-        "--force", action="store_true", help="start afresh in a folder that holds a study"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    _backend_arguments(p)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser(
