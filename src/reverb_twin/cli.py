@@ -12,7 +12,7 @@ import shlex
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from reverb_twin.core.config.checks import (
     COUNT,
@@ -32,6 +32,9 @@ from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.plugins import import_modules, load_entry_points
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, WorkerLostError
+
+if TYPE_CHECKING:  # the agents (torch) load only for the commands that need them
+    from reverb_twin.agents.base import Controller
 
 T = TypeVar("T")
 
@@ -294,7 +297,6 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _train_into(args: argparse.Namespace, config: Config) -> int:
     from reverb_twin.agents.ppo import train
     from reverb_twin.agents.selection import selection_lines
-    from reverb_twin.studies.evaluation import print_evaluation
 
     policy = train(
         args.scheme,
@@ -315,20 +317,12 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
     for line in selection_lines(policy.meta.get("selection")):
         print(line)
     if args.eval_episodes:
-        print_evaluation(
-            args.scheme,
-            policy,
-            config,
-            args.eval_episodes,
-            seed=args.eval_seed,
-            progress=not args.quiet,
-        )
+        _print_evaluation(args, policy, config, args.eval_episodes, args.eval_seed)
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from reverb_twin.agents.resolver import resolve_controller, source_named
-    from reverb_twin.studies.evaluation import print_evaluation
 
     config = _load(args)
     if args.policy is None:
@@ -339,16 +333,24 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         source = source_named("file", args.policy)
     controller = resolve_controller(source, args.scheme, config)
     with _monte_carlo_backend(args, args.episodes) as backend:
-        print_evaluation(
-            args.scheme,
-            controller,
-            config,
-            args.episodes,
-            seed=args.seed,
-            progress=not args.quiet,
-            backend=backend,
-        )
+        _print_evaluation(args, controller, config, args.episodes, args.seed, backend)
     return 0
+
+
+def _print_evaluation(
+    args: argparse.Namespace,
+    controller: Controller,
+    config: Config,
+    episodes: int,
+    seed: int,
+    backend: Backend | None = None,
+) -> None:
+    """The table of ``args.scheme`` that evaluate prints, and train after --eval-episodes."""
+    from reverb_twin.studies.evaluation import print_evaluation
+
+    print_evaluation(
+        args.scheme, controller, config, episodes, seed, progress=not args.quiet, backend=backend
+    )
 
 
 def cmd_power(args: argparse.Namespace) -> int:

@@ -10,7 +10,12 @@ from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation import montecarlo
 from reverb_twin.simulation.montecarlo import run_monte_carlo
-from reverb_twin.studies.evaluation import compare_schemes, comparison_table, evaluate_controller
+from reverb_twin.studies.evaluation import (
+    compare_schemes,
+    comparison_table,
+    evaluate_controller,
+    print_evaluation,
+)
 
 
 def _heuristic(scheme: str) -> EnergyPumpingController:
@@ -29,6 +34,23 @@ def test_compare_schemes_equals_one_evaluation_per_scheme():
         power = np.mean([r["power_sum_w"] for r in rows.rows])
         assert summary["power_sum_w"]["mean"] == pytest.approx(power)
     assert summaries["error"]["power_sum_w"]["mean"] > summaries["cost"]["power_sum_w"]["mean"]
+
+
+def test_print_evaluation_prints_and_returns_evaluate_controller_s_summary(capsys):
+    """Its keyword arguments past the seed are evaluate_controller's (chunk_runs included)."""
+    config = load_config()
+    want = evaluate_controller(
+        "cost", _heuristic("cost"), config, 4, seed=3, progress=False, chunk_runs=2
+    )
+    got = print_evaluation(
+        "cost", _heuristic("cost"), config, 4, seed=3, progress=False, chunk_runs=2
+    )
+    assert got == want
+    out = capsys.readouterr().out
+    assert out.startswith("cost: 4 episodes, seed 3, ")
+    assert "steps" in out.lower() and "[95% CI" in out
+    with pytest.raises(TypeError, match="chunk"):
+        print_evaluation("cost", _heuristic("cost"), config, 4, chunks=2)
 
 
 def test_evaluate_is_a_deprecated_name_of_evaluate_controller():

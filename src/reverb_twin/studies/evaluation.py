@@ -91,11 +91,10 @@ def print_evaluation(
     config: Config,
     episodes: int,
     seed: int = 1000,
-    progress: bool = True,
-    backend: Backend | None = None,
+    **run: Any,
 ) -> dict:
-    """:func:`evaluate_controller` and print its table."""
-    summary = evaluate_controller(scheme, controller, config, episodes, seed, progress, backend)
+    """:func:`evaluate_controller` (``run``: its other keyword arguments) and print its table."""
+    summary = evaluate_controller(scheme, controller, config, episodes, seed, **run)
     describe = getattr(controller, "describe", lambda: type(controller).__name__)()
     print(f"{scheme}: {episodes} episodes, seed {seed}, {describe}")
     for key in _expand(EVALUATION_METRICS, summary):
