@@ -15,30 +15,18 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from reverb_twin.core.config.schema import Config
 from reverb_twin.envs.spaces import action_space, observation_space
-from reverb_twin.envs.vector import episode_streams, make_engine
+from reverb_twin.envs.vector import EngineBatch, episode_streams
 
 
-class TwinVecEnv(VecEnv):
+class TwinVecEnv(EngineBatch, VecEnv):
     """``num_envs`` episodes of one scheme as a Stable-Baselines3 ``VecEnv`` (same-step
-    autoreset); the arguments are those of :class:`~reverb_twin.envs.vector.TwinVectorEnv`."""
+    autoreset); the arguments are those of :class:`~reverb_twin.envs.vector.EngineBatch`, as
+    for :class:`~reverb_twin.envs.vector.TwinVectorEnv`."""
 
-    def __init__(
-        self,
-        num_envs: int,
-        scheme: str = "reverb",
-        config: Config | None = None,
-        overrides: dict[str, Any] | None = None,
-        *,
-        plant: str | None = None,
-    ) -> None:
-        self.engine = make_engine(num_envs, scheme, config, overrides, plant)
-        self.config = self.engine.config
-        self.scheme = scheme
+    def _adapt(self, num_envs: int) -> None:
         self.render_mode = None  # read by VecEnv.__init__; nothing here renders
-        super().__init__(num_envs, observation_space(self.engine), action_space(self.engine))
-        self._rngs = episode_streams(None, num_envs)
+        VecEnv.__init__(self, num_envs, observation_space(self.engine), action_space(self.engine))
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(num_envs)
 

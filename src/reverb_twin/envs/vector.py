@@ -9,6 +9,7 @@ engine is :class:`reverb_twin.envs.sb3.TwinVecEnv`.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -37,29 +38,11 @@ def episode_streams(seed: int | Sequence[int | None] | None, n: int) -> EpisodeS
     return EpisodeStreams([seeding.np_random(s)[0] for s in seeds])
 
 
-def make_engine(
-    num_envs: int,
-    scheme: str,
-    config: Config | None,
-    overrides: dict[str, Any] | None,
-    plant: str | None,
-) -> TwinEngine:
-    """The engine of ``num_envs`` episodes, with the config resolved as ``TwinEnv`` does."""
-    num_envs = check_count(num_envs, "num_envs")
-    return TwinEngine(resolve_config(plant, config, overrides), scheme, n_episodes=num_envs)
-
-
-class TwinVectorEnv(VectorEnv):
-    """``num_envs`` episodes of one scheme as a Gymnasium vector env (next-step autoreset).
-
-    ``scheme``, ``config``, ``overrides`` and ``plant`` are those of
-    :class:`~reverb_twin.envs.twin_env.TwinEnv`.
-    """
-
-    metadata: ClassVar[dict[str, Any]] = {
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "render_modes": [],
-    }
+class EngineBatch(ABC):
+    """What both batched envs are built around: the engine of ``num_envs`` episodes of one
+    scheme, with the config resolved as ``TwinEnv`` does (``scheme``, ``config``, ``overrides``
+    and ``plant`` are those of :class:`~reverb_twin.envs.twin_env.TwinEnv`), and one random
+    stream per episode. Each adapter sets up its own interface in :meth:`_adapt`."""
 
     def __init__(
         self,
@@ -70,15 +53,34 @@ class TwinVectorEnv(VectorEnv):
         *,
         plant: str | None = None,
     ) -> None:
-        self.engine = make_engine(num_envs, scheme, config, overrides, plant)
+        num_envs = check_count(num_envs, "num_envs")
+        config = resolve_config(plant, config, overrides)
+        self.engine = TwinEngine(config, scheme, n_episodes=num_envs)
         self.config = self.engine.config
-        self.num_envs = num_envs
         self.scheme = scheme
+        self._rngs = episode_streams(None, num_envs)
+        self._adapt(num_envs)
+
+    @abstractmethod
+    def _adapt(self, num_envs: int) -> None:
+        """The adapter's spaces and state, after the engine is built."""
+
+
+class TwinVectorEnv(EngineBatch, VectorEnv):
+    """``num_envs`` episodes of one scheme as a Gymnasium vector env (next-step autoreset); the
+    arguments are those of :class:`EngineBatch`."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def _adapt(self, num_envs: int) -> None:
+        self.num_envs = num_envs
         self.single_action_space = action_space(self.engine)
         self.single_observation_space = observation_space(self.engine)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._rngs = episode_streams(None, num_envs)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
 
     def reset(
