@@ -10,7 +10,7 @@ numbers behind it.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -121,45 +121,48 @@ def _verdict(criterion: str, ok: bool, measured: str, note: str, **values: float
     return Check(criterion, "FAIL", measured, FAILURE_NOTES[note].format(**values))
 
 
-def _steps_check(summary: Mapping[str, Any]) -> Check:
-    criterion = f"REVERB mean steps <= {MAX_STEPS_RATIO_TO_PERFECT} x Perfect's"
-    skipped = _skip(criterion, summary, ("reverb", "perfect"))
+def _steps_ratio_check(
+    summary: Mapping[str, Any],
+    criterion: str,
+    schemes: tuple[str, str],
+    passes: Callable[[float], bool],
+    bound: str,
+    note: str,
+    **values: float,
+) -> Check:
+    """The mean steps of ``schemes[0]`` over those of ``schemes[1]``: PASS where
+    ``passes(ratio)``; ``bound`` closes the measured text, the FAIL note also gets ``ratio``."""
+    skipped = _skip(criterion, summary, schemes)
     if skipped:
         return skipped
-    steps, perfect = _mean(summary, "reverb", "steps"), _mean(summary, "perfect", "steps")
-    ratio = _ratio(steps, perfect)
-    success = {s: _mean(summary, s, "success_rate") for s in ("reverb", "perfect")}
-    measured = (
-        f"REVERB {steps:.4g} steps vs Perfect {perfect:.4g}, ratio {ratio:.4g} "
-        f"(limit {MAX_STEPS_RATIO_TO_PERFECT})"
-    )
-    return _verdict(
-        criterion,
-        ratio <= MAX_STEPS_RATIO_TO_PERFECT,
-        measured,
+    mine, other = (_mean(summary, s, "steps") for s in schemes)
+    ratio = _ratio(mine, other)
+    names = [display_name(s) for s in schemes]
+    measured = f"{names[0]} {mine:.4g} steps vs {names[1]} {other:.4g}, ratio {ratio:.4g} ({bound})"
+    return _verdict(criterion, passes(ratio), measured, note, ratio=ratio, **values)
+
+
+def _steps_check(summary: Mapping[str, Any]) -> Check:
+    return _steps_ratio_check(
+        summary,
+        f"REVERB mean steps <= {MAX_STEPS_RATIO_TO_PERFECT} x Perfect's",
+        ("reverb", "perfect"),
+        lambda ratio: ratio <= MAX_STEPS_RATIO_TO_PERFECT,
+        f"limit {MAX_STEPS_RATIO_TO_PERFECT}",
         "steps",
-        reverb_success=success["reverb"],
-        perfect_success=success["perfect"],
+        reverb_success=_mean(summary, "reverb", "success_rate"),
+        perfect_success=_mean(summary, "perfect", "success_rate"),
     )
 
 
 def _traditional_check(summary: Mapping[str, Any]) -> Check:
-    criterion = f"Traditional mean steps >= {MIN_TRADITIONAL_STEPS_RATIO} x REVERB's"
-    skipped = _skip(criterion, summary, ("traditional", "reverb"))
-    if skipped:
-        return skipped
-    trad, steps = _mean(summary, "traditional", "steps"), _mean(summary, "reverb", "steps")
-    ratio = _ratio(trad, steps)
-    measured = (
-        f"Traditional {trad:.4g} steps vs REVERB {steps:.4g}, ratio {ratio:.4g} "
-        f"(needed >= {MIN_TRADITIONAL_STEPS_RATIO})"
-    )
-    return _verdict(
-        criterion,
-        ratio >= MIN_TRADITIONAL_STEPS_RATIO,
-        measured,
+    return _steps_ratio_check(
+        summary,
+        f"Traditional mean steps >= {MIN_TRADITIONAL_STEPS_RATIO} x REVERB's",
+        ("traditional", "reverb"),
+        lambda ratio: ratio >= MIN_TRADITIONAL_STEPS_RATIO,
+        f"needed >= {MIN_TRADITIONAL_STEPS_RATIO}",
         "traditional",
-        ratio=ratio,
         traditional_success=_mean(summary, "traditional", "success_rate"),
     )
 
