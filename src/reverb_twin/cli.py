@@ -10,9 +10,9 @@ import json
 import os
 import shlex
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from reverb_twin.core.config.checks import (
     COUNT,
@@ -32,6 +32,9 @@ from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.plugins import import_modules, load_entry_points
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, WorkerLostError
+
+if TYPE_CHECKING:  # the agents (torch) load only for the commands that need them
+    from reverb_twin.agents.base import Controller
 
 T = TypeVar("T")
 
@@ -135,6 +138,26 @@ def _read(text: str) -> Any:
         except ValueError:
             pass
     return text
+
+
+def _study_arguments(
+    parser: argparse.ArgumentParser,
+    spec: str,
+    resume: str,
+    force: str,
+    options: Mapping[str, Mapping[str, Any]] | None = None,
+) -> None:
+    """A study command's arguments (sweep, calibrate): its spec file, --out, the command's own
+    ``options`` (flag: add_argument's keywords), --resume, --force, --quiet and the back-end;
+    ``spec``, ``resume`` and ``force`` are their help."""
+    parser.add_argument("spec", type=Path, help=spec)
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    for flag, keywords in (options or {}).items():
+        parser.add_argument(flag, **keywords)
+    parser.add_argument("--resume", action="store_true", help=resume)
+    parser.add_argument("--force", action="store_true", help=force)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_arguments(parser)
 
 
 def _integer(option: str, allowed: Range = COUNT) -> Callable[[str], int]:
@@ -274,7 +297,6 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _train_into(args: argparse.Namespace, config: Config) -> int:
     from reverb_twin.agents.ppo import train
     from reverb_twin.agents.selection import selection_lines
-    from reverb_twin.studies.evaluation import print_evaluation
 
     policy = train(
         args.scheme,
@@ -295,20 +317,12 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
     for line in selection_lines(policy.meta.get("selection")):
         print(line)
     if args.eval_episodes:
-        print_evaluation(
-            args.scheme,
-            policy,
-            config,
-            args.eval_episodes,
-            seed=args.eval_seed,
-            progress=not args.quiet,
-        )
+        _print_evaluation(args, policy, config, args.eval_episodes, args.eval_seed)
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from reverb_twin.agents.resolver import resolve_controller, source_named
-    from reverb_twin.studies.evaluation import print_evaluation
 
     config = _load(args)
     if args.policy is None:
@@ -319,16 +333,24 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         source = source_named("file", args.policy)
     controller = resolve_controller(source, args.scheme, config)
     with _monte_carlo_backend(args, args.episodes) as backend:
-        print_evaluation(
-            args.scheme,
-            controller,
-            config,
-            args.episodes,
-            seed=args.seed,
-            progress=not args.quiet,
-            backend=backend,
-        )
+        _print_evaluation(args, controller, config, args.episodes, args.seed, backend)
     return 0
+
+
+def _print_evaluation(
+    args: argparse.Namespace,
+    controller: Controller,
+    config: Config,
+    episodes: int,
+    seed: int,
+    backend: Backend | None = None,
+) -> None:
+    """The table of ``args.scheme`` that evaluate prints, and train after --eval-episodes."""
+    from reverb_twin.studies.evaluation import print_evaluation
+
+    print_evaluation(
+        args.scheme, controller, config, episodes, seed, progress=not args.quiet, backend=backend
+    )
 
 
 def cmd_power(args: argparse.Namespace) -> int:
@@ -427,50 +449,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sweep", help="run a scenario sweep: each point's schemes trained once, then evaluated"
     )
-    p.add_argument(
-        "spec",
-        type=Path,
-        help="the sweep's spec (TOML): base, schemes, seeds, runs, eval_seed, controller, "
+    _study_arguments(
+        p,
+        spec="the sweep's spec (TOML): base, schemes, seeds, runs, eval_seed, controller, "
         "imports, [set], [grid], [[points]]",
+        resume="keep the points verified complete and the cached policies, run the rest",
+        force="replace the sweep already in the folder",
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="keep the points verified complete and the cached policies, run the rest",
-    )
-    p.add_argument("--force", action="store_true", help="replace the sweep already in the folder")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    _backend_arguments(p)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser(
         "calibrate",
         help="fit config fields to the paper's baseline figures (an Optuna search)",
     )
-    p.add_argument(
-        "spec",
-        type=Path,
-        help="the calibration's spec (TOML): base, [set], [parameters.*], [[targets]], "
+    _study_arguments(
+        p,
+        spec="the calibration's spec (TOML): base, [set], [parameters.*], [[targets]], "
         "controller, runs, eval_seed, trials, sampler_seed",
+        resume="continue the study in OUT/study.journal up to --trials; finished trials are kept",
+        force="start afresh in a folder that holds a study",
+        options={
+            "--trials": {
+                "type": _integer("--trials"),
+                "default": None,
+                "help": "trials to reach in the study (default: the spec's trials)",
+            }
+        },
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument(
-        "--trials",
-        type=_integer("--trials"),
-        default=None,
-        help="trials to reach in the study (default: the spec's trials)",
-    )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the study in OUT/study.journal up to --trials; finished trials are kept",
-    )
-    p.add_argument(
-        "--force", action="store_true", help="start afresh in a folder that holds a study"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    _backend_arguments(p)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser(
