@@ -35,6 +35,7 @@ from reverb_twin.simulation.backends import Backend, WorkerLostError
 
 if TYPE_CHECKING:  # the agents (torch) load only for the commands that need them
     from reverb_twin.agents.base import Controller
+    from reverb_twin.studies.study_run import StudyRun
 
 T = TypeVar("T")
 
@@ -212,26 +213,25 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _folder_run(args: argparse.Namespace) -> dict:
-    """The keyword arguments that a sweep and a calibration take alike from the command line:
-    the backend, resuming or starting afresh, progress, the command and the plugin modules."""
-    return {
-        "backend": args.backend,
-        "workers": args.workers,
-        "scheduler": args.scheduler,
-        "resume": args.resume,
-        "force": args.force,
-        "progress": not args.quiet,
-        "command": args.command_line,
-        "imports": args.modules,
-    }
+def _study_run(args: argparse.Namespace) -> StudyRun:
+    """How a sweep or a calibration runs, from the command line: the backend, resuming or
+    starting afresh, progress, the command and the plugin modules."""
+    from reverb_twin.studies.study_run import StudyRun
+
+    same_names = ("backend", "workers", "scheduler", "resume", "force")  # option = field
+    return StudyRun(
+        **{name: getattr(args, name) for name in same_names},
+        progress=not args.quiet,
+        command=args.command_line,
+        imports=args.modules,
+    )
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from reverb_twin.studies.sweep import run_sweep
     from reverb_twin.studies.sweep.results import EPISODES_FILE, SUMMARY_FILE
 
-    out = run_sweep(args.spec, args.out, **_folder_run(args))
+    out = run_sweep(args.spec, args.out, _study_run(args))
     print(f"summary: {out / SUMMARY_FILE} (a row per point, scheme and metric)")
     print(f"episodes: {out / EPISODES_FILE} (a row per point, scheme, seed and run)")
     print(f"read them with pandas: pd.read_parquet({str(out / SUMMARY_FILE)!r})")
@@ -247,7 +247,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from reverb_twin.studies.calibration import run_calibration
     from reverb_twin.studies.calibration.outputs import CALIBRATION_JSON, REPORT_FILE
 
-    out = run_calibration(args.spec, args.out, trials=args.trials, **_folder_run(args))
+    out = run_calibration(args.spec, args.out, args.trials, _study_run(args))
     print(f"fitted: {out / CALIBRATION_JSON}")
     print(f"report: {out / REPORT_FILE}")
     return 0

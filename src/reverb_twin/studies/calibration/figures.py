@@ -22,8 +22,11 @@ SENSITIVITY = "sensitivity.png"
 RESIDUALS = "residuals.png"
 FIGURES = (HISTORY, SENSITIVITY, RESIDUALS)
 
+Columns = Mapping[str, Sequence[Any]]
+"""A table as columns: the trials', or the sensitivity scan's."""
 
-def draw_history(path: Path, trials: Mapping[str, Sequence[Any]]) -> Path:
+
+def draw_history(path: Path, trials: Columns) -> Path:
     """Each complete trial's loss, and the best so far, against the trial number."""
     number = np.asarray(trials["number"], dtype=float)
     loss = np.asarray(trials["loss"], dtype=float)
@@ -47,7 +50,7 @@ def draw_sensitivity(
     path: Path,
     spec: CalibrationSpec,
     best: Mapping[str, float],
-    table: Mapping[str, Sequence[Any]],
+    table: Columns,
 ) -> Path:
     """A grid, targets (rows) x parameters (columns): each figure over the parameter's scan,
     the others at the best point; the paper's value dashed, the best value dotted."""
@@ -99,8 +102,9 @@ def draw_all(
     folder: Path,
     spec: CalibrationSpec,
     result: Mapping[str, Any],
-    trials: Mapping[str, Sequence[Any]],
-    sensitivity: Mapping[str, Sequence[Any]],
+    *,
+    trials: Columns,
+    sensitivity: Columns,
 ) -> list[Path]:
     """Every figure of the calibration; the sensitivity grid only where there was a scan."""
     paths = [draw_history(folder / HISTORY, trials)]

@@ -196,5 +196,5 @@ def write_all(
     write_table(folder / ELASTICITIES_FILE, {n: [r[n] for r in rows] for n in names})
     text = json.dumps(_plain(result), indent=2, allow_nan=False)
     atomic_write_text(folder / CALIBRATION_JSON, text + "\n")
-    figures.draw_all(folder, spec, result, trial_table, sensitivity_table)
+    figures.draw_all(folder, spec, result, trials=trial_table, sensitivity=sensitivity_table)
     atomic_write_text(folder / REPORT_FILE, report.report(spec, result, sensitivity_table))

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import optuna
 from tqdm.auto import tqdm
@@ -35,52 +35,56 @@ from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.formats import CALIBRATE
 from reverb_twin.results.lifecycle import open_results
 from reverb_twin.results.manifest import write_manifest
-from reverb_twin.simulation.backends import Backend, make_backend
+from reverb_twin.simulation.backends import Backend
 from reverb_twin.studies.calibration import outputs, sensitivity, study
 from reverb_twin.studies.calibration.scoring import ConfigScore, config_or_error, score_configs
 from reverb_twin.studies.calibration.spec import CalibrationSpec, Parameter, load_calibration_spec
+from reverb_twin.studies.study_run import StudyRun
 
 
 def run_calibration(
     spec: str | Path | CalibrationSpec,
     out: str | Path,
     trials: int | None = None,
-    backend: str = "local",
-    workers: int | None = None,
-    scheduler: str | None = None,
-    resume: bool = False,
-    force: bool = False,
-    progress: bool = True,
-    command: str | None = None,
-    imports: Sequence[str] = (),
-    log: Callable[[str], None] = print,
+    run: StudyRun | None = None,
+    **options: Any,
 ) -> Path:
     """Calibrate ``spec`` (a spec file, or a loaded one) into the folder ``out``, to ``trials``
-    counted trials (default: the spec's). Returns ``out``."""
+    counted trials (default: the spec's). ``run`` says where the trials run and what is kept of
+    the folder (:class:`~reverb_twin.studies.study_run.StudyRun`); its fields may also be given
+    as keyword ``options``. Returns ``out``."""
+    run = StudyRun.of(run, options)
     spec = spec if isinstance(spec, CalibrationSpec) else load_calibration_spec(spec)
     if trials is not None:
         spec = replace(spec, trials=trials)
     policy = spec.controller_bytes()
     out = Path(out)
     started = time.perf_counter()
-    record = outputs.make_manifest(spec, command)
+    record = outputs.make_manifest(spec, run.command)
     with (
-        open_results(out, CALIBRATE, record, outputs.OUTPUTS, resume, force, command),
+        open_results(out, CALIBRATE, record, outputs.OUTPUTS, run.resume, run.force, run.command),
         study.quiet_optuna(),
     ):
         write_manifest(out, CALIBRATE, record)
-        storage = study.prepare_study(out, spec, log)
-        with contextlib.closing(make_backend(backend, workers, scheduler, imports)) as pool:
-            _search(storage, spec, pool, policy, progress)
+        storage = study.prepare_study(out, spec, run.log)
+        with contextlib.closing(run.backend_for()) as pool:
+            _search(storage, spec, pool, policy, run.progress)
             found = study.load(storage, spec)
             best = _best(found)
             probes = sensitivity.plan(spec, best)
             if probes:
-                log(f"sensitivity: {len(probes)} evaluations at the best point")
+                run.log(f"sensitivity: {len(probes)} evaluations at the best point")
             configs = [config_or_error(spec, {**best, p.parameter: p.value}) for p in probes]
             scanned = score_configs(spec, configs, pool, policy)
         outputs.write_all(
-            out, spec, found.trials, best, probes, scanned, time.perf_counter() - started, command
+            out,
+            spec,
+            found.trials,
+            best,
+            probes,
+            scanned,
+            time.perf_counter() - started,
+            run.command,
         )
     return out
 

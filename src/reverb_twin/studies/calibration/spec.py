@@ -79,13 +79,7 @@ from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.stats.metrics import summary_metrics
-from reverb_twin.studies.specs import (
-    SpecError,
-    base_files,
-    dotted_fields,
-    read_spec,
-    spec_errors,
-)
+from reverb_twin.studies import specs
 from reverb_twin.studies.sweep.spec import plant_features
 
 KEYS = (
@@ -259,19 +253,19 @@ def _policy(spec_path: Path, controller: str, value: Any) -> Path | None:
 
 # --- reading ------------------------------------------------------------------------------------
 def load_calibration_spec(path: str | Path) -> CalibrationSpec:
-    """Read and check the spec at ``path``. Raises :class:`SpecError`."""
+    """Read and check the spec at ``path``. Raises :class:`~reverb_twin.studies.specs.SpecError`."""
     path = Path(path)
     where = str(path)
-    data = read_spec(path, "calibration spec")
-    with spec_errors(where):
+    data = specs.read_spec(path, "calibration spec")
+    with specs.spec_errors(where):
         reject_unknown("", data, KEYS, "key")
         controller = check_choice(
             "controller", data.get("controller", "perfect-policy"), CONTROLLERS
         )
         spec = CalibrationSpec(
             path=path,
-            base=base_files(path, data.get("base", [])),
-            overrides=dotted_fields("set", data.get("set", {})),
+            base=specs.base_files(path, data.get("base", [])),
+            overrides=specs.dotted_fields("set", data.get("set", {})),
             parameters=_parameters(data.get("parameters")),
             targets=_targets(data.get("targets")),
             controller=controller,
@@ -377,16 +371,18 @@ def _check_configs(spec: CalibrationSpec) -> None:
     try:
         config = spec.base_config
     except ConfigError as err:
-        raise SpecError(f"{where}: base and [set]: {err}") from None
+        raise specs.SpecError(f"{where}: base and [set]: {err}") from None
     for p in spec.parameters:
         if p.field in spec.overrides and not p.indices:
-            raise SpecError(f"{where}: {p.name} is both in [set] and in [parameters]: keep one")
+            raise specs.SpecError(
+                f"{where}: {p.name} is both in [set] and in [parameters]: keep one"
+            )
         section, field = p.field.split(".")
         value: Any = config.to_dict().get(section, {}).get(field, None)
         for depth, i in enumerate(p.indices):
             if not isinstance(value, list) or i >= len(value):
                 shown = ".".join(p.name.split(".")[: 3 + depth])
-                raise SpecError(f"{where}: parameters.{p.name}: {shown} is not an element")
+                raise specs.SpecError(f"{where}: parameters.{p.name}: {shown} is not an element")
             value = value[i]
     # The two corners, every parameter at its low, then at its high: a pair of parameters on
     # the ends of one noise range is checked together, as the trials will set it.
@@ -395,9 +391,9 @@ def _check_configs(spec: CalibrationSpec) -> None:
         try:
             spec.config_at({p.name: getattr(p, end) for p in spec.parameters})
         except ConfigError as err:
-            raise SpecError(f"{where}: parameters at their {end} ({names}): {err}") from None
+            raise specs.SpecError(f"{where}: parameters at their {end} ({names}): {err}") from None
     metrics = summary_metrics(plant_features(config))
-    with spec_errors(where):
+    with specs.spec_errors(where):
         for i, target in enumerate(spec.targets):
             check_choice(f"targets[{i}].metric", target.metric, tuple(metrics))
     try:
@@ -405,4 +401,4 @@ def _check_configs(spec: CalibrationSpec) -> None:
         for scheme in spec.schemes:
             resolve_controller(spec.source, scheme, config, policy)
     except ValueError as err:
-        raise SpecError(f"{where}: controller = {spec.controller!r}: {err}") from None
+        raise specs.SpecError(f"{where}: controller = {spec.controller!r}: {err}") from None

@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -36,8 +37,9 @@ from reverb_twin.agents.resolver import PortableController, read_policy, resolve
 from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.formats import SWEEP
 from reverb_twin.results.lifecycle import open_results
-from reverb_twin.simulation.backends import Backend, make_backend
+from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import ChunkTask, chunk_tasks, joined_columns, run_jobs
+from reverb_twin.studies.study_run import StudyRun
 from reverb_twin.studies.sweep import cache, manifest, results
 from reverb_twin.studies.sweep.spec import (
     SpecError,
@@ -54,44 +56,34 @@ OUTPUTS = (results.POINTS, cache.POLICIES, FIGURES, results.EPISODES_FILE, resul
 
 
 def run_sweep(
-    spec: str | Path | SweepSpec,
-    out: str | Path,
-    backend: str = "local",
-    workers: int | None = None,
-    scheduler: str | None = None,
-    resume: bool = False,
-    force: bool = False,
-    progress: bool = True,
-    command: str | None = None,
-    imports: Sequence[str] = (),
-    log: Callable[[str], None] = print,
+    spec: str | Path | SweepSpec, out: str | Path, run: StudyRun | None = None, **options: Any
 ) -> Path:
     """Run the sweep of ``spec`` (a spec file, or a loaded one) into the folder ``out``.
 
-    ``backend``, ``workers`` and ``scheduler`` choose where the tasks run
-    (:func:`~reverb_twin.simulation.backends.make_backend`); ``imports`` are modules for the
-    workers to import besides the spec's own. Returns ``out``.
+    ``run`` says where the tasks run and what is kept of the folder (:class:`StudyRun`); its
+    fields may also be given as keyword ``options`` (``workers=2``, ``resume=True``, ...). The
+    workers import the spec's ``imports`` besides ``run.imports``. Returns ``out``.
     """
+    run = StudyRun.of(run, options)
+    log = run.log
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
     shipped = _ready_controllers(spec)
     out = Path(out)
-    state = manifest.make_manifest(spec, command)
-    with open_results(out, SWEEP, state, OUTPUTS, resume, force, command) as previous:
+    state = manifest.make_manifest(spec, run.command)
+    with open_results(out, SWEEP, state, OUTPUTS, run.resume, run.force, run.command) as previous:
         if previous.manifest is not None:
             state["policies"] = previous.manifest["policies"]
             state["completed"] = _verified_points(out, spec, previous.manifest, log)
             log(f"resuming in {out}: {len(state['completed'])} of {len(spec.points)} points done")
-        elif resume:
+        elif run.resume:
             why = f" ({previous.problem})" if previous.problem else ""
             log(f"nothing in {out} can be resumed{why}: starting afresh")
         manifest.write_manifest(out, state)
         missing = [p for p in spec.points if str(p.id) not in state["completed"]]
         started = time.perf_counter()
         if missing:
-            with contextlib.closing(
-                make_backend(backend, workers, scheduler, [*imports, *spec.imports])
-            ) as pool:
-                _Driver(out, spec, state, shipped, progress, log).run(pool, missing)
+            with contextlib.closing(run.backend_for(spec.imports)) as pool:
+                _Driver(out, spec, state, shipped, run.progress, log).run(pool, missing)
         state["wall_seconds"] = round(time.perf_counter() - started, 2)
         manifest.write_manifest(out, state)
         results.combine(out, [p.id for p in spec.points], spec.fields, spec.schemes)
