@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, Protocol
 
 from reverb_twin.core.config.checks import COUNT, check_choice, check_integer
+from reverb_twin.plugins import import_modules, load_entry_points
 
 BACKENDS = ("local", "dask")
 
@@ -55,8 +56,6 @@ def prepare_worker(imports: Sequence[str] = ()) -> None:
         pass
     else:
         torch.set_num_threads(1)
-    from reverb_twin.plugins import import_modules, load_entry_points
-
     load_entry_points()
     import_modules(imports)
     _PREPARED.add(key)

@@ -45,6 +45,7 @@ from reverb_twin.core.plants import make_plant
 from reverb_twin.core.plants.base import feature_names
 from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.plugins import import_modules
+from reverb_twin.simulation.montecarlo import default_shadow
 from reverb_twin.studies.specs import (
     SpecError,
     base_files,
@@ -130,8 +131,6 @@ class SweepSpec:
         """The schedulers every run is scored against on its own QIs (the optimality gap,
         ``montecarlo.default_shadow``): those of REVERB when every scheme of the sweep has the
         same ones (``schemes = ["reverb"]``), else none: one table has one set of columns."""
-        from reverb_twin.simulation.montecarlo import default_shadow
-
         shadows = {default_shadow(s) for s in self.schemes}
         return shadows.pop() if len(shadows) == 1 else ()
 
