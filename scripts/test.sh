@@ -6,8 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
-.venv/bin/pip install --quiet --upgrade pip
-.venv/bin/pip install --quiet -c constraints.txt -e ".[test]"
+# --no-compile: Python compiles what it imports, not all of torch up front (a minute here)
+.venv/bin/pip install --quiet --no-compile -c constraints.txt -e ".[test]"
 .venv/bin/ruff check src tests benchmarks examples
 .venv/bin/ruff format --check src tests benchmarks examples
 .venv/bin/lint-imports
