@@ -24,6 +24,8 @@ FIGURES = (HISTORY, SENSITIVITY, RESIDUALS)
 
 Columns = Mapping[str, Sequence[Any]]
 """A table as columns: the trials', or the sensitivity scan's."""
+Point = Mapping[str, float]
+"""A value per calibrated parameter (the best trial's, say)."""
 
 
 def draw_history(path: Path, trials: Columns) -> Path:
@@ -49,7 +51,7 @@ def draw_history(path: Path, trials: Columns) -> Path:
 def draw_sensitivity(
     path: Path,
     spec: CalibrationSpec,
-    best: Mapping[str, float],
+    best: Point,
     table: Columns,
 ) -> Path:
     """A grid, targets (rows) x parameters (columns): each figure over the parameter's scan,
