@@ -282,9 +282,9 @@ def test_probes_given_from_python(texts, message):
 
 
 # --- every field checks its type -------------------------------------------------------------
-def _expected_type(default) -> str:
-    if default is None:  # an optional number: channel.max_power_w, None for no limit
-        return "number"
+def _expected_type(default, annotation: str) -> str:
+    if default is None:  # optional: channel.max_power_w (None: no limit), twin.model_error_cov
+        return "list" if "Matrix" in annotation else "number"
     for kind, word in ((bool, "boolean"), (int, "integer"), (float, "number"), (str, "string")):
         if isinstance(default, kind):
             return word
@@ -300,15 +300,15 @@ def _typical(section: str, f: dataclasses.Field):
 
 
 FIELDS = [
-    (f"{section.name}.{f.name}", _typical(section.name, f))
+    (f"{section.name}.{f.name}", _typical(section.name, f), str(f.type))
     for section in dataclasses.fields(Config)
     for f in dataclasses.fields(getattr(load_config(), section.name))
 ]
 
 
-@pytest.mark.parametrize(("dotted", "default"), FIELDS, ids=[d for d, _ in FIELDS])
-def test_every_field_refuses_a_value_of_the_wrong_type(dotted, default):
-    expected = _expected_type(default)
+@pytest.mark.parametrize(("dotted", "default", "annotation"), FIELDS, ids=[d for d, *_ in FIELDS])
+def test_every_field_refuses_a_value_of_the_wrong_type(dotted, default, annotation):
+    expected = _expected_type(default, annotation)
     wrong = 5 if expected == "table" else {"a": 1}
     with pytest.raises(ConfigError, match=rf"^{re.escape(dotted)}( \(C\))? must be an? {expected}"):
         load_config().with_overrides({dotted: wrong})
@@ -588,8 +588,10 @@ def test_process_noise_scale_multiplies_c_u_in_the_world_and_the_twin():
     c_u = np.array(config.plant.process_noise_cov)
     doubled = TwinEngine(config.with_overrides({"plant.process_noise_scale": 2.0}), "error", 4)
     unit = TwinEngine(config, "error", 4)
-    np.testing.assert_array_equal(doubled.twin.plant.process_noise_cov, 4 * c_u)
-    assert doubled.world.plant is doubled.twin.plant  # the true world draws from the same C_u
+    error = np.array(config.twin.model_error_cov or np.zeros_like(c_u))
+    np.testing.assert_allclose(doubled.twin.plant.process_noise_cov, 4 * c_u + error)
+    # The world draws from C_u; the twin's Q adds twin.model_error_cov to it.
+    np.testing.assert_array_equal(doubled.world.plant.process_noise_cov, 4 * c_u)
     # The world: the same draws, twice the noise (the state far from the bounds: no clip).
     state, action = np.tile([-0.5, 0.0], (4, 1)), np.zeros((4, 1))
     noise = [

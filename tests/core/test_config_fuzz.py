@@ -159,8 +159,8 @@ def _default(dotted: str):
     file writes 1024), else the paper config's value."""
     section, _, name = dotted.partition(".")
     (f,) = [f for f in dataclasses.fields(SECTIONS[section]) if f.name == name]
-    if f.default is None:  # an optional number: channel.max_power_w (None: no limit)
-        return 1.0
+    if f.default is None:  # optional: channel.max_power_w (None: no limit), a model error cov
+        return ((0.0, 0.0), (0.0, 0.0)) if "Matrix" in str(f.type) else 1.0
     return f.default if f.default is not dataclasses.MISSING else getattr(SECTIONS[section], name)
 
 

@@ -56,7 +56,7 @@ def test_step_reward_and_goal_match_gymnasium():
 def _clip_margin(state: np.ndarray, force: np.ndarray) -> np.ndarray:
     """Distance of each case from the nearest clip edge (a kink of the step), recomputed here."""
     car = MountainCar()
-    raw_v = state[:, 1] + np.clip(force, -1, 1) * car.power - car.hill * np.cos(3 * state[:, 0])
+    raw_v = state[:, 1] + np.clip(force, -1, 1) * car.power - car.gravity * np.cos(3 * state[:, 0])
     v = np.clip(raw_v, -car.max_speed, car.max_speed)
     raw_x = state[:, 0] + v
     return np.min(

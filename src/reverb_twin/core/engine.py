@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reverb_twin.core.config.schema import Config
+from reverb_twin.core.plants import make_plant
 from reverb_twin.core.plants.base import periodic, state_dim
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.schemes import get_scheme
@@ -75,8 +76,9 @@ class TwinEngine:
         self.scheme = check_scheme(scheme)
         self.n = n_episodes = check_count(n_episodes, "n_episodes")
         self.twin = DigitalTwin(config, scheme, batch_size=n_episodes)
-        self.plant = self.twin.plant
-        self.world = World(self.plant, self.twin.network)
+        # The true plant: the true C_u, and under mismatch each episode's own parameters.
+        self.plant = make_plant(config.plant.name, config.plant.scaled_process_noise_cov)
+        self.world = World(self.plant, self.twin.network, config.plant.parameter_ranges)
         self.k = state_dim(self.plant)
         self.uses_eta = get_scheme(scheme).requests_accuracy
         self.max_steps = config.plant.max_episode_steps
@@ -87,6 +89,11 @@ class TwinEngine:
         self._angles = periodic(self.plant)
         self._state_columns = _state_columns(self._angles)
         self.true_state = np.zeros((n_episodes, self.k))
+        # Each episode's physical parameters {name: (N,)}, drawn at its reset (mismatch only).
+        self.true_parameters = {
+            name: np.full(n_episodes, getattr(self.plant, name))
+            for name in self.world.parameter_ranges
+        }
         self.steps = np.zeros(n_episodes, dtype=np.int64)
         self._last: dict[str, np.ndarray] = {}
 
@@ -150,6 +157,8 @@ class TwinEngine:
         ``streams`` (theirs, in ``index`` order), and return their first observations."""
         index = check_index(index, self.n)
         self.true_state[index] = self.plant.initial_state(len(index), streams)
+        for name, drawn in self.world.draw_parameters(len(index), streams).items():
+            self.true_parameters[name][index] = drawn
         self.steps[index] = 0
         self.twin.reset(index, self.true_state[index])
         return self.observation(index)
@@ -176,7 +185,8 @@ class TwinEngine:
         plant_action = self.plant_action(action)
         eta = self.eta_from_action(action)
         previous = self.true_state[index]
-        true_state = self.world.advance(previous, plant_action, streams)
+        parameters = {name: value[index] for name, value in self.true_parameters.items()}
+        true_state = self.world.advance(previous, plant_action, streams, parameters)
         check_finite({"true_state": np.isfinite(true_state)}, index, self.steps[index] + 1)
         observe = self.world.observer(true_state, streams)
         out = self.twin.step(plant_action, eta, observe, streams, index=index)

@@ -157,7 +157,10 @@ class DigitalTwin:
         self.config = validate(config)
         self.scheme = scheme
         self.scheduler = spec.scheduler_for(config)
-        self.plant = plant or make_plant(config.plant.name, config.plant.scaled_process_noise_cov)
+        # The twin's model: its assumed parameters and process noise, not the true world's.
+        self.plant = plant or make_plant(
+            config.plant.name, config.model_process_noise_cov, config.twin.model_parameters
+        )
         network = network or network_from_config(config)
         if network.state_dim != state_dim(self.plant):
             raise ValueError(

@@ -1,5 +1,10 @@
 """The true world: the plant with its process noise, and the SAs that read it.
 
+Under model mismatch (``plant.parameter_ranges``) each episode's plant has its own physical
+parameters, drawn when the episode starts from the episode's own random stream
+(:meth:`World.draw_parameters`), so a run is reproducible by its index. The twin's model keeps
+its own assumed values (``twin.model_parameters``).
+
 The digital twin never sees the true state. Each QI it decides which SAs report and asks the
 world for their readings (:meth:`World.observe`); only a perfect sensor (Perfect's oracle)
 also returns the exact state. The evaluator, which sees both worlds, lives in the simulation
@@ -8,14 +13,14 @@ layer (:mod:`reverb_twin.simulation.accumulator`).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from reverb_twin.core.plants import Plant, noisy_step
+from reverb_twin.core.plants import Plant, noisy_step, with_parameters
 from reverb_twin.core.radio.sensors import SensorNetwork
-from reverb_twin.core.random_streams import RandomSource
+from reverb_twin.core.random_streams import RandomSource, uniform
 
 
 @dataclass(frozen=True)
@@ -32,14 +37,44 @@ the exact state (a perfect sensor)."""
 
 
 class World:
-    """The plant and the SA network of a batch of episodes."""
+    """The plant and the SA network of a batch of episodes.
 
-    def __init__(self, plant: Plant, network: SensorNetwork) -> None:
+    ``parameter_ranges`` maps a physical parameter of the plant to the [low, high] it is drawn
+    from, uniformly, per episode; empty, every episode is the nominal ``plant``.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        network: SensorNetwork,
+        parameter_ranges: Mapping[str, tuple[float, float]] | None = None,
+    ) -> None:
         self.plant, self.network = plant, network
+        self.parameter_ranges = dict(parameter_ranges or {})
+        with_parameters(plant, {name: low for name, (low, _) in self.parameter_ranges.items()})
 
-    def advance(self, state: np.ndarray, action: np.ndarray, rng: RandomSource) -> np.ndarray:
-        """s_t = clip(f(s_{t-1}) + B a_{t-1} + u_t) (eq. dynamic_model), for a batch."""
-        return noisy_step(self.plant, state, action, rng)
+    def draw_parameters(self, n: int, rng: RandomSource) -> dict[str, np.ndarray]:
+        """n episodes' physical parameters {name: (n,)}, one uniform draw per parameter in the
+        order of ``parameter_ranges``; nothing is drawn without mismatch."""
+        if not self.parameter_ranges:
+            return {}
+        unit = uniform(rng, n, (len(self.parameter_ranges),))
+        return {
+            name: low + (high - low) * unit[:, j]
+            for j, (name, (low, high)) in enumerate(self.parameter_ranges.items())
+        }
+
+    def advance(
+        self,
+        state: np.ndarray,
+        action: np.ndarray,
+        rng: RandomSource,
+        parameters: Mapping[str, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """s_t = clip(f(s_{t-1}) + B a_{t-1} + u_t) (eq. dynamic_model), for a batch whose
+        episodes have the physical ``parameters`` {name: (B,)} (the plant's own without)."""
+        plant = with_parameters(self.plant, parameters) if parameters else self.plant
+        return noisy_step(plant, state, action, rng)
 
     def observe(
         self, state: np.ndarray, mask: np.ndarray, rng: RandomSource, exact: bool = False

@@ -139,9 +139,14 @@ class PlantConfig:
     # Multiplies C_u's std (its covariance by the square): one scalar knob for a sweep or a
     # calibration, with C_u's shape and correlation kept. 1.0 leaves C_u as given.
     process_noise_scale: float = 1.0
+    # Model mismatch: the true world's physical parameters (the plant's ``nominal`` names them),
+    # each drawn per episode, uniform on [low, high]. Empty: the world is the nominal plant. The
+    # twin never sees a draw; what it assumes is twin.model_parameters.
+    parameter_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_choice("plant.name", self.name, sorted(PLANTS))
+        object.__setattr__(self, "parameter_ranges", check_parameter_ranges(self))
         cov = check_covariance("plant.process_noise_cov", self.process_noise_cov, self.state_dim)
         object.__setattr__(self, "process_noise_cov", as_tuples(cov.tolist()))
         check_integer("plant.max_episode_steps", self.max_episode_steps, COUNT)
@@ -161,6 +166,39 @@ class PlantConfig:
     @property
     def state_dim(self) -> int:
         return base.state_dim(PLANTS[self.name])
+
+
+def parameter_range(plant: str, name: str) -> Range:
+    """The limits of physical parameter ``name`` of plant ``plant`` as a :class:`Range`."""
+    low, high = PLANTS[plant].parameter_limits[name]
+    return Range(low, high, reason=f"the physical limits of {plant}'s {name}")
+
+
+def check_parameter_ranges(plant: PlantConfig) -> dict[str, tuple[float, float]]:
+    """plant.parameter_ranges as {name: (low, high)}: known names, low <= high, both within the
+    parameter's limits."""
+    where = "plant.parameter_ranges"
+    table = check_table(where, plant.parameter_ranges, "{drag = [0.0, 0.02]}")
+    reject_unknown(where, table, tuple(PLANTS[plant.name].nominal), "parameter")
+    ranges = {}
+    for name, bounds in table.items():
+        allowed = parameter_range(plant.name, name)
+        low, high = check_vector(f"{where}.{name}", bounds, 2, allowed)
+        if low > high:
+            raise ConfigError(f"{where}.{name} = [{low}, {high}] must have low <= high")
+        ranges[name] = (low, high)
+    return ranges
+
+
+def check_model_parameters(plant: str, values: Any) -> dict[str, float]:
+    """twin.model_parameters as {name: value}: known names of ``plant``, within their limits."""
+    where = "twin.model_parameters"
+    table = check_table(where, values, "{drag = 0.01}")
+    reject_unknown(where, table, tuple(PLANTS[plant].nominal), "parameter")
+    return {
+        name: check_number(f"{where}.{name}", value, parameter_range(plant, name))
+        for name, value in table.items()
+    }
 
 
 @dataclass(frozen=True)
@@ -346,6 +384,11 @@ class TwinConfig:
     # alpha of eq. scheduling_problema, for the `energy` scheme only
     # (reverb_twin.core.scheduling.energy).
     energy_weight: float = DEFAULT_ENERGY_WEIGHT
+    # The twin's model (a robust belief): the physical parameters it assumes (the rest nominal),
+    # and the covariance of its one-QI model error (K, K), which its EKF adds to C_u to cover
+    # what the model gets wrong: Q = C_u + model_error_cov. None: no error (an exact model).
+    model_parameters: dict[str, float] = field(default_factory=dict)
+    model_error_cov: Matrix | None = None
 
     def __post_init__(self) -> None:
         check_vector("twin.dt_requirement", self.dt_requirement, allowed=VARIANCE)
@@ -478,6 +521,11 @@ class Config:
         k = self.plant.state_dim
         for name in ("dt_requirement", "initial_mean", "initial_variance"):
             check_vector(f"twin.{name}", getattr(self.twin, name), k)
+        model = check_model_parameters(self.plant.name, self.twin.model_parameters)
+        object.__setattr__(self.twin, "model_parameters", model)
+        if self.twin.model_error_cov is not None:
+            cov = check_covariance("twin.model_error_cov", self.twin.model_error_cov, k)
+            object.__setattr__(self.twin, "model_error_cov", as_tuples(cov.tolist()))
         if not self.network.sensors:
             if len(self.network.sensors_per_feature) != k:
                 raise ConfigError(
@@ -495,6 +543,14 @@ class Config:
                     f"network.sensors[{i}].H has D = {len(spec.H)} rows; every SA must report "
                     f"the same D = {len(self.network.sensors[0].H)}"
                 )
+
+    @property
+    def model_process_noise_cov(self) -> np.ndarray:
+        """Q (K, K), the process noise the twin's EKF assumes: the plant's (scaled) C_u plus
+        twin.model_error_cov, if any."""
+        if self.twin.model_error_cov is None:
+            return self.plant.scaled_process_noise_cov
+        return self.plant.scaled_process_noise_cov + np.array(self.twin.model_error_cov)
 
     # ---------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

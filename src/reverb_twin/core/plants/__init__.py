@@ -1,17 +1,28 @@
 """Plant models. Register a new plant in :data:`PLANTS` to use it by name in a config."""
 
-from reverb_twin.core.plants.base import Plant, noisy_step
+from reverb_twin.core.plants.base import ParameterValues, Plant, noisy_step, with_parameters
 from reverb_twin.core.plants.mountain_car import MountainCar
 from reverb_twin.core.plants.pendulum import Pendulum
 
 PLANTS: dict[str, type] = {"mountain_car": MountainCar, "pendulum": Pendulum}
 
 
-def make_plant(name: str, process_noise_cov=None) -> Plant:
-    """Instantiate a registered plant by name, with process noise C_u."""
+def make_plant(name: str, process_noise_cov=None, parameters: ParameterValues = None) -> Plant:
+    """Instantiate a registered plant by name, with process noise C_u and, if given, physical
+    parameters other than its nominal ones."""
     if name not in PLANTS:
         raise ValueError(f"plant {name!r} is unknown: allowed {sorted(PLANTS)}")
+    if parameters:
+        return PLANTS[name](process_noise_cov, parameters)
     return PLANTS[name](process_noise_cov)
 
 
-__all__ = ["PLANTS", "MountainCar", "Pendulum", "Plant", "make_plant", "noisy_step"]
+__all__ = [
+    "PLANTS",
+    "MountainCar",
+    "Pendulum",
+    "Plant",
+    "make_plant",
+    "noisy_step",
+    "with_parameters",
+]

@@ -11,6 +11,8 @@ the metrics are named after the features, the figures take their labels and unit
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
@@ -30,6 +32,11 @@ class Feature:
     name: str
     unit: str
     periodic: bool = False
+
+
+ParameterValues = Mapping[str, float | np.ndarray] | None
+"""Values of a plant's physical parameters by name: a float each, or a (B,) array that gives
+every episode of a batch its own value (a world that draws its parameters per episode)."""
 
 
 @runtime_checkable
@@ -54,6 +61,11 @@ class Plant(Protocol):
     """File name of the plant's default TOML under ``reverb_twin/configs``."""
     process_noise_cov: np.ndarray
     """C_u (K, K), the covariance of the additive process noise u_t."""
+    nominal: ClassVar[dict[str, float]]
+    """The physical parameters f depends on, by name, at their nominal values. Each is also an
+    attribute of the instance: the nominal value, or what ``parameters`` gave."""
+    parameter_limits: ClassVar[dict[str, tuple[float, float]]]
+    """[low, high] that each parameter may take, so that the plant stays physical."""
 
     def step(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         """f(s) + B a: next state (B, K) from state (B, K) and action (B, A)."""
@@ -108,6 +120,36 @@ def feature_names(plant: Plant | type) -> tuple[str, ...]:
 def periodic(plant: Plant | type) -> np.ndarray:
     """Boolean (K,): which features are angles."""
     return np.array([f.periodic for f in plant.features], dtype=bool)
+
+
+def physical(plant: Plant, parameters: ParameterValues) -> list[float | np.ndarray]:
+    """The values of ``plant.nominal``'s parameters, in its order: those of ``parameters``, the
+    plant's own for the rest (nominal ones while it is being built). A ValueError names an
+    unknown parameter or a value out of its limits."""
+    given = dict(parameters or {})
+    unknown = sorted(set(given) - set(plant.nominal))
+    if unknown:
+        raise ValueError(
+            f"{plant.name} has no parameter {unknown[0]!r}: allowed {sorted(plant.nominal)}"
+        )
+    values = []
+    for name, nominal in plant.nominal.items():
+        value = given.get(name, getattr(plant, name, nominal))
+        low, high = plant.parameter_limits[name]
+        array = np.asarray(value, dtype=np.float64)
+        if not (np.isfinite(array).all() and (array >= low).all() and (array <= high).all()):
+            raise ValueError(f"{plant.name} parameter {name} must be in [{low}, {high}]")
+        values.append(value if array.ndim == 0 else array)
+    return values
+
+
+def with_parameters(plant: Plant, parameters: ParameterValues) -> Plant:
+    """A copy of ``plant`` with ``parameters`` in place of its own: with (B,) arrays, one model
+    per episode of a batch, in one object."""
+    model = copy.copy(plant)
+    for name, value in zip(plant.nominal, physical(plant, parameters), strict=True):
+        setattr(model, name, value)
+    return model
 
 
 def process_noise(given: np.ndarray | None, default: np.ndarray) -> np.ndarray:

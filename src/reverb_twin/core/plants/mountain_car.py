@@ -1,8 +1,14 @@
 """Gymnasium's MountainCarContinuous-v0, batched over episodes.
 
 The paper's text writes f(s) = [v, -phi cos 3x]; the real plant (and so the twin's model) is
-Gymnasium's:  v' = clip(v + a * power - hill * cos(3x), +-v_max),  x' = clip(x + v', x_min, x_max),
+Gymnasium's, with a velocity-proportional drag c that Gymnasium does not have (c = 0 there):
+
+    v' = clip(v + a * power - gravity * cos(3x) - c v, +-v_max),   x' = clip(x + v', x_min, x_max),
+
 and v' = 0 when the car sits on the left wall moving left (docs/design.md, 'Reading the paper').
+power, gravity and drag are the plant's physical parameters (:data:`MountainCar.nominal`): a
+world may draw them per episode (model mismatch, ``plant.parameter_ranges``) and the twin may
+assume other values (``twin.model_parameters``).
 """
 
 from __future__ import annotations
@@ -11,7 +17,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from reverb_twin.core.plants.base import Feature, process_noise, scalar_action
+from reverb_twin.core.plants.base import (
+    Feature,
+    ParameterValues,
+    physical,
+    process_noise,
+    scalar_action,
+)
 from reverb_twin.core.random_streams import RandomSource, uniform
 
 
@@ -30,8 +42,13 @@ class MountainCar:
     success_window: ClassVar[int] = 1
     default_config: ClassVar[str] = "paper.toml"
 
-    power = 0.0015
-    hill = 0.0025
+    nominal: ClassVar[dict[str, float]] = {"power": 0.0015, "gravity": 0.0025, "drag": 0.0}
+    """Gymnasium's engine power and gravity, and no drag."""
+    parameter_limits: ClassVar[dict[str, tuple[float, float]]] = {
+        "power": (0.0, 0.01),  # up to about 7x Gymnasium's
+        "gravity": (0.0, 0.01),  # up to 4x Gymnasium's
+        "drag": (0.0, 0.5),  # the share of v lost per QI
+    }
     max_speed = 0.07
     min_position = -1.2
     max_position = 0.6
@@ -40,12 +57,16 @@ class MountainCar:
     goal_velocity = 0.0
     reset_low, reset_high = -0.6, -0.4
 
-    def __init__(self, process_noise_cov: np.ndarray | None = None) -> None:
+    def __init__(
+        self, process_noise_cov: np.ndarray | None = None, parameters: ParameterValues = None
+    ) -> None:
         """``process_noise_cov`` is C_u (2, 2); default: std 1e-3, 1e-4, rho 0.5
-        (docs/design.md, 'Parameters')."""
+        (docs/design.md, 'Parameters'). ``parameters`` replace :data:`nominal` values: floats,
+        or (B,) arrays, one value per episode of a batch."""
         self.process_noise_cov = process_noise(
             process_noise_cov, np.array([[1e-6, 5e-8], [5e-8, 1e-8]])
         )
+        self.power, self.gravity, self.drag = physical(self, parameters)
 
     @property
     def low(self) -> np.ndarray:
@@ -57,7 +78,10 @@ class MountainCar:
 
     def _velocity_and_position(self, state: np.ndarray, action: np.ndarray):
         force = np.clip(scalar_action(action, len(state)), -1.0, 1.0)
-        raw_velocity = state[:, 1] + force * self.power - self.hill * np.cos(3 * state[:, 0])
+        velocity = state[:, 1]
+        raw_velocity = (
+            velocity + force * self.power - self.gravity * np.cos(3 * state[:, 0])
+        ) - self.drag * velocity
         velocity = np.clip(raw_velocity, -self.max_speed, self.max_speed)
         raw_position = state[:, 0] + velocity
         position = np.clip(raw_position, self.min_position, self.max_position)
@@ -75,12 +99,12 @@ class MountainCar:
         Where a clip is active the clipped output no longer depends on the input, so its row is 0.
         """
         raw_v, _, raw_x, _, on_left_wall = self._velocity_and_position(state, action)
-        dv_dx = 3 * self.hill * np.sin(3 * state[:, 0])
+        dv_dx = 3 * self.gravity * np.sin(3 * state[:, 0])
         v_free = np.abs(raw_v) < self.max_speed
         x_free = (raw_x > self.min_position) & (raw_x < self.max_position)
         jac = np.zeros((len(state), 2, 2))
         jac[:, 1, 0] = np.where(v_free, dv_dx, 0.0)
-        jac[:, 1, 1] = np.where(v_free, 1.0, 0.0)
+        jac[:, 1, 1] = np.where(v_free, 1.0 - self.drag, 0.0)
         jac[:, 0, 0] = np.where(x_free, 1.0 + jac[:, 1, 0], 0.0)
         jac[:, 0, 1] = np.where(x_free, jac[:, 1, 1], 0.0)
         jac[on_left_wall, 1, :] = 0.0

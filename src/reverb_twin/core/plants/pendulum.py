@@ -6,9 +6,11 @@ State s = (theta, theta_dot), theta = 0 upright; the action is one torque u. Gym
     theta_dot'  = clip(theta_dot + (3 g / (2 l) sin theta + 3 / (m l^2) u') dt, -8, 8)
     theta'      = theta + theta_dot' dt
 
-with g = 10, m = l = 1, dt = 0.05, and its reward, for the state the action was taken in, is
--(theta^2 + 0.1 theta_dot^2 + 0.001 u'^2) with theta normalized to [-pi, pi). Gymnasium lets theta
-run freely; our state keeps it wrapped to [-pi, pi), which changes no reward and no observation
+with g = 10, m = l = 1, dt = 0.05. We add a viscous damping b (0 in Gymnasium): the bracket
+gains a term - b theta_dot. g, m, l and b are the plant's physical parameters
+(:data:`Pendulum.nominal`), which a world may draw per episode. Gymnasium's reward, for the
+state the action was taken in, is -(theta^2 + 0.1 theta_dot^2 + 0.001 u'^2) with theta
+normalized to [-pi, pi). Gymnasium lets theta run freely; our state keeps it wrapped to [-pi, pi), which changes no reward and no observation
 (both see theta only through sin, cos or its normalized value).
 """
 
@@ -18,7 +20,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from reverb_twin.core.plants.base import Feature, process_noise, scalar_action, wrap_angle
+from reverb_twin.core.plants.base import (
+    Feature,
+    ParameterValues,
+    physical,
+    process_noise,
+    scalar_action,
+    wrap_angle,
+)
 from reverb_twin.core.random_streams import RandomSource, uniform
 
 
@@ -37,23 +46,32 @@ class Pendulum:
     success_window: ClassVar[int] = 100  # issue 8: the share of the last 100 steps held upright
     default_config: ClassVar[str] = "pendulum.toml"
 
-    g = 10.0
-    m = 1.0
-    length = 1.0
+    nominal: ClassVar[dict[str, float]] = {"g": 10.0, "m": 1.0, "length": 1.0, "damping": 0.0}
+    """Gymnasium's gravity, mass and length, and no damping."""
+    parameter_limits: ClassVar[dict[str, tuple[float, float]]] = {
+        "g": (0.0, 100.0),
+        "m": (0.01, 100.0),
+        "length": (0.01, 100.0),
+        "damping": (0.0, 10.0),  # [1/s]
+    }
     dt = 0.05
     max_speed = 8.0
     max_torque = 2.0
     upright_angle = 0.3  # |theta| below this counts as upright (issue 8)
     reset_angle, reset_speed = np.pi, 1.0  # Gymnasium's reset: U[-pi, pi] x U[-1, 1]
 
-    def __init__(self, process_noise_cov: np.ndarray | None = None) -> None:
+    def __init__(
+        self, process_noise_cov: np.ndarray | None = None, parameters: ParameterValues = None
+    ) -> None:
         """``process_noise_cov`` is C_u (2, 2); default diagonal, std (1e-3 rad, 1e-2 rad/s).
+        ``parameters`` replace :data:`nominal` values: floats, or (B,) arrays, one per episode.
 
         The default is chosen small against one step's control authority (full torque changes
         theta_dot by 0.3 rad/s per step), so the task stays Gymnasium's, yet nonzero, so that the
         twin's prior keeps growing between readings (pendulum.toml gives the reasoning).
         """
         self.process_noise_cov = process_noise(process_noise_cov, np.diag([1e-6, 1e-4]))
+        self.g, self.m, self.length, self.damping = physical(self, parameters)
 
     @property
     def low(self) -> np.ndarray:
@@ -64,13 +82,20 @@ class Pendulum:
         return np.array([np.pi, self.max_speed])
 
     def _raw_speed(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """theta_dot + (3 g / (2 l) sin theta + 3 / (m l^2) u') dt, before the speed clip."""
+        """theta_dot + (3 g / (2 l) sin theta + 3 / (m l^2) u' - b theta_dot) dt, before the
+        speed clip."""
         u = np.clip(scalar_action(action, len(state)), -self.max_torque, self.max_torque)
         g, m, length, dt = self.g, self.m, self.length, self.dt
         # The same expression as Gymnasium's, so that the two round alike.
+        speed = state[:, 1]
         return (
-            state[:, 1]
-            + (3 * g / (2 * length) * np.sin(state[:, 0]) + 3.0 / (m * length**2) * u) * dt
+            speed
+            + (
+                3 * g / (2 * length) * np.sin(state[:, 0])
+                + 3.0 / (m * length**2) * u
+                - self.damping * speed
+            )
+            * dt
         )
 
     def step(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
@@ -88,7 +113,7 @@ class Pendulum:
         gravity = 3 * self.g / (2 * self.length) * np.cos(state[:, 0]) * self.dt
         jac = np.zeros((len(state), 2, 2))
         jac[:, 1, 0] = np.where(free, gravity, 0.0)
-        jac[:, 1, 1] = np.where(free, 1.0, 0.0)
+        jac[:, 1, 1] = np.where(free, 1.0 - self.damping * self.dt, 0.0)
         jac[:, 0, 0] = 1.0 + self.dt * jac[:, 1, 0]
         jac[:, 0, 1] = self.dt * jac[:, 1, 1]
         return jac
