@@ -525,7 +525,11 @@ class Config:
         object.__setattr__(self.twin, "model_parameters", model)
         if self.twin.model_error_cov is not None:
             cov = check_covariance("twin.model_error_cov", self.twin.model_error_cov, k)
-            object.__setattr__(self.twin, "model_error_cov", as_tuples(cov.tolist()))
+            # Zeros are no error: one spelling of the exact model, so that configs compare equal.
+            exact = not cov.any()
+            object.__setattr__(
+                self.twin, "model_error_cov", None if exact else as_tuples(cov.tolist())
+            )
         if not self.network.sensors:
             if len(self.network.sensors_per_feature) != k:
                 raise ConfigError(
