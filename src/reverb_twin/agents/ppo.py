@@ -21,6 +21,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm.auto import tqdm
 
+from reverb_twin.agents.curriculum import MismatchCurriculum
 from reverb_twin.agents.policy_file import TrainedPolicy
 from reverb_twin.agents.selection import Attempt, SelectBest, attempt_seed, score
 from reverb_twin.core.config.checks import COUNT, LEGACY_SEED, check_integer
@@ -287,6 +288,9 @@ class _TrainingRun:
                 )
 
             callbacks: list[BaseCallback] = [_DivergenceGuard(diverged)]
+            if hp.curriculum_timesteps and config.plant.parameter_ranges:
+                world = base.engine.world
+                callbacks.append(MismatchCurriculum(world, config, hp.curriculum_timesteps))
             if self.progress:
                 callbacks.append(_ProgressBar(self.steps, f"train {scheme} (seed {seed})"))
             if out is not None and self.checkpoint_every:

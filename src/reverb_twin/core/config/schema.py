@@ -452,6 +452,10 @@ class PPOConfig:
     select_seed: int = 5000
     select_min_success: float = 0.95
     max_attempts: int = 3
+    # A curriculum over the model mismatch (agents/curriculum.py): the training world's
+    # parameter ranges widen from the twin's model to plant.parameter_ranges over this many
+    # timesteps. 0: none, the full ranges from the start.
+    curriculum_timesteps: int = 0
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_steps", "batch_size", "n_epochs"):
@@ -494,6 +498,7 @@ class PPOConfig:
         for name in ("select_every", "select_episodes", "max_attempts"):
             check_integer(f"ppo.{name}", getattr(self, name), COUNT)
         check_integer("ppo.select_seed", self.select_seed, SEED)
+        check_integer("ppo.curriculum_timesteps", self.curriculum_timesteps, NON_NEGATIVE)
         check_number("ppo.select_min_success", self.select_min_success, Range(0.0, 1.0))
 
     def timesteps_for(self, scheme: str) -> int:
