@@ -3,6 +3,8 @@
 
 - :class:`KalmanBelief`, the EKF posterior (eq. pos_update, pos_variance): every filtering
   scheme, REVERB included.
+- :class:`TrackingBelief`, the EKF posterior of the state augmented with the tracked physical
+  parameters (:mod:`reverb_twin.core.tracking`): a filtering scheme under twin.tracked_parameters.
 - :class:`OracleBelief`, the exact state with zero covariance: Perfect, whose DT is told the
   true state by a perfect sensor.
 - :class:`LeastSquaresBelief`, this QI's readings alone with no filter: Traditional.
@@ -22,6 +24,7 @@ from reverb_twin.core import ekf
 from reverb_twin.core.plants.base import wrap_residual
 from reverb_twin.core.radio.sensors import SensorNetwork
 from reverb_twin.core.scheduling.base import Schedule
+from reverb_twin.core.tracking import JointBelief, ParameterTracking
 
 
 def angle_readings(network: SensorNetwork, angles: np.ndarray) -> np.ndarray:
@@ -43,6 +46,7 @@ class Evidence:
     schedule: Schedule  # the scheduler's choice and the posterior covariance of it
     readings: np.ndarray  # (B, M, D), NaN where not scheduled
     exact_state: np.ndarray | None  # (B, K), from a perfect sensor: only the oracle asks
+    joint_prior: JointBelief | None = None  # the augmented prior, under parameter tracking
 
 
 class Belief(Protocol):
@@ -90,6 +94,39 @@ class KalmanBelief:
             wrapped=self.wrapped,
         )
         return wrap_residual(mean, self.angles), cov
+
+
+class TrackingBelief(KalmanBelief):
+    """The augmented-state EKF posterior of state and tracked parameters (the equations are
+    :mod:`reverb_twin.core.tracking`'s). The schedulers planned with the prior's state marginal;
+    readings see the state only, so the joint posterior's state block is the posterior
+    covariance the scheduler computed, up to rounding. The twin keeps the joint belief."""
+
+    def __init__(
+        self, network: SensorNetwork, angles: np.ndarray, tracking: ParameterTracking
+    ) -> None:
+        super().__init__(network, angles)
+        self.tracking = tracking
+
+    def update_joint(self, evidence: Evidence) -> JointBelief:
+        """The joint posterior, from ``evidence.joint_prior``; angles of the state wrapped."""
+        if evidence.joint_prior is None:
+            raise ValueError("a tracking belief needs the joint prior (Evidence.joint_prior)")
+        net = self.network
+        post = self.tracking.update(
+            evidence.joint_prior,
+            net.H,
+            net.noise_cov,
+            evidence.readings,
+            evidence.schedule.mask,
+            wrapped=self.wrapped,
+        )
+        return JointBelief(wrap_residual(post.mean, self.angles), post.parameters, post.cov)
+
+    def update(self, evidence: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        """The state's marginal of :meth:`update_joint`."""
+        post = self.update_joint(evidence)
+        return post.mean, post.state_cov
 
 
 class OracleBelief:

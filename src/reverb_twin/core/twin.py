@@ -12,6 +12,12 @@ Order of a QI, for every episode at once:
 How the twin turns readings into a belief is the scheme's belief type
 (:mod:`reverb_twin.core.beliefs`): the EKF (the schemes with a filter), the oracle (Perfect: the DT
 knows the true state) or least squares (Traditional: no filter, this QI's readings alone).
+Under ``twin.tracked_parameters`` a filtering scheme's EKF runs on the state augmented with those
+physical parameters (:mod:`reverb_twin.core.tracking`): the twin keeps the state's marginal in
+``mean`` and ``cov``, as without, and the parameters' part beside it, ``parameter_mean`` (B, P)
+and the joint covariance ``joint_cov`` (B, K + P, K + P). The oracle and least squares track
+nothing (they have no filter); without tracked parameters ``parameter_mean`` is (B, 0) and
+``joint_cov`` None.
 
 The twin checks what it is given (batch size, shapes, index ranges) and raises ValueError naming
 the argument and the expected shape. Every QI it checks that its inputs and what it produced are
@@ -27,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reverb_twin.core import ekf
-from reverb_twin.core.beliefs import Belief, Evidence
+from reverb_twin.core.beliefs import Belief, Evidence, KalmanBelief, TrackingBelief
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.plants import Plant, make_plant
 from reverb_twin.core.plants.base import action_dim, periodic, state_dim
@@ -35,7 +41,8 @@ from reverb_twin.core.radio.channel import required_power
 from reverb_twin.core.radio.sensors import SensorNetwork, network_from_config
 from reverb_twin.core.random_streams import RandomSource
 from reverb_twin.core.scheduling.base import Schedule, meets_requirement
-from reverb_twin.core.schemes import get_scheme
+from reverb_twin.core.schemes import Scheme, get_scheme
+from reverb_twin.core.tracking import JointBelief, ParameterTracking
 from reverb_twin.core.validation import validate
 from reverb_twin.core.world import Observer
 
@@ -53,8 +60,9 @@ class NonFiniteError(ValueError):
         completed, plus this one); 0 for the initial state given to ``reset``.
     ``quantity``
         An input (``true_state``, ``action``, ``eta``) or what the twin computed
-        (``observations``, ``belief covariance``, ``belief mean``, ``power``: the first of them
-        that is not finite, since each may make the next one so).
+        (``observations``, ``belief covariance``, ``belief mean``, ``power``,
+        ``parameter mean``: the first of them that is not finite, since each may make the next
+        one so).
     """
 
     def __init__(self, episode: int, qi: int, quantity: str) -> None:
@@ -135,6 +143,7 @@ class TwinStep:
     requirement_met: np.ndarray  # (B,) bool: the belief's variances are within xi2_bar
     prior_cov: np.ndarray  # (B, K, K) the EKF prior the scheduler planned with: another
     # scheduler can be scored on the same problem (DigitalTwin.schedule of another scheme's twin)
+    parameter_mean: np.ndarray | None = None  # (B, P) the tracked parameters' posterior mean
 
 
 class DigitalTwin:
@@ -170,7 +179,8 @@ class DigitalTwin:
         # The twin's channel decides each SA's power; schedulers read it from the network.
         self.sensor_power = required_power(network.distance, config.channel)  # (M,) [W]
         self.network = network.with_power(self.sensor_power)
-        self.belief: Belief = spec.belief(self.network, periodic(self.plant))
+        self.tracker = self._tracker(spec, config)
+        self.belief: Belief = self.tracker or spec.belief(self.network, periodic(self.plant))
         self.belief.check(self.network)
         self.xi2 = np.asarray(config.twin.dt_requirement, dtype=np.float64)  # xi^2 (K,)
         # C, capped at M: a scheduler sizes its (B, C) order by it, and C > M picks as C = M.
@@ -178,6 +188,14 @@ class DigitalTwin:
         self.schedulable = self._schedulable(config.channel.max_power_w)  # (M,) bool
         self.batch_size = check_count(batch_size, "batch_size")
         self.reset()
+
+    def _tracker(self, spec: Scheme, config: Config) -> TrackingBelief | None:
+        """The augmented-state EKF belief, for a filtering scheme under twin.tracked_parameters;
+        None otherwise (the scheme's own belief)."""
+        if not config.twin.tracked_parameters or spec.belief is not KalmanBelief:
+            return None
+        tracking = ParameterTracking.of(self.plant, config.twin.parameter_variance)
+        return TrackingBelief(self.network, periodic(self.plant), tracking)
 
     def _schedulable(self, limit: float | None) -> np.ndarray:
         """(M,) bool: the SAs whose Lemma 1 power is within ``limit`` [W] (None: all), the only
@@ -240,9 +258,17 @@ class DigitalTwin:
         if index is None:
             self.mean, self.cov = self.initial_belief(self.batch_size)
             self.qi = np.zeros(self.batch_size, np.int64)
+            self.parameter_mean = np.zeros((self.batch_size, 0))
+            self.joint_cov: np.ndarray | None = None
         else:
             self.mean[rows], self.cov[rows] = self.initial_belief(len(rows))
             self.qi[rows] = 0
+        if self.tracker is not None:  # the model's parameter values, with parameter_variance
+            parameters, joint = self.tracker.tracking.initial(self.plant, self.cov[rows])
+            if self.joint_cov is None:
+                self.parameter_mean, self.joint_cov = parameters, joint
+            else:
+                self.parameter_mean[rows], self.joint_cov[rows] = parameters, joint
         if self.belief.starts_exact and exact_state is not None:
             self.mean[rows] = exact_state
             self.cov[rows] = 0.0
@@ -308,7 +334,13 @@ class DigitalTwin:
             finite["eta"] = np.isfinite(eta)
         qi = self.qi[rows] + 1
         check_finite(finite, episodes, qi)
-        prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
+        joint_prior = None
+        if self.tracker is None:
+            prior_mean, prior_cov = ekf.predict(self.mean[rows], self.cov[rows], self.plant, action)
+        else:  # the schedulers plan with the state's marginal of the augmented prior
+            belief = JointBelief(self.mean[rows], self.parameter_mean[rows], self.joint_cov[rows])
+            joint_prior = self.tracker.tracking.predict(belief, self.plant, action)
+            prior_mean, prior_cov = joint_prior.mean, joint_prior.state_cov
         xi2_bar = self.xi2_bar(eta, batch)
         schedule = self.schedule(prior_cov, xi2_bar, rng)
         seen = observe(schedule.mask, self.belief.starts_exact)
@@ -319,17 +351,28 @@ class DigitalTwin:
             exact = check_shape(seen.exact_state, "exact_state", (batch, k), f"({b}, K)")
             finite["exact state"] = np.isfinite(exact)
         check_finite(finite, episodes, qi)
-        mean, cov = self.belief.update(
-            Evidence(prior_mean, prior_cov, schedule, readings, exact_state=seen.exact_state)
+        evidence = Evidence(
+            prior_mean, prior_cov, schedule, readings, seen.exact_state, joint_prior
         )
+        if self.tracker is None:
+            mean, cov = self.belief.update(evidence)
+            joint = None
+        else:
+            joint = self.tracker.update_joint(evidence)
+            mean, cov = joint.mean, joint.state_cov
         power = self.scheduled_power(schedule.mask)
         finite = {
-            "belief covariance": np.isfinite(cov),  # before the mean, which it makes non-finite
+            # before the mean, which it makes non-finite
+            "belief covariance": np.isfinite(cov if joint is None else joint.cov),
             "belief mean": np.isfinite(mean),
             "power": np.isfinite(power),
         }
+        if joint is not None:
+            finite["parameter mean"] = np.isfinite(joint.parameters)
         check_finite(finite, episodes, qi)
         self.mean[rows], self.cov[rows] = mean, cov
+        if joint is not None:
+            self.parameter_mean[rows], self.joint_cov[rows] = joint.parameters, joint.cov
         self.qi[rows] = qi
         return TwinStep(
             mean=mean,
@@ -341,4 +384,5 @@ class DigitalTwin:
             readings=readings,
             requirement_met=meets_requirement(cov, xi2_bar),
             prior_cov=prior_cov,
+            parameter_mean=None if joint is None else joint.parameters,
         )

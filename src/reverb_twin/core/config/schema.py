@@ -42,6 +42,7 @@ from reverb_twin.core.config.checks import (
     check_integers,
     check_list,
     check_matrix,
+    check_names,
     check_number,
     check_table,
     check_vector,
@@ -199,6 +200,39 @@ def check_model_parameters(plant: str, values: Any) -> dict[str, float]:
         name: check_number(f"{where}.{name}", value, parameter_range(plant, name))
         for name, value in table.items()
     }
+
+
+def check_tracked_parameters(plant: str, twin: TwinConfig) -> dict[str, tuple[float, float]]:
+    """twin.parameter_variance as {name: (initial variance, random-walk variance per QI)}, one
+    entry for each of twin.tracked_parameters (distinct names of ``plant``'s parameters). An
+    entry is a number (no random walk) or [initial, walk]; either std is at most the width of
+    the parameter's limits, so that the belief stays about physical values."""
+    names = check_names("twin.tracked_parameters", twin.tracked_parameters)
+    nominal = tuple(PLANTS[plant].nominal)
+    reject_unknown("twin.tracked_parameters", dict.fromkeys(names), nominal, "parameter")
+    where = "twin.parameter_variance"
+    table = check_table(where, twin.parameter_variance, "{drag = 3.3e-5}")
+    for name in table:
+        if name not in names:
+            raise ConfigError(
+                f"{where}.{name} is given but {name!r} is not in twin.tracked_parameters "
+                f"(tracked: {list(names)})"
+            )
+    variances = {}
+    for name in names:
+        if name not in table:
+            raise ConfigError(f"{where}.{name} is missing: each tracked parameter needs one")
+        low, high = PLANTS[plant].parameter_limits[name]
+        allowed = Range(0, (high - low) ** 2, reason=f"a std within the width of {name}'s limits")
+        value = table[name]
+        pair = tuple(value) if isinstance(value, list | tuple) else (value, 0.0)
+        if len(pair) != 2:
+            raise ConfigError(f"{where}.{name} must be a variance or [initial, walk], got {value}")
+        initial = check_number(
+            f"{where}.{name}", pair[0], dataclasses.replace(allowed, low_open=True)
+        )
+        variances[name] = (initial, check_number(f"{where}.{name} (walk)", pair[1], allowed))
+    return variances
 
 
 @dataclass(frozen=True)
@@ -389,6 +423,12 @@ class TwinConfig:
     # what the model gets wrong: Q = C_u + model_error_cov. None: no error (an exact model).
     model_parameters: dict[str, float] = field(default_factory=dict)
     model_error_cov: Matrix | None = None
+    # Parameter tracking (an augmented-state EKF, reverb_twin.core.tracking): the physical
+    # parameters the twin estimates from its readings, starting each episode at its model's
+    # value, and per parameter the initial variance of that belief, or [initial, random-walk
+    # variance per QI] so that it can follow slow changes. Empty: the robust belief alone.
+    tracked_parameters: tuple[str, ...] = ()
+    parameter_variance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_vector("twin.dt_requirement", self.dt_requirement, allowed=VARIANCE)
@@ -530,6 +570,9 @@ class Config:
             object.__setattr__(
                 self.twin, "model_error_cov", None if exact else as_tuples(cov.tolist())
             )
+        tracked = check_tracked_parameters(self.plant.name, self.twin)
+        object.__setattr__(self.twin, "tracked_parameters", tuple(tracked))
+        object.__setattr__(self.twin, "parameter_variance", tracked)
         if not self.network.sensors:
             if len(self.network.sensors_per_feature) != k:
                 raise ConfigError(

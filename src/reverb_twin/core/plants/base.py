@@ -75,6 +75,13 @@ class Plant(Protocol):
         """d step / d state, shape (B, K, K): the matrix P of eq. prior_error."""
         ...
 
+    def parameter_jacobian(
+        self, state: np.ndarray, action: np.ndarray, names: tuple[str, ...]
+    ) -> np.ndarray:
+        """d step / d theta, shape (B, K, P), for the physical parameters ``names`` (P of
+        :attr:`nominal`'s): what parameter tracking (:mod:`reverb_twin.core.tracking`) needs."""
+        ...
+
     def clip(self, state: np.ndarray) -> np.ndarray:
         """Project a state onto the plant's bounds (and wrap its angles)."""
         ...

@@ -110,6 +110,24 @@ class MountainCar:
         jac[on_left_wall, 1, :] = 0.0
         return jac
 
+    def parameter_jacobian(
+        self, state: np.ndarray, action: np.ndarray, names: tuple[str, ...]
+    ) -> np.ndarray:
+        """d step / d theta (B, 2, P) for the parameters ``names``, the F_theta of parameter
+        tracking: d v'/d power = a, d v'/d gravity = -cos 3x, d v'/d drag = -v, and x' = x + v'
+        moves with v'. A clipped output has derivative 0, as in :meth:`jacobian`."""
+        raw_v, _, raw_x, _, on_left_wall = self._velocity_and_position(state, action)
+        force = np.clip(scalar_action(action, len(state)), -1.0, 1.0)
+        of_velocity = {"power": force, "gravity": -np.cos(3 * state[:, 0]), "drag": -state[:, 1]}
+        v_free = (np.abs(raw_v) < self.max_speed) & ~on_left_wall
+        x_free = (raw_x > self.min_position) & (raw_x < self.max_position)
+        jac = np.zeros((len(state), 2, len(names)))
+        for j, name in enumerate(names):
+            dv = np.where(v_free, of_velocity[name], 0.0)
+            jac[:, 1, j] = dv
+            jac[:, 0, j] = np.where(x_free, dv, 0.0)
+        return jac
+
     def clip(self, state: np.ndarray) -> np.ndarray:
         return np.clip(state, self.low, self.high)
 

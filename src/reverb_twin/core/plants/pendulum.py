@@ -10,8 +10,9 @@ with g = 10, m = l = 1, dt = 0.05. We add a viscous damping b (0 in Gymnasium): 
 gains a term - b theta_dot. g, m, l and b are the plant's physical parameters
 (:data:`Pendulum.nominal`), which a world may draw per episode. Gymnasium's reward, for the
 state the action was taken in, is -(theta^2 + 0.1 theta_dot^2 + 0.001 u'^2) with theta
-normalized to [-pi, pi). Gymnasium lets theta run freely; our state keeps it wrapped to [-pi, pi), which changes no reward and no observation
-(both see theta only through sin, cos or its normalized value).
+normalized to [-pi, pi). Gymnasium lets theta run freely; our state keeps it wrapped to
+[-pi, pi), which changes no reward and no observation (both see theta only through sin, cos or
+its normalized value).
 """
 
 from __future__ import annotations
@@ -116,6 +117,29 @@ class Pendulum:
         jac[:, 1, 1] = np.where(free, 1.0 - self.damping * self.dt, 0.0)
         jac[:, 0, 0] = 1.0 + self.dt * jac[:, 1, 0]
         jac[:, 0, 1] = self.dt * jac[:, 1, 1]
+        return jac
+
+    def parameter_jacobian(
+        self, state: np.ndarray, action: np.ndarray, names: tuple[str, ...]
+    ) -> np.ndarray:
+        """d step / d theta (B, 2, P) for the parameters ``names``, the F_theta of parameter
+        tracking. Of theta_dot' (times dt): d/dg = 3 / (2 l) sin theta, d/dm = -3 u' / (m^2 l^2),
+        d/dl = -3 g / (2 l^2) sin theta - 6 u' / (m l^3), d/db = -theta_dot; theta' moves dt times
+        as much. Where the speed clip is active both are 0."""
+        u = np.clip(scalar_action(action, len(state)), -self.max_torque, self.max_torque)
+        g, m, length = self.g, self.m, self.length
+        sin = np.sin(state[:, 0])
+        of_speed = {
+            "g": 3 / (2 * length) * sin,
+            "m": -3.0 / (m**2 * length**2) * u,
+            "length": -3 * g / (2 * length**2) * sin - 6.0 / (m * length**3) * u,
+            "damping": -state[:, 1],
+        }
+        free = np.abs(self._raw_speed(state, action)) < self.max_speed
+        jac = np.zeros((len(state), 2, len(names)))
+        for j, name in enumerate(names):
+            jac[:, 1, j] = np.where(free, of_speed[name] * self.dt, 0.0)
+            jac[:, 0, j] = self.dt * jac[:, 1, j]
         return jac
 
     def clip(self, state: np.ndarray) -> np.ndarray:
