@@ -31,6 +31,7 @@ from reverb_twin.core.loading import load_config
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.simulation.montecarlo import run_generator
 
+WALL = -1.19  # within 0.01 of the left wall (the noise may lift a clipped position off it)
 PRIOR_VARIANCE = 0.02**2 / 12  # Var(c) of the world's U[0, 0.02]
 OPTIONS = {
     "robust": {},
@@ -56,6 +57,7 @@ def run_episodes(config: Config, scheme: str, runs: int, seed: int) -> dict[str,
     drag = np.full((runs, t_max), np.nan)
     drag_std = np.full((runs, t_max), np.nan)
     read = np.zeros(runs)
+    wall = np.full(runs, t_max)  # the first QI at the left wall, where v' = 0 (a jump)
     active = np.arange(runs)
     tracked = config.twin.tracked_parameters
     while active.size:
@@ -72,6 +74,8 @@ def run_episodes(config: Config, scheme: str, runs: int, seed: int) -> dict[str,
         else:
             drag[active, t] = engine.twin.plant.drag
         read[active] += out.info["mask"].sum(axis=1)
+        at_wall = out.info["true_state"][:, 0] < WALL
+        wall[active] = np.where(at_wall, np.minimum(wall[active], t), wall[active])
         done = out.terminated | out.truncated
         observation = out.observation[~done]
         active = active[~done]
@@ -85,6 +89,7 @@ def run_episodes(config: Config, scheme: str, runs: int, seed: int) -> dict[str,
         true_drag=true_drag,
         steps=steps,
         sensors_per_qi=read / steps,
+        wall=wall,
     )
 
 
@@ -101,7 +106,11 @@ def summary(result: dict[str, np.ndarray]) -> dict[str, float]:
     episode_rmse = np.sqrt(np.nanmean(result["error"] ** 2, axis=1))  # (R, K)
     last = result["steps"] - 1
     final_drag = result["drag"][np.arange(len(last)), last]
+    before = np.arange(result["nees"].shape[1]) < result["wall"][:, None]
     return {
+        "wall_share": float((result["wall"] < result["steps"]).mean()),
+        "nees_before_wall": float(np.nanmean(result["nees"][before])),
+        "nees_from_wall": float(np.nanmean(result["nees"][~before])),
         "steps": float(result["steps"].mean()),
         "sensors_per_qi": float(result["sensors_per_qi"].mean()),
         "mrmse_position": float(episode_rmse[:, 0].mean()),
