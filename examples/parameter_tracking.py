@@ -102,15 +102,18 @@ def per_qi(result: dict[str, np.ndarray], min_runs: int) -> dict[str, np.ndarray
 
 
 def summary(result: dict[str, np.ndarray]) -> dict[str, float]:
-    """The figures docs/tracking.md quotes, over runs (each run's RMSE over its QIs first)."""
+    """The figures docs/tracking.md quotes: over runs (each run's RMSE over its QIs first), and
+    the per-QI curves of the figure averaged over windows of QIs (the left wall is near 73)."""
     episode_rmse = np.sqrt(np.nanmean(result["error"] ** 2, axis=1))  # (R, K)
     last = result["steps"] - 1
     final_drag = result["drag"][np.arange(len(last)), last]
-    before = np.arange(result["nees"].shape[1]) < result["wall"][:, None]
+    curve = per_qi(result, max(1, len(last) // 5))  # as the figure draws it
+    windows = {f"nees_qi_{a + 1}_{b}": (a, b) for a, b in ((0, 45), (45, 68), (68, 80))}
     return {
-        "wall_share": float((result["wall"] < result["steps"]).mean()),
-        "nees_before_wall": float(np.nanmean(result["nees"][before])),
-        "nees_from_wall": float(np.nanmean(result["nees"][~before])),
+        "first_wall_qi_median": float(np.median(result["wall"] + 1)),
+        **{name: float(curve["nees"][a:b].mean()) for name, (a, b) in windows.items()},
+        "nees_qi_81_end": float(curve["nees"][80:].mean()),
+        "rmse_position_qi_81_end": float(curve["rmse"][80:, 0].mean()),
         "steps": float(result["steps"].mean()),
         "sensors_per_qi": float(result["sensors_per_qi"].mean()),
         "mrmse_position": float(episode_rmse[:, 0].mean()),
