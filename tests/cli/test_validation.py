@@ -47,7 +47,10 @@ CALIBRATION = """
     metric = "power_sum_w"
     value = 2.0
 """
-SCHEMES = "allowed reverb, perfect, cost, error, traditional, all, optimal, energy"
+SCHEMES = (
+    "allowed reverb, perfect, cost, error, traditional, all, optimal, energy, reverb-eta-min, "
+    "reverb-eta-max, reverb-eta-<value>"
+)
 
 
 def _spec(tmp_path, kind: str, top: str = "", old: str = "", new: str = ""):

@@ -1,5 +1,5 @@
-"""The scheme registry: the paper's five, `all`, `optimal` and `energy`, and schemes a user
-registers."""
+"""The scheme registry: the paper's five, `all`, `optimal`, `energy`, REVERB with a fixed eta,
+and schemes a user registers."""
 
 from __future__ import annotations
 
@@ -31,7 +31,8 @@ def registered():
 
 
 def test_the_paper_schemes_are_registered_with_their_belief():
-    assert set(SCHEMES) | {"all", "optimal", "energy"} == set(schemes.SCHEME_REGISTRY)
+    ours = {"all", "optimal", "energy", *schemes.ABLATION_SCHEMES}
+    assert set(SCHEMES) | ours == set(schemes.SCHEME_REGISTRY)
     assert schemes.scheme_names()[: len(SCHEMES)] == SCHEMES  # the paper's first
     assert schemes.get_scheme("perfect").belief is OracleBelief
     assert schemes.get_scheme("traditional").belief is LeastSquaresBelief

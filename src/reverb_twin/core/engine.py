@@ -7,6 +7,10 @@ One step of the engine, for every episode at once (docs/design.md, 'The query-in
                     Traditional; an angle as (cos, sin), every other feature scaled to [-1, 1]
     reward          r_t - kappa * mean_k eta_{t,k}             (eq. reward_shaping, as a cost)
 
+REVERB's eta comes from the policy's action; a fixed-eta scheme (``reverb-eta-min``,
+``reverb-eta-max``, ``reverb-eta-<value>``) holds it constant, and the reward charges it all the
+same.
+
 The single env, the native vector env and the SB3 adapter all drive this class, so they cannot
 drift apart. Each episode draws from its own stream
 (:class:`reverb_twin.core.random_streams.EpisodeStreams`).
@@ -101,7 +105,7 @@ class TwinEngine:
     @property
     def action_dim(self) -> int:
         """A (the plant's action) or, for REVERB, A + K (the action and eta per feature); the
-        policy gives each in [-1, 1]."""
+        policy gives each in [-1, 1]. A fixed-eta scheme's policy gives the action alone."""
         return len(self._action_low) + (self.k if self.uses_eta else 0)
 
     @property
@@ -123,7 +127,10 @@ class TwinEngine:
         return centre + action[:, : len(centre)] * half
 
     def eta_from_action(self, action: np.ndarray) -> np.ndarray | None:
-        """Map the policy's eta outputs in [-1, 1] log-scale onto [eta_min, eta_max]."""
+        """Map the policy's eta outputs in [-1, 1] log-scale onto [eta_min, eta_max]; a
+        fixed-eta scheme's constant (n, K) whatever the action; None for a scheme without eta."""
+        if self.twin.fixed_eta is not None:
+            return np.full((len(action), self.k), self.twin.fixed_eta)
         if not self.uses_eta:
             return None
         u = np.clip(action[:, len(self._action_low) :], -1.0, 1.0)

@@ -3,7 +3,10 @@
 The paper's five (docs/design.md, 'Schemes'), ``all`` and two of ours are registered: ``optimal``
 (REVERB with the exact minimum-power schedule in place of Algorithm 1,
 :mod:`reverb_twin.core.scheduling.optimal`) and ``energy`` (the paper's alpha-weighted objective,
-:mod:`reverb_twin.core.scheduling.energy`). This registry is the one list of scheme names: the
+:mod:`reverb_twin.core.scheduling.energy`), and the ablation of REVERB's learned eta: REVERB with
+eta held constant, ``reverb-eta-min`` and ``reverb-eta-max`` (``agent.eta_min`` and
+``agent.eta_max``) and ``reverb-eta-<value>`` for any value in that range (:func:`get_scheme`
+reads the value from the name). This registry is the one list of scheme names: the
 config, policy files, the CLI, training, the runner, the
 figures and the report all look a scheme up here. An extension is a new scheme beside them:
 :func:`register_scheme` makes it usable everywhere a scheme name is. A user's module registers
@@ -37,6 +40,16 @@ REPRODUCE_SCHEMES = (*PAPER_SCHEMES, "optimal", "energy")
 """What ``reproduce`` runs by default: the paper's five, then the exact minimum-power scheduler
 and the energy-weighted one, each with its own policy."""
 
+FIXED_ETA_PREFIX = "reverb-eta-"
+"""``reverb-eta-<value>`` names REVERB with eta held at ``value`` (e.g. ``reverb-eta-1e3``)."""
+
+FIXED_ETA_BOUNDS = {"min": "eta_min", "max": "eta_max"}
+"""The names' words for the ends of the agent's range, and the ``agent`` fields they stand for."""
+
+ABLATION_SCHEMES = tuple(FIXED_ETA_PREFIX + word for word in FIXED_ETA_BOUNDS)
+"""REVERB with eta fixed at ``agent.eta_min`` and at ``agent.eta_max``: what the learned eta is
+compared against (:mod:`reverb_twin.reporting.ablation`)."""
+
 
 @dataclass(frozen=True)
 class Scheme:
@@ -49,6 +62,18 @@ class Scheme:
     display_name: str = ""
     options: Options | None = None  # the scheduler's keyword options from the config
     chooses_by_power: bool = False  # its scheduler weighs the SAs' powers: the channel matters
+    # REVERB's ablation: eta held at this constant instead of learned, a value or the name of an
+    # agent bound ("eta_min", "eta_max"); the agent outputs the plant action alone
+    fixed_eta: float | str | None = None
+
+    def fixed_eta_value(self, eta_min: float, eta_max: float) -> float | None:
+        """The constant eta of a fixed-eta scheme, given the agent's range [eta_min, eta_max]
+        (None for any other scheme); :func:`reverb_twin.core.validation.fixed_eta` checks it."""
+        if self.fixed_eta is None:
+            return None
+        if isinstance(self.fixed_eta, str):
+            return {"eta_min": eta_min, "eta_max": eta_max}[self.fixed_eta]
+        return float(self.fixed_eta)
 
     def scheduler_for(self, config: Config) -> Scheduler:
         """The scheduler with its options from ``config`` bound (the twin calls this)."""
@@ -84,16 +109,65 @@ SCHEME_REGISTRY: dict[str, Scheme] = {
     ),
 }
 
+
+def fixed_eta_scheme(eta: float | str, display: str) -> Scheme:
+    """REVERB's scheduler and EKF belief with eta held at ``eta`` (a value, or "eta_min" /
+    "eta_max"): the policy gives the plant action only; the reward still charges
+    kappa * mean_k eta (eq. reward_shaping), so the constant pays its own cost."""
+    return Scheme(scheduling.voi_schedule, KalmanBelief, display_name=display, fixed_eta=eta)
+
+
+for _word, _bound in FIXED_ETA_BOUNDS.items():
+    SCHEME_REGISTRY[FIXED_ETA_PREFIX + _word] = fixed_eta_scheme(_bound, f"REVERB, eta = {_bound}")
+
+
+def is_fixed_eta_name(name: object) -> bool:
+    """Whether ``name`` is of the form ``reverb-eta-<value>`` (well formed or not)."""
+    return isinstance(name, str) and name.startswith(FIXED_ETA_PREFIX)
+
+
+@functools.cache
+def _fixed_eta_by_value(name: str) -> Scheme:
+    """``reverb-eta-<value>``, read from its name; a ValueError for a value that is no number."""
+    text = name[len(FIXED_ETA_PREFIX) :]
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 < value < float("inf"):
+        raise ValueError(
+            f"scheme {name!r}: eta {text!r} is not a positive number: allowed "
+            f"{FIXED_ETA_PREFIX}<value> with value in [agent.eta_min, agent.eta_max] "
+            f"(e.g. {FIXED_ETA_PREFIX}1e3), or {', '.join(ABLATION_SCHEMES)}"
+        )
+    return fixed_eta_scheme(value, f"REVERB, eta = {text}")
+
+
 _REGISTERED_COLORS: dict[str, str] = {}
 """Colours given through ``register_scheme(color=...)``, which is deprecated (it goes in 0.4):
 the figures read them after their own table (:func:`reverb_twin.reporting.colors.scheme_color`)."""
 
 
 def get_scheme(name: str) -> Scheme:
-    """The registered scheme ``name``, with a clear error for an unknown one."""
-    if name not in SCHEME_REGISTRY:
-        raise ValueError(f"scheme {name!r} is unknown: allowed {', '.join(SCHEME_REGISTRY)}")
-    return SCHEME_REGISTRY[name]
+    """The registered scheme ``name``, or REVERB with eta fixed at the value a
+    ``reverb-eta-<value>`` name gives, with a clear error for an unknown one. Whether that value
+    lies in the agent's range needs the config: :func:`reverb_twin.core.validation.fixed_eta`."""
+    if name in SCHEME_REGISTRY:
+        return SCHEME_REGISTRY[name]
+    if is_fixed_eta_name(name):
+        return _fixed_eta_by_value(name)
+    allowed = ", ".join([*SCHEME_REGISTRY, f"{FIXED_ETA_PREFIX}<value>"])
+    raise ValueError(f"scheme {name!r} is unknown: allowed {allowed}")
+
+
+def is_scheme(name: object) -> bool:
+    """Whether ``name`` names a scheme: a registered one or a well-formed
+    ``reverb-eta-<value>`` (whose value the config may still refuse)."""
+    try:
+        get_scheme(name)  # type: ignore[arg-type]
+    except (ValueError, TypeError):
+        return False
+    return True
 
 
 def scheme_names() -> tuple[str, ...]:
@@ -103,7 +177,7 @@ def scheme_names() -> tuple[str, ...]:
 
 def display_name(name: str) -> str:
     """How a scheme is named in tables and figures (its registered name if it gave none)."""
-    scheme = SCHEME_REGISTRY.get(name)
+    scheme = get_scheme(name) if is_scheme(name) else None
     return scheme.display_name if scheme and scheme.display_name else name
 
 

@@ -36,7 +36,7 @@ from reverb_twin.core.radio.sensors import SensorNetwork, network_from_config
 from reverb_twin.core.random_streams import RandomSource
 from reverb_twin.core.scheduling.base import Schedule, meets_requirement
 from reverb_twin.core.schemes import get_scheme
-from reverb_twin.core.validation import validate
+from reverb_twin.core.validation import fixed_eta, validate
 from reverb_twin.core.world import Observer
 
 
@@ -157,6 +157,8 @@ class DigitalTwin:
         self.config = validate(config)
         self.scheme = scheme
         self.scheduler = spec.scheduler_for(config)
+        # A fixed-eta scheme's constant eta, in the agent's range (None: eta comes with the QI).
+        self.fixed_eta = fixed_eta(scheme, config.agent)
         # The twin's model: its assumed parameters and process noise, not the true world's.
         self.plant = plant or make_plant(
             config.plant.name, config.model_process_noise_cov, config.twin.model_parameters

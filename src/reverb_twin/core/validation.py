@@ -1,6 +1,7 @@
 """Cross-domain checks of a whole config: what no section can check alone, for it needs a model
 or a registry (the plant's state bounds, Lemma 1 power at the network's distances, scheme names
-against the registry), and the one check of a scheme name that the CLI and the specs use too."""
+against the registry, a fixed-eta scheme's eta against the agent's range), and the one check of
+a scheme name that the CLI and the specs use too."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from reverb_twin.core.config.checks import (
     reject_unknown,
 )
 from reverb_twin.core.config.schema import (
+    AgentConfig,
     ChannelConfig,
     Config,
     NetworkConfig,
@@ -26,7 +28,12 @@ from reverb_twin.core.config.schema import (
 )
 from reverb_twin.core.plants import make_plant
 from reverb_twin.core.radio.channel import required_power
-from reverb_twin.core.schemes import SCHEME_REGISTRY
+from reverb_twin.core.schemes import (
+    FIXED_ETA_PREFIX,
+    SCHEME_REGISTRY,
+    get_scheme,
+    is_fixed_eta_name,
+)
 
 
 def validate(config: Config) -> Config:
@@ -41,7 +48,7 @@ def validate(config: Config) -> Config:
     belief.
     :raises ConfigError: naming the field and what is allowed.
     """
-    check_scheme_names(config.ppo)
+    check_scheme_names(config.ppo, config.agent)
     check_initial_mean(config.plant, config.twin)
     check_power(config.channel, config.network)
     return config
@@ -49,17 +56,40 @@ def validate(config: Config) -> Config:
 
 def check_scheme_name(name: str, value: Any, why: str = "") -> str:
     """``value``, the name of a registered scheme (a plugin's schemes count once its module is
-    imported), else an error naming the field ``name``; ``why`` says how a scheme of one's own
-    is registered from where the name was given."""
-    return check_choice(name, value, tuple(SCHEME_REGISTRY), why)
+    imported) or a well-formed ``reverb-eta-<value>``, else an error naming the field ``name``;
+    ``why`` says how a scheme of one's own is registered from where the name was given. The
+    fixed eta's range is the config's to check (:func:`fixed_eta`)."""
+    if is_fixed_eta_name(value):
+        try:
+            get_scheme(value)
+        except ValueError as err:
+            raise ConfigError(f"{name}: {err}") from None
+        return value
+    return check_choice(name, value, (*SCHEME_REGISTRY, f"{FIXED_ETA_PREFIX}<value>"), why)
 
 
-def check_scheme_names(ppo: PPOConfig) -> None:
+def fixed_eta(scheme: str, agent: AgentConfig, where: str = "scheme") -> float | None:
+    """The constant eta of a fixed-eta scheme (None for any other), refused with an error
+    naming ``where`` unless it lies in the agent's range [agent.eta_min, agent.eta_max]."""
+    eta = get_scheme(scheme).fixed_eta_value(agent.eta_min, agent.eta_max)
+    if eta is not None and not agent.eta_min <= eta <= agent.eta_max:
+        raise ConfigError(
+            f"{where} {scheme!r} holds eta at {eta:g}, out of range: allowed "
+            f"[agent.eta_min, agent.eta_max] = [{agent.eta_min:g}, {agent.eta_max:g}]"
+        )
+    return eta
+
+
+def check_scheme_names(ppo: PPOConfig, agent: AgentConfig) -> None:
     """Refuse a scheme name in ``ppo.scheme_timesteps`` or ``ppo.select_schemes`` that no
-    registered scheme carries."""
-    reject_unknown("ppo.scheme_timesteps", ppo.scheme_timesteps, tuple(SCHEME_REGISTRY), "scheme")
-    for i, scheme in enumerate(ppo.select_schemes):
-        check_scheme_name(f"ppo.select_schemes[{i}]", scheme)
+    scheme carries, or a fixed eta outside the agent's range."""
+    fixed = [s for s in ppo.scheme_timesteps if is_fixed_eta_name(s)]
+    others = {s: n for s, n in ppo.scheme_timesteps.items() if s not in fixed}
+    reject_unknown("ppo.scheme_timesteps", others, tuple(SCHEME_REGISTRY), "scheme")
+    named = [(f"ppo.scheme_timesteps.{s}", s) for s in fixed]
+    named += [(f"ppo.select_schemes[{i}]", s) for i, s in enumerate(ppo.select_schemes)]
+    for where, scheme in named:
+        fixed_eta(check_scheme_name(where, scheme), agent, where)
 
 
 def check_initial_mean(plant: PlantConfig, twin: TwinConfig) -> None:
