@@ -54,10 +54,17 @@ FAILING = {
 }
 
 
+Profile = tuple[float, float, float, float, float, float]
+
+
 def _episode_rows(
-    schemes: Sequence[str], runs: int, rng: np.random.Generator, passing: bool
+    schemes: Sequence[str],
+    runs: int,
+    rng: np.random.Generator,
+    passing: bool,
+    profiles: Mapping[str, Profile] | None = None,
 ) -> list[dict]:
-    profiles = PASSING if passing else FAILING
+    profiles = {**(PASSING if passing else FAILING), **(profiles or {})}
     rows = []
     for scheme in schemes:
         steps_mean, steps_std, p_success, power, rmse_p, rmse_v = profiles[scheme]
@@ -184,8 +191,11 @@ def make_fake_results(
     trajectories: bool = True,
     state_space: bool = True,
     chunk_rows: int | None = None,
+    profiles: Mapping[str, Profile] | None = None,
 ) -> Path:
     """Write a fake results folder under ``tmp_path`` and return it (no summary or figures).
+    ``profiles`` adds or replaces schemes' profiles (as :data:`PASSING`'s), e.g. for the
+    fixed-eta schemes.
 
     Each scheme is recorded as the runner records it: its files with their checksums, its
     episode table written chunk by chunk through ``storage.episode_writer`` (one Parquet row
@@ -194,7 +204,7 @@ def make_fake_results(
     config = load_config()
     manifest = make_manifest(config, runs=runs, seed=7, schemes=schemes, controller="fake")
     write_manifest(folder, manifest)
-    rows = _episode_rows(schemes, runs, rng, passing)
+    rows = _episode_rows(schemes, runs, rng, passing, profiles)
     x0 = float(rng.uniform(-0.6, -0.4))
     for scheme in schemes:
         mine = [r for r in rows if r["scheme"] == scheme]

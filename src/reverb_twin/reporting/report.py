@@ -4,7 +4,9 @@ checks and numbers beside ours: :mod:`reverb_twin.reporting.paper` registers the
 (:func:`register_scenario_sections`), so this module knows no scenario. A scheme whose runs were
 scored against other schedulers on its own QIs (shadow scheduling; REVERB in ``reproduce``) gets
 an "Optimality gap" section, from its episode table's gap columns
-(:func:`reverb_twin.stats.columns.shadow_columns`).
+(:func:`reverb_twin.stats.columns.shadow_columns`). Any folder may also carry sections that
+apply whatever its scenario, each with its own figures, when it holds their data: the fixed-eta
+ablation (:mod:`reverb_twin.reporting.ablation`) registers one (:func:`register_report_section`).
 """
 
 from __future__ import annotations
@@ -66,6 +68,36 @@ def register_scenario_sections(sections: ScenarioSections) -> None:
 def scenario_sections(results: ResultsFolder) -> ScenarioSections | None:
     """The registered sections for ``results``' scenario, if any."""
     return next((s for s in SCENARIO_SECTIONS if s.applies(results)), None)
+
+
+@dataclass(frozen=True)
+class ReportSection:
+    """A section of any report whose folder holds its data, beside the scenario's (the fixed-eta
+    ablation).
+
+    :param applies: whether a results folder holds its data.
+    :param draw: its figures, written into the folder; returns their paths.
+    :param lines: the section's lines (after the optimality gap), from the folder.
+    """
+
+    applies: Callable[[ResultsFolder], bool]
+    draw: Callable[[Path], list[Path]]
+    lines: Callable[[Path], list[str]]
+
+
+REPORT_SECTIONS: list[ReportSection] = []
+"""The registered sections, in the order of registration; every one that applies is included."""
+
+
+def register_report_section(section: ReportSection) -> None:
+    """Add a section to every report whose folder it applies to (once)."""
+    if section not in REPORT_SECTIONS:
+        REPORT_SECTIONS.append(section)
+
+
+def report_sections(results: ResultsFolder) -> list[ReportSection]:
+    """The registered sections that apply to ``results``."""
+    return [s for s in REPORT_SECTIONS if s.applies(results)]
 
 
 FIGURE_CAPTIONS = {
@@ -323,6 +355,8 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
         totals = gap_totals(folder, scheme, record)
         if totals is not None:
             lines += ["", *gap_section(totals)]
+    for section in report_sections(results):
+        lines += ["", *section.lines(folder)]
     lines += ["", "## Figures", ""]
     for name, caption in FIGURE_CAPTIONS.items():
         if (folder / name).is_file():
@@ -366,6 +400,7 @@ def write_outputs(folder: str | os.PathLike[str], log: Callable[[str], None] = p
     write_summary(folder)  # streamed from the verified episode tables, row group by row group
     notes: list[str] = []
     drawn = figures.draw_all(folder, notes)
+    drawn += [path for section in report_sections(results) for path in section.draw(folder)]
     for note in notes:
         log(note)
     written = [folder / SUMMARY_CSV, folder / SUMMARY_JSON, *drawn]
