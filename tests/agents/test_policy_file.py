@@ -453,3 +453,24 @@ def test_act_is_sb3_predict_on_normalized_observations_and_restores_torch_thread
     assert torch.get_num_threads() == threads
     expected, _ = policy.actor_critic.predict(policy.normalize(obs), deterministic=True)
     np.testing.assert_allclose(actions, np.clip(expected, -1, 1), rtol=1e-6, atol=1e-7)
+
+
+def test_shipped_seeds_lists_the_seed_files_sorted_and_the_lowest_is_the_shipped_path(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setattr(policy_file, "SHIPPED_POLICIES", tmp_path)
+    for name in ("seed10.zip", "seed2.zip", "seed02.zip", "seedx.zip", "notes.txt"):
+        (tmp_path / "reverb" / name).parent.mkdir(exist_ok=True)
+        (tmp_path / "reverb" / name).write_bytes(b"")
+    (tmp_path / "pendulum" / "reverb").mkdir(parents=True)
+    (tmp_path / "pendulum" / "reverb" / "seed3.zip").write_bytes(b"")
+    assert policy_file.shipped_seeds("reverb") == [2, 10]
+    assert shipped_policy_path("reverb") == tmp_path / "reverb" / "seed2.zip"
+    assert policy_file.shipped_seeds("reverb", "pendulum") == [3]
+    assert policy_file.shipped_seeds("cost") == []
+    assert shipped_policy_path("cost") == tmp_path / "cost" / "seed0.zip"
+
+
+def test_every_scheme_ships_seed_0_in_the_seed_layout():
+    assert all(policy_file.shipped_seeds(s)[:1] == [0] for s in ("reverb", "perfect", "energy"))
+    assert policy_file.shipped_seeds("reverb", "pendulum")[:1] == [0]

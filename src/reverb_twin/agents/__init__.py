@@ -7,6 +7,7 @@ from reverb_twin.agents.policy_file import (
     TrainedPolicy,
     load_policy,
     shipped_policy_path,
+    shipped_seeds,
 )
 from reverb_twin.agents.resolver import ControllerSource, resolve_controller
 
@@ -19,6 +20,7 @@ __all__ = [
     "load_policy",
     "resolve_controller",
     "shipped_policy_path",
+    "shipped_seeds",
 ]
 
 

@@ -21,6 +21,7 @@ import io
 import itertools
 import json
 import math
+import re
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -456,8 +457,35 @@ def policy_from_bytes(
     )
 
 
+SHIPPED_POLICIES = Path(__file__).parent / "policies"
+"""The package's trained policies: ``<scheme>/seed<k>.zip`` for the paper's Mountain Car,
+``<plant>/<scheme>/seed<k>.zip`` for another plant. The file name is the training seed (a
+meta.json's ``seed`` is that of the attempt kept, which differs after a restart)."""
+_SEED_FILE = re.compile(r"seed(0|[1-9][0-9]*)\.zip")
+
+
+def shipped_policy_folder(scheme: str, plant: str = "mountain_car") -> Path:
+    """The folder of ``scheme``'s shipped policies for ``plant``, one file per training seed."""
+    folder = SHIPPED_POLICIES if plant == "mountain_car" else SHIPPED_POLICIES / plant
+    return folder / scheme
+
+
+def shipped_seed_path(scheme: str, seed: int, plant: str = "mountain_car") -> Path:
+    """The shipped policy file of ``scheme`` on ``plant`` trained with ``seed``."""
+    return shipped_policy_folder(scheme, plant) / f"seed{seed}.zip"
+
+
+def shipped_seeds(scheme: str, plant: str = "mountain_car") -> list[int]:
+    """The training seeds of ``scheme``'s shipped policies for ``plant``, sorted ([] if none)."""
+    folder = shipped_policy_folder(scheme, plant)
+    if not folder.is_dir():
+        return []
+    found = (_SEED_FILE.fullmatch(p.name) for p in folder.iterdir() if p.is_file())
+    return sorted(int(m.group(1)) for m in found if m)
+
+
 def shipped_policy_path(scheme: str, plant: str = "mountain_car") -> Path:
-    """Where the package keeps the trained policy of ``scheme`` for ``plant``: the paper's
-    Mountain Car policies in ``policies/``, another plant's in ``policies/<plant>/``."""
-    folder = Path(__file__).parent / "policies"
-    return (folder if plant == "mountain_car" else folder / plant) / f"{scheme}.zip"
+    """The shipped policy of ``scheme`` for ``plant`` with the lowest training seed
+    (:func:`shipped_seeds`; seed 0 where none is shipped, a path that does not exist)."""
+    seeds = shipped_seeds(scheme, plant)
+    return shipped_seed_path(scheme, seeds[0] if seeds else 0, plant)

@@ -4,7 +4,8 @@
 A controller's source (:class:`ControllerSource`) is one of :data:`SOURCES`:
 
 - ``heuristic``: the energy-pumping controller (:mod:`reverb_twin.agents.heuristic`);
-- ``shipped``: the policy the package ships for the scheme and plant (:func:`shipped_policy_path`);
+- ``shipped``: a policy the package ships for the scheme and plant, of one training seed
+  (:func:`shipped_seed_path`; the lowest, :func:`shipped_policy_path`, unless one is named);
 - ``file``: a policy file of one's own;
 - ``train``: a policy the study trains itself (``reproduce --train``, a sweep's default), whose
   bytes the study hands over.
@@ -38,6 +39,7 @@ from reverb_twin.agents.policy_file import (
     file_name,
     read_policy_file,
     shipped_policy_path,
+    shipped_seed_path,
 )
 from reverb_twin.agents.state_only import StateOnlyPolicy
 from reverb_twin.agents.transport import PolicyBytes
@@ -56,11 +58,13 @@ SPELLINGS = (*SOURCES, *BORROWED)
 class ControllerSource:
     """Where the controller of a scheme comes from: ``kind`` (one of :data:`SOURCES`), the
     policy file of kind ``file`` (None where its bytes travel instead) and ``policy_scheme``,
-    the scheme whose policy acts for every scheme (None: each scheme's own; module doc)."""
+    the scheme whose policy acts for every scheme (None: each scheme's own; module doc), and
+    ``seed``, the training seed of a shipped policy (None: the lowest shipped)."""
 
     kind: str
     path: Path | None = None
     policy_scheme: str | None = None
+    seed: int | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in SOURCES:
@@ -102,9 +106,13 @@ def read_policy(
         )
     path = source.path
     if source.kind == "shipped":
-        path = shipped_policy_path(owner, plant)
+        if source.seed is None:
+            path = shipped_policy_path(owner, plant)
+        else:
+            path = shipped_seed_path(owner, source.seed, plant)
         if not path.is_file():
-            raise PolicyError(f"no policy for {owner!r} on {plant} is shipped")
+            seed = "" if source.seed is None else f" of training seed {source.seed}"
+            raise PolicyError(f"no policy{seed} for {owner!r} on {plant} is shipped")
     if path is None:
         raise ValueError("controller = 'file' needs a policy file")
     if source.policy_scheme is None:
