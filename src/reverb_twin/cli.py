@@ -208,6 +208,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             command=args.command_line,
             policy_files=dict(args.policies),
             backend=backend,
+            train_seeds=args.train_seeds,
         )
     print(f"report: {Path(args.out) / 'report.md'}")
     return 0
@@ -415,7 +416,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="base seed; run r uses (seed, r)",
     )
     how = p.add_mutually_exclusive_group()
-    how.add_argument("--train", action="store_true", help="train every scheme from scratch first")
+    how.add_argument(
+        "--train",
+        action="store_true",
+        help="train every scheme from scratch first, once per --train-seeds seed",
+    )
+    p.add_argument(
+        "--train-seeds",
+        nargs="+",
+        type=_integer("--train-seeds", LEGACY_SEED),
+        default=None,
+        metavar="SEED",
+        help="with --train, the training seeds of each scheme; the runs are split over them "
+        "(default: 0 1 2 3 4, reverb_twin.studies.reproduce.TRAIN_SEEDS)",
+    )
     how.add_argument(
         "--heuristic",
         action="store_true",

@@ -25,6 +25,8 @@ OLD_REPRODUCE_FORMATS: dict[Any, str] = {
     "verified",
     2: "its episode tables are CSV files, which this version no longer reads (they are Parquet "
     "now)",
+    3: "it does not record which training seed's policy drove which runs, so its figures across "
+    "seeds cannot be made (its summary.json and figures stay readable)",
 }
 """Why a reproduce manifest of an older format is refused."""
 
@@ -38,7 +40,7 @@ REPRODUCE = ManifestFormat(
     kind="reproduce",
     file="manifest.json",
     version_key="format_version",
-    version=3,  # 3: episode tables in Parquet; 2: in CSV; 1 (reverb-twin 0.1.0): no checksums
+    version=4,  # 4: runs split by training seed (records' parts); 3: Parquet; 2: CSV; 1: no sums
     fields={
         "config": dict,
         "config_fingerprint": str,

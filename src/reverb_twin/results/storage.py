@@ -35,12 +35,14 @@ from reverb_twin.results.errors import ResultsDamagedError as ResultsDamagedErro
 from reverb_twin.results.formats import OLD_REPRODUCE_FORMATS, REPRODUCE
 from reverb_twin.results.manifest import load_json as load_json  # re-exported
 from reverb_twin.results.records import SchemeRecord as SchemeRecord  # re-exported
+from reverb_twin.results.records import SeedPart as SeedPart  # re-exported
 from reverb_twin.results.tables import TableWriter
 from reverb_twin.stats.state_space import STATE_SPACE_ARRAYS as STATE_SPACE_ARRAYS  # re-exported
 
 MANIFEST = REPRODUCE.file
 MANIFEST_VERSION = REPRODUCE.version
-"""3: episode tables in Parquet; 2: in CSV; 1 (reverb-twin 0.1.0): no checksums."""
+"""4: each scheme's runs split by training seed; 3: episode tables in Parquet; 2: in CSV; 1
+(reverb-twin 0.1.0): no checksums."""
 OLD_FORMATS = OLD_REPRODUCE_FORMATS
 """Why a manifest of an older format is refused."""
 EPISODES = "episodes"
@@ -188,8 +190,10 @@ def record_scheme(
     run_range: tuple[int, int],
     controller: str,
     command: str | None = None,
+    parts: Sequence[SeedPart] | None = None,
 ) -> dict[str, Any]:
-    """Mark ``scheme`` finished, with the checksums of ``files``; returns the new manifest."""
+    """Mark ``scheme`` finished, with the checksums of ``files`` and the runs each policy drove
+    (``parts``; default: one part of ``controller``, no seed); returns the new manifest."""
     folder = Path(folder)
     manifest = read_manifest(folder)
     record = SchemeRecord(
@@ -198,6 +202,7 @@ def record_scheme(
         files={p.relative_to(folder).as_posix(): sha256_file(p) for p in files},
         controller=controller,
         command=command,
+        parts=tuple(parts) if parts else (SeedPart(None, run_range, controller),),
     )
     manifest["completed"].pop(scheme, None)
     manifest["completed"][scheme] = record.to_json()

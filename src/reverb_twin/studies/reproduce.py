@@ -1,12 +1,19 @@
 """The paper's evaluation in one call: Monte Carlo runs of every scheme, then tables, figures and
 a report (Section V). This is what ``reverb-twin reproduce`` runs.
 
+Each scheme's runs are split over its policies' training seeds (:func:`seed_run_ranges`): the
+shipped seeds (:func:`~reverb_twin.agents.policy_file.shipped_seeds`), or ``train_seeds`` when
+the study trains. A run keeps its own random stream by run index, so its episode is the same
+whichever policy drives it. The report gives per-seed figures and their across-seed IQM.
+
 Results are written scheme by scheme, each file atomically, under the folder's lock (one writer
 per folder). A scheme's Monte Carlo chunks may run on any backend; its episodes stream into
 ``episodes/<scheme>.parquet`` chunk by chunk in run order, so memory holds one chunk whatever the
-number of runs. For each finished scheme the manifest records its rows, run indices, controller
-and the sha256 of every file it wrote, so ``resume=True`` keeps exactly the schemes whose data
-prove them complete and reruns the rest, saying why. The folder follows the rule of every
+number of runs. For each finished scheme the manifest records its rows, run indices, controller,
+the sha256 of every file it wrote and, per training seed, the runs its policy drove and the
+policy file's sha256 (:class:`~reverb_twin.results.records.SeedPart`), so ``resume=True`` keeps
+exactly the schemes whose data prove them complete and whose runs were driven by this run's
+policies, and reruns the rest, saying why. The folder follows the rule of every
 results folder (:mod:`reverb_twin.results.lifecycle`): a folder that holds results is refused
 unless ``resume`` or ``force``, one of another experiment (config, runs, seed or controller)
 unless ``force``, and one of another command always.
@@ -19,16 +26,20 @@ Algorithm 1, which thus measures the scheduler alone under REVERB's policy.
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from reverb_twin.agents import load_policy, shipped_policy_path
+from reverb_twin.agents import load_policy, shipped_seeds
 from reverb_twin.agents.base import Controller
+from reverb_twin.agents.policy_file import PolicyError, shipped_seed_path
 from reverb_twin.agents.resolver import ControllerSource, resolve_controller, source_named
+from reverb_twin.core.config.checks import LEGACY_SEED, check_integer
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import check_scheme
 from reverb_twin.core.loading import load_config
@@ -40,6 +51,7 @@ from reverb_twin.reporting import figures, report
 from reverb_twin.results import storage, summaries
 from reverb_twin.results.formats import REPRODUCE
 from reverb_twin.results.lifecycle import Previous, open_results
+from reverb_twin.results.records import SeedPart
 from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import (
     MonteCarloResult,
@@ -62,6 +74,22 @@ optimal and energy, whose agents ask for accuracy too, have grids of their own."
 POLICIES = "policies"
 EPISODE_BYTES = 24
 """Disk an episode row takes in Parquet at least: Mountain Car's take about 40 bytes (zstd)."""
+TRAIN_SEEDS = (0, 1, 2, 3, 4)
+"""The training seeds ``reproduce --train`` trains each scheme with by default."""
+
+
+def seed_run_ranges(runs: int, seeds: int) -> list[tuple[int, int]]:
+    """The runs (first, stop) of each of ``seeds`` policies: seed j drives runs
+    floor(j R / S) .. floor((j + 1) R / S) - 1, i.e. j R / S .. (j + 1) R / S - 1 when S
+    divides R; otherwise the shares differ by one run at most. Needs R >= S."""
+    check_runs(runs)
+    check_runs(seeds)
+    if runs < seeds:
+        raise ValueError(
+            f"runs = {runs} is out of range: allowed >= {seeds}, one run per training seed"
+        )
+    edges = [j * runs // seeds for j in range(seeds + 1)]
+    return list(itertools.pairwise(edges))
 
 
 def check_disk(out: Path, runs: int, schemes: int) -> int:
@@ -79,84 +107,178 @@ def check_disk(out: Path, runs: int, schemes: int) -> int:
     return needed
 
 
-def controller_id(how: str, policy_files: Mapping[str, Path]) -> str:
-    """The controller of a whole run, as the manifest records it: ``how``, then each scheme
-    evaluated with a given policy file, by the file's sha256 (its name may be reused)."""
+def controller_id(
+    how: str, policy_files: Mapping[str, Path], train_seeds: Sequence[int] = TRAIN_SEEDS
+) -> str:
+    """The controller of a whole run, as the manifest records it: ``how`` (with its training
+    seeds when the study trains), then each scheme evaluated with a given policy file, by the
+    file's sha256 (its name may be reused). Which shipped seeds drove which runs is in each
+    scheme's record (its parts), checked on resume."""
+    if how == "train":
+        how = f"train (seeds {', '.join(map(str, train_seeds))})"
     given = [f"{s}=policy file {storage.sha256_file(p)[:16]}" for s, p in policy_files.items()]
     return "; ".join([how, *sorted(given)])
 
 
-def _ready_controller(
-    scheme: str, how: ControllerSource, config: Config, policy_files: Mapping[str, Path]
-) -> Controller | None:
-    """The controller of a scheme that needs no training: a given policy file, the shipped
-    policy or the heuristic; None for a scheme that is to be trained here."""
+@dataclass
+class SeedPlan:
+    """One policy of a scheme and the runs it drives: the policy of training ``seed`` (None:
+    the heuristic, or a given policy file), ``controller`` (None: to be trained here) and its
+    file's ``sha256`` (None: no file, or not trained yet)."""
+
+    seed: int | None
+    runs: tuple[int, int]
+    controller: Controller | None
+    sha256: str | None
+
+    def part(self) -> SeedPart:
+        assert self.controller is not None
+        return SeedPart(self.seed, self.runs, self.controller.describe(), self.sha256)
+
+
+def check_train_seeds(seeds: Sequence[int]) -> tuple[int, ...]:
+    """The training seeds, each once, in order; a one-line error for none or a bad one."""
+    seeds = tuple(dict.fromkeys(check_integer("train_seeds", s, LEGACY_SEED) for s in seeds))
+    if not seeds:
+        raise ValueError("train_seeds is empty: allowed one training seed or more")
+    return seeds
+
+
+def _plan(
+    scheme: str,
+    how: ControllerSource,
+    config: Config,
+    policy_files: Mapping[str, Path],
+    runs: int,
+    train_seeds: Sequence[int],
+) -> list[SeedPlan]:
+    """Which policy drives which runs of ``scheme``, every one that needs no training built
+    now: a given policy file or the heuristic drives every run, the shipped policies or those
+    trained here (``train_seeds``) split the runs by seed (:func:`seed_run_ranges`)."""
+    plant = config.plant.name
     if scheme in policy_files:
-        return resolve_controller(ControllerSource("file", policy_files[scheme]), scheme, config)
+        path = policy_files[scheme]
+        agent = resolve_controller(ControllerSource("file", path), scheme, config)
+        return [SeedPlan(None, (0, runs), agent, storage.sha256_file(path))]
+    if how.kind == "heuristic":
+        return [SeedPlan(None, (0, runs), resolve_controller(how, scheme, config), None)]
     if how.kind == "train":
-        return None
-    return resolve_controller(how, scheme, config)
+        ranges = seed_run_ranges(runs, len(train_seeds))
+        return [SeedPlan(k, r, None, None) for k, r in zip(train_seeds, ranges, strict=True)]
+    seeds = shipped_seeds(scheme, plant)
+    if not seeds:
+        raise PolicyError(f"no policy for {scheme!r} on {plant} is shipped")
+    return [
+        SeedPlan(
+            k,
+            r,
+            resolve_controller(ControllerSource("shipped", seed=k), scheme, config),
+            storage.sha256_file(shipped_seed_path(scheme, k, plant)),
+        )
+        for k, r in zip(seeds, seed_run_ranges(runs, len(seeds)), strict=True)
+    ]
 
 
-def _trained_controller(
+def trained_path(out: Path, scheme: str, seed: int) -> Path:
+    """Where ``reproduce --train`` keeps a policy it trained: ``policies/<scheme>/seed<k>.zip``."""
+    return out / POLICIES / scheme / f"seed{seed}.zip"
+
+
+def _trained_key(scheme: str, seed: int) -> str:
+    """The policy's key in the manifest's ``trained_policies`` (its path under policies/)."""
+    return f"{scheme}/seed{seed}.zip"
+
+
+def _kept_trained(out: Path, scheme: str, seed: int, trained: Mapping[str, str]) -> str | None:
+    """The sha256 of the policy trained here earlier for (scheme, seed), if its file is still
+    the one recorded; None otherwise (it is to be trained)."""
+    path, digest = trained_path(out, scheme, seed), trained.get(_trained_key(scheme, seed))
+    if digest is not None and path.is_file() and storage.sha256_file(path) == digest:
+        return digest
+    return None
+
+
+def _train_plan(
+    plan: SeedPlan,
     scheme: str,
     config: Config,
-    seed: int,
     out: Path,
     trained: dict[str, str],
     log: Callable[[str], None],
     progress: bool,
-) -> Controller:
-    """A policy trained here, reused on resume only if its sha256 is the one recorded."""
+) -> None:
+    """Give ``plan`` its policy trained here under its seed, reused on resume only if its
+    sha256 is the one recorded."""
     from reverb_twin.agents.ppo import train  # local: torch only when training
 
-    path = out / POLICIES / f"{scheme}.zip"
-    if path.is_file() and scheme in trained:
-        if storage.sha256_file(path) == trained[scheme]:
-            return load_policy(path, config, scheme)
-        log(f"retraining {scheme}: {path} is not the policy trained here (sha256 differs)")
-    policy = train(scheme, config, seed=seed, progress=progress)
+    assert plan.seed is not None
+    path, key = trained_path(out, scheme, plan.seed), _trained_key(scheme, plan.seed)
+    digest = _kept_trained(out, scheme, plan.seed, trained)
+    if digest is not None:
+        plan.controller, plan.sha256 = load_policy(path, config, scheme), digest
+        return
+    if path.is_file() and key in trained:
+        log(f"retraining {scheme} seed {plan.seed}: {path} is not the policy trained here")
+    policy = train(scheme, config, seed=plan.seed, progress=progress)
     policy.save(path)
-    trained[scheme] = storage.sha256_file(path)
+    trained[key] = storage.sha256_file(path)
     manifest = storage.read_manifest(out)
     manifest["trained_policies"] = trained
     storage.write_manifest(out, manifest)
-    return policy
+    plan.controller, plan.sha256 = policy, trained[key]
 
 
 def _run_scheme(
     out: Path,
     scheme: str,
-    agent: Controller,
+    plans: Sequence[SeedPlan],
     config: Config,
-    runs: int,
     seed: int,
     backend: Backend | None,
     progress: bool,
     log: Callable[[str], None],
 ) -> list[Path]:
-    """Run one scheme's Monte Carlo, its episodes streamed to their table in run order, then
-    write its trajectories and state-space grid; returns the paths of the files written.
+    """Run one scheme's Monte Carlo, each policy its own runs, the episodes streamed to one
+    table in run order, then write its trajectories and state-space grid (over all its runs);
+    returns the paths of the files written.
 
     REVERB's runs are also scored against optimal and energy on its own QIs
     (:func:`default_shadow`), and keep the first :data:`GAP_RUNS` runs' trajectories."""
     path = summaries.episodes_path(out, scheme)
     shadow = default_shadow(scheme)
+    record = range(GAP_RUNS) if shadow else (0,)
+    results = []
     with storage.episode_writer(path) as writer:
-        result = run_monte_carlo(
-            scheme,
-            agent,
-            config,
-            runs,
-            seed=seed,
-            record=range(min(runs, GAP_RUNS)) if shadow else (0,),
-            progress=progress,
-            log=log,
-            backend=backend,
-            on_chunk=writer.write,
-            shadow=shadow,
-        )
-    return [path, *_save_extras(out, result, config)]
+        for plan in plans:
+            assert plan.controller is not None
+            first, stop = plan.runs
+            results.append(
+                run_monte_carlo(
+                    scheme,
+                    plan.controller,
+                    config,
+                    stop - first,
+                    seed=seed,
+                    record=[r for r in record if first <= r < stop],
+                    progress=progress,
+                    run_offset=first,
+                    log=log,
+                    backend=backend,
+                    on_chunk=writer.write,
+                    shadow=shadow,
+                )
+            )
+    return [path, *_save_extras(out, _joined(results), config)]
+
+
+def _joined(results: Sequence[MonteCarloResult]) -> MonteCarloResult:
+    """The trajectories and state-space grids of one scheme's consecutive runs, joined."""
+    joined = MonteCarloResult(results[0].scheme, {}, {}, results[0].state_space)
+    for result in results:
+        joined.trajectories |= result.trajectories
+        if result is not results[0] and result.state_space is not None:
+            joined.state_space.merge(result.state_space)
+    return joined
 
 
 def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Path]:
@@ -184,19 +306,43 @@ def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Pa
     return files
 
 
+def _planned_parts(
+    out: Path, scheme: str, plans: Sequence[SeedPlan], trained: Mapping[str, str]
+) -> list[tuple[int | None, tuple[int, int], str | None]]:
+    """(seed, runs, policy sha256) of each of this run's policies of ``scheme``; a policy to be
+    trained has the sha256 of the one trained here earlier, if still there."""
+    return [
+        (
+            p.seed,
+            p.runs,
+            p.sha256 if p.sha256 or p.seed is None else _kept_trained(out, scheme, p.seed, trained),
+        )
+        for p in plans
+    ]
+
+
 def _verified(
-    out: Path, schemes: Sequence[str], previous: Previous, log: Callable[[str], None]
+    out: Path,
+    plans: Mapping[str, Sequence[SeedPlan]],
+    previous: Previous,
+    trained: Mapping[str, str],
+    log: Callable[[str], None],
 ) -> dict:
-    """The finished schemes of the folder's manifest whose data prove them complete."""
+    """The finished schemes of the folder's manifest whose data prove them complete and whose
+    runs were driven, seed by seed, by the policies this run would use (same seeds, runs and
+    policy files)."""
     if previous.manifest is None:
         if previous.problem:
             log(f"rerunning every scheme: {previous.problem}")
         return {}
     done = {}
     for scheme, record in storage.scheme_records(previous.manifest).items():
-        if scheme not in schemes:
+        if scheme not in plans:
             continue
         problem = summaries.check_scheme_results(out, scheme, record)
+        recorded = [(p.seed, p.run_range, p.policy_sha256) for p in record.parts]
+        if problem is None and recorded != _planned_parts(out, scheme, plans[scheme], trained):
+            problem = "its runs were driven by other policies (training seeds, runs or sha256)"
         if problem:
             log(f"rerunning {scheme}: {problem}")
         else:
@@ -225,7 +371,7 @@ def default_schemes(
     out."""
     if controller != "shipped":
         return list(REPRODUCE_SCHEMES)
-    shipped = [s for s in REPRODUCE_SCHEMES if shipped_policy_path(s, plant).is_file()]
+    shipped = [s for s in REPRODUCE_SCHEMES if shipped_seeds(s, plant)]
     left_out = [s for s in REPRODUCE_SCHEMES if s not in shipped]
     if left_out:
         log(
@@ -249,15 +395,19 @@ def reproduce(
     command: str | None = None,
     policy_files: Mapping[str, str | Path] | None = None,
     backend: Backend | None = None,
+    train_seeds: Sequence[int] | None = None,
 ) -> Path:
     """Run every scheme, write its episodes, then the summary, the figures and report.md.
 
     ``schemes`` defaults to :func:`default_schemes`. ``controller`` is how every scheme acts
-    (:data:`CONTROLLERS`); ``policy_files`` maps a
-    scheme to a policy file that replaces it for that scheme. ``command`` is the command line
-    recorded in the manifest and shown in the report. The Monte Carlo chunks run on
-    ``backend`` (None: in this process; the results are the same on every backend); training,
-    if any, runs here.
+    (:data:`CONTROLLERS`): with ``shipped`` each scheme's runs are split over its shipped
+    training seeds, with ``train`` over the policies trained here with ``train_seeds``
+    (default :data:`TRAIN_SEEDS`; :func:`seed_run_ranges`); ``policy_files`` maps a scheme to
+    a policy file that drives all its runs instead. ``seed`` is the base seed of the runs'
+    random streams. ``command`` is the command line recorded in the manifest and shown in the
+    report. The Monte Carlo chunks run
+    on ``backend`` (None: in this process; the results are the same on every backend);
+    training, if any, runs here.
     """
     config = config or load_config()
     if schemes is None:
@@ -265,21 +415,22 @@ def reproduce(
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
     how = source_named(controller, allowed=CONTROLLERS)
     policy_files = {check_scheme(s): Path(p) for s, p in (policy_files or {}).items()}
+    train_seeds = check_train_seeds(TRAIN_SEEDS if train_seeds is None else train_seeds)
+    check_runs(runs)
     # Every controller that needs no training is built now, so a bad policy file or a
     # controller unfit for the plant is refused before anything is written.
-    ready = {s: _ready_controller(s, how, config, policy_files) for s in schemes}
-    check_runs(runs)
+    plans = {s: _plan(s, how, config, policy_files, runs, train_seeds) for s in schemes}
     workers = backend.workers if backend else 1
     check_memory(runs, config, keep_columns=False, workers=workers, shadow=SHADOW_SCHEMES)
     out = Path(out)
     check_disk(out, runs, len(schemes))
-    identity = controller_id(controller, policy_files)
+    identity = controller_id(controller, policy_files, train_seeds)
     manifest = storage.make_manifest(config, runs, seed, schemes, identity, command=command)
     with open_results(out, REPRODUCE, manifest, OUTPUTS, resume, force, command) as previous:
-        done = _verified(out, schemes, previous, log)
+        trained = previous.manifest.get("trained_policies", {}) if previous.manifest else {}
+        done = _verified(out, plans, previous, trained, log)
         if done:
             log(f"resuming in {out}: {', '.join(done)} verified complete")
-        trained = previous.manifest.get("trained_policies", {}) if previous.manifest else {}
         manifest["completed"] = {s: r.to_json() for s, r in done.items()}
         manifest["trained_policies"] = trained
         storage.write_manifest(out, manifest)
@@ -287,12 +438,14 @@ def reproduce(
         for scheme in schemes:
             if scheme in done:
                 continue
-            agent = ready[scheme] or _trained_controller(
-                scheme, config, seed, out, trained, log, progress
-            )
-            files = _run_scheme(out, scheme, agent, config, runs, seed, backend, progress, log)
+            for plan in plans[scheme]:
+                if plan.controller is None:
+                    _train_plan(plan, scheme, config, out, trained, log, progress)
+            files = _run_scheme(out, scheme, plans[scheme], config, seed, backend, progress, log)
+            parts = [p.part() for p in plans[scheme]]
+            described = "; ".join(dict.fromkeys(p.controller for p in parts))
             manifest = storage.record_scheme(
-                out, scheme, files, (0, runs), agent.describe(), command
+                out, scheme, files, (0, runs), described, command, parts
             )
         manifest["wall_seconds"] = round(time.perf_counter() - started, 2)
         storage.write_manifest(out, manifest)
