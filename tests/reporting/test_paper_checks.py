@@ -78,8 +78,8 @@ def _edited(summary, scheme, metric, value):
 
 def test_every_check_passes_exactly_at_its_threshold():
     checks = evaluate_checks(AT_THRESHOLDS, XI2, GRID)
-    assert len(checks) == 8
-    assert [c.status for c in checks] == ["PASS"] * 8, [c.line() for c in checks]
+    assert len(checks) == 9
+    assert [c.status for c in checks] == ["PASS"] * 9, [c.line() for c in checks]
     assert all(c.note == "" for c in checks)  # notes accompany failures only
     assert "ratio 1.05 " in _by(checks, "1.05 x Perfect").measured
     assert "ratio 3 " in _by(checks, "between 3 and 15").measured
@@ -91,8 +91,8 @@ def test_every_check_passes_exactly_at_its_threshold():
     ("scheme", "metric", "value", "failing"),
     [
         # a slower REVERB also fails Traditional's check, whose threshold is relative to it
-        ("reverb", "steps", 105.1, ["1.05 x Perfect", "Traditional mean steps"]),
-        ("traditional", "steps", 157.4, ["Traditional mean steps"]),
+        ("reverb", "steps", 105.1, ["1.05 x Perfect", "Traditional steps"]),
+        ("traditional", "steps", 157.4, ["Traditional steps"]),
         ("error", "power_sum_w", 2.99, ["between 3 and 15"]),
         ("error", "power_sum_w", 15.01, ["between 3 and 15"]),
         ("reverb", "power_sum_w", 0.0, ["between 3 and 15"]),  # infinite reduction
@@ -117,16 +117,35 @@ def test_equal_sensors_near_and_far_fail_and_the_note_gives_the_ratio():
     check = evaluate_checks(AT_THRESHOLDS, XI2, flat)[-1]
     assert check.status == "FAIL" and "2 SAs per QI near the goal over 2 QIs" in check.measured
     slow = _edited(AT_THRESHOLDS, "traditional", "steps", 126.0)
-    trad = _by(evaluate_checks(slow, XI2, GRID), "Traditional mean steps")
+    trad = _by(evaluate_checks(slow, XI2, GRID), "Traditional steps")
     assert trad.status == "FAIL" and "needed 1.2 x REVERB's QIs" in trad.note
     assert "Note: Traditional acts on" in trad.line()
+
+
+def test_perfect_fastest_passes_within_its_ci_and_a_failure_names_who_is_faster():
+    summary = {s: dict(e) for s, e in AT_THRESHOLDS.items()}
+    summary["perfect"]["steps"] = {"mean": 100.0, "low": 96.0, "high": 104.0}
+    summary["error"]["steps"] = _entry(96.0)  # at Perfect's low end: within its CI
+    check = _by(evaluate_checks(summary, XI2, GRID, "IQMs across 5 training seeds"), "fastest")
+    assert check.status == "PASS" and check.criterion.endswith(
+        "(compared: IQMs across 5 training seeds)"
+    )
+    summary["error"]["steps"] = _entry(95.0)
+    summary["reverb"]["steps"] = _entry(90.0)
+    check = _by(evaluate_checks(summary, XI2, GRID), "fastest")
+    assert check.status == "FAIL", check.line()
+    assert "the fastest other scheme, REVERB, 90" in check.measured
+    assert check.note == (
+        "Faster than Perfect beyond its CI: REVERB by 10 QIs (10.0%), Error-based by 5 QIs (5.0%)."
+    )
+    assert _by(evaluate_checks({"reverb": summary["reverb"]}, XI2), "fastest").status == "SKIPPED"
 
 
 def test_checks_without_their_data_are_skipped():
     summary = {s: AT_THRESHOLDS[s] for s in ("reverb", "perfect")}
     checks = evaluate_checks(summary, XI2)
     statuses = {c.criterion: c.status for c in checks}
-    assert list(statuses.values()) == ["PASS", *["SKIPPED"] * 4, "PASS", "PASS", "SKIPPED"]
+    assert list(statuses.values()) == ["PASS"] * 2 + ["SKIPPED"] * 4 + ["PASS"] * 2 + ["SKIPPED"]
     assert "Traditional not in results" in _by(checks, "Traditional").measured
     assert "Error-based not in results" in _by(checks, "between 3 and 15").measured
     assert "no state-space grid" in checks[-1].measured
@@ -197,7 +216,7 @@ def test_paper_comparison_lists_mrmse_ratios_and_near_far():
     assert "| 1.5 (0.75 [0.75, 0.75] vs 0.5 [0.5, 0.5]) | - |" in table
     # GRID: near 6 SAs over 2 QIs; far (2 + 2) over (2 + 2); the middle bin's 10 per QI left out
     assert "| 3 / 1 | - |" in table
-    assert "| 3 (ratio of means) | 0.547 |" in table  # 3 / (5.98 / 1.09)
+    assert "| 3 (ratio of means over runs) | 0.547 |" in table  # 3 / (5.98 / 1.09)
 
 
 def test_a_folder_gives_its_grid_or_none_and_refuses_a_damaged_one(tmp_path):

@@ -44,8 +44,8 @@ def test_report_on_passing_fake_data(passing):
         steps = summary[scheme]["steps"]
         assert f"{steps['mean']:.3g} [{steps['low']:.3g}, {steps['high']:.3g}]" in row
     lines = _check_lines(text)
-    assert len(lines) == 8 and all(line.startswith("- **PASS**") for line in lines), lines
-    assert "8 of 8 checks pass" in text
+    assert len(lines) == 9 and all(line.startswith("- **PASS**") for line in lines), lines
+    assert "9 of 9 checks pass" in text
     assert "Note:" not in text  # notes only accompany failures
     # figures were not drawn here: the report says so instead of linking missing files
     assert "Not drawn" in text and "](fig4_power_mrmse.png)" not in text
@@ -56,9 +56,10 @@ def test_report_on_failing_fake_data(tmp_path):
     write_summary(folder)
     text = render_report(folder)
     lines = _check_lines(text)
-    assert len(lines) == 8 and all(line.startswith("- **FAIL**") for line in lines), lines
-    assert "0 of 8 checks pass; 8 fail" in text
-    traditional = [line for line in lines if "Traditional mean steps" in line]
+    others = [line for line in lines if "Perfect is the fastest" not in line]
+    assert len(lines) == 9 and all(line.startswith("- **FAIL**") for line in others), lines
+    assert "1 of 9 checks pass; 8 fail" in text  # Perfect is still the fastest
+    traditional = [line for line in lines if "Traditional steps" in line]
     assert len(traditional) == 1 and "Note: Traditional acts on one raw reading" in traditional[0]
 
 
@@ -70,7 +71,7 @@ def test_paper_comparison_ratios(passing):
     error_w = summary["error"]["power_sum_w"]["mean"]
     assert f"| {error_w / 5.98:.3g} |" in table
     overhead = error_w / summary["reverb"]["power_sum_w"]["mean"]
-    assert f"{overhead:.3g} (ratio of means) | {overhead / PAPER_OVERHEAD:.3g} |" in table
+    assert f"{overhead:.3g} (ratio of means over runs) | {overhead / PAPER_OVERHEAD:.3g} |" in table
     assert "| MRMSE of velocity: REVERB / Error-based |" in table
     assert "| REVERB SAs per QI: near the goal (position >= 0) / far from it" in table
     partial = "\n".join(paper_comparison({"reverb": summary["reverb"]}))

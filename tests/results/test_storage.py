@@ -151,7 +151,7 @@ def test_write_manifest_rejects_incomplete(tmp_path):
         ('{"format_version": 1, "completed": ["reverb"]}', "format version 1.*0.1.0"),
         ('{"format_version": 2}', "format version 2.*CSV.*rerun reproduce"),
         ('{"format_version": 9}', "format version 9.*does not read it"),
-        ('{"format_version": 3}', "field 'config' is missing"),
+        ('{"format_version": 4}', "field 'config' is missing"),
     ],
 )
 def test_read_manifest_errors_are_clear(tmp_path, text, message):

@@ -28,6 +28,8 @@ from reverb_twin.results.storage import SchemeRecord, git_revision
 from reverb_twin.results.summaries import (
     SUMMARY_CSV,
     SUMMARY_JSON,
+    across_seeds,
+    read_seed_summary,
     read_summary,
     scheme_chunks,
     write_summary,
@@ -262,6 +264,36 @@ def gap_section(totals: GapTotals) -> list[str]:
     return lines
 
 
+def seed_sections(
+    seeds: Mapping[str, Mapping[str, Any]], units: Mapping[str, str], goal_window: int
+) -> list[str]:
+    """The report's "Across training seeds" section: the IQM [95% CI] over the seeds of every
+    metric per scheme (where every scheme has two seeds or more), then each seed's own means
+    [95% CI over its runs]; [] for a folder without training seeds."""
+    if not seeds:
+        return []
+    lines = ["## Across training seeds", ""]
+    across = across_seeds(seeds)
+    if across:
+        lines += [
+            "Interquartile mean (IQM) over the training seeds of each seed's mean, with its "
+            "stratified bootstrap 95% CI (rliable's; the seeds resampled with replacement). "
+            "The paper's checks use these figures.",
+            "",
+            *summary_table(across, units, goal_window),
+            "",
+        ]
+    else:
+        lines += ["Not every scheme has two training seeds or more: no across-seed IQM.", ""]
+    per_seed = {
+        f"{display_name(scheme)}, seed {k}": entry
+        for scheme, e in seeds.items()
+        for k, entry in e["per_seed"].items()
+    }
+    lines += ["Per training seed (mean [95% CI] over its runs):", ""]
+    return [*lines, *summary_table(per_seed, units, goal_window), ""]
+
+
 def render_report(folder: str | os.PathLike[str], command: str | None = None) -> str:
     """The text of ``report.md`` for ``folder`` (needs manifest.json and summary.json)."""
     results = ResultsFolder(folder)
@@ -316,6 +348,7 @@ def render_report(folder: str | os.PathLike[str], command: str | None = None) ->
         "transmission time.",
     ]
 
+    lines += ["", *seed_sections(read_seed_summary(folder), results.units, window)]
     scenario = scenario_sections(results)
     if scenario is not None:
         lines += ["", *scenario.findings(folder, summary)]

@@ -87,7 +87,7 @@ class SchemeRecord:
         try:
             rows, (first, stop) = data["rows"], data["run_range"]
             files, controller = data["files"], data["controller"]
-            command, parts = data.get("command"), data["parts"]
+            command, parts = data.get("command"), data.get("parts")
         except (KeyError, TypeError, ValueError) as err:
             raise ResultsDamagedError(f"{where} lacks or garbles {err}") from None
         if not all(_is_int(v) for v in (rows, first, stop)) or rows != stop - first:

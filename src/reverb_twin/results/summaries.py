@@ -1,4 +1,6 @@
-"""Reading a results folder's episodes chunk by chunk, and writing and reading its summary."""
+"""Reading a results folder's episodes chunk by chunk, and writing and reading its summary: per
+scheme over all its runs, and per training seed with the across-seed IQM and its stratified
+bootstrap CI (:mod:`reverb_twin.stats.aggregate`), from the records' seed parts."""
 
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from reverb_twin.results.storage import (
     write_csv,
 )
 from reverb_twin.results.tables import iter_row_groups
+from reverb_twin.stats.aggregate import iqm_interval
 from reverb_twin.stats.columns import episode_columns, shadows_of
 from reverb_twin.stats.metrics import (
     CONFIDENCE,
@@ -146,6 +149,53 @@ def summarize_folder(
     return summary.result()
 
 
+def summarize_seeds(
+    folder: str | os.PathLike[str], confidence: float = CONFIDENCE
+) -> dict[str, dict[str, Any]]:
+    """Per scheme whose runs were driven by policies of training seeds: ``seeds`` (in run
+    order), ``n_runs``, ``per_seed`` (seed -> the summary entry of its runs, as
+    :func:`summarize_columns` gives it) and ``aggregate`` (metric -> the IQM over the seeds of
+    their means, with its stratified bootstrap CI: ``mean`` holds the IQM)."""
+    out: dict[str, dict[str, Any]] = {}
+    for scheme, record in scheme_records(read_manifest(folder)).items():
+        parts = [p for p in record.parts if p.seed is not None]
+        if not parts:
+            continue
+        tallies = {p.seed: RunningSummary(confidence) for p in parts}
+        for chunk in scheme_chunks(folder, scheme, record):
+            for part in parts:
+                first, stop = part.run_range
+                mine = (chunk["run"] >= first) & (chunk["run"] < stop)
+                if mine.any():
+                    tallies[part.seed].add({c: v[mine] for c, v in chunk.items()})
+        per_seed = {str(k): tally.result()[scheme] for k, tally in tallies.items()}
+        metrics = [m for m in next(iter(per_seed.values())) if m != "n_runs"]
+        aggregate = {
+            m: iqm_interval([e[m]["mean"] for e in per_seed.values()], confidence).to_json()
+            for m in metrics
+        }
+        out[scheme] = {
+            "seeds": [p.seed for p in parts],
+            "n_runs": record.rows,
+            "per_seed": per_seed,
+            "aggregate": aggregate,
+        }
+    return out
+
+
+def across_seeds(seeds: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The aggregates of :func:`summarize_seeds` in the shape of a summary (scheme -> ``n_runs``,
+    ``n_seeds`` and per metric mean/low/high, the mean being the IQM), for the schemes of two
+    training seeds or more; {} unless every scheme has them (a one-seed folder keeps its CIs
+    over runs)."""
+    if not seeds or any(len(entry["seeds"]) < 2 for entry in seeds.values()):
+        return {}
+    return {
+        scheme: {"n_runs": e["n_runs"], "n_seeds": len(e["seeds"]), **e["aggregate"]}
+        for scheme, e in seeds.items()
+    }
+
+
 def write_summary(
     folder: str | os.PathLike[str],
     columns: Mapping[str, np.ndarray] | None = None,
@@ -155,8 +205,10 @@ def write_summary(
     :func:`summarize_folder`) into ``summary.csv`` and ``summary.json``, both written
     atomically; returns the summary."""
     folder = Path(folder)
+    seeds: dict[str, dict[str, Any]] = {}
     if columns is None:
         summary = summarize_folder(folder, confidence)
+        seeds = summarize_seeds(folder, confidence)
     else:
         summary = summarize_columns(columns, confidence)
     metrics = [m for m in next(iter(summary.values())) if m != "n_runs"]
@@ -166,14 +218,27 @@ def write_summary(
         "intervals": "Student t for means, clipped to the metric's range; Wilson score for "
         "success_rate",
         "schemes": summary,
+        "seeds_intervals": "per seed as above; across seeds the interquartile mean of the "
+        "per-seed means with its stratified bootstrap percentile CI (rliable)",
+        "seeds": seeds,
     }
     atomic_write_text(folder / SUMMARY_JSON, json.dumps(document, indent=2, allow_nan=False) + "\n")
     return summary
 
 
-def read_summary(folder: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
-    """The per-scheme summary from ``folder/summary.json``."""
+def _summary_document(folder: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(folder) / SUMMARY_JSON
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist: run write_summary({str(folder)!r}) first")
-    return json.loads(path.read_text(encoding="utf-8"))["schemes"]
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def read_summary(folder: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """The per-scheme summary from ``folder/summary.json``."""
+    return _summary_document(folder)["schemes"]
+
+
+def read_seed_summary(folder: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """The per-seed summary and across-seed aggregate of ``folder/summary.json``
+    (:func:`summarize_seeds`); {} for a summary written before there were any."""
+    return _summary_document(folder).get("seeds", {})

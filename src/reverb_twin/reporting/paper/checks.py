@@ -1,17 +1,20 @@
 """The paper's own numbers and its claims as acceptance checks (Section V, Figs. 3 and 4), for
 results of the paper's scenario: Mountain Car with the five schemes.
 
-The checks are evaluated from the summary on the means over runs, and from REVERB's state-space
-grid, and reported as PASS or FAIL with the measured values, or SKIPPED when a scheme or the grid
-they need is not in the results. Nothing here softens a failure: the report states it and the
-numbers behind it.
+The checks are evaluated on the across-seed figures where every scheme has two training seeds or
+more (the IQM of the per-seed means, with its stratified bootstrap CI,
+:func:`reverb_twin.results.summaries.across_seeds`), otherwise on the means over runs; each
+check says which it compared. REVERB's state-space grid, pooled over all its runs, gives the
+near/far check. They are reported as PASS or FAIL with the measured values, or SKIPPED when a
+scheme or the grid they need is not in the results. Nothing here softens a failure: the report
+states it and the numbers behind it.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +24,7 @@ from reverb_twin.core.schemes import display_name
 from reverb_twin.reporting import figures
 from reverb_twin.reporting.markdown import ci, g, table
 from reverb_twin.results.folder import ResultsFolder
+from reverb_twin.results.summaries import across_seeds, read_seed_summary
 from reverb_twin.stats.metrics import features_of
 from reverb_twin.stats.state_space import StateSpaceGrid
 
@@ -145,7 +149,7 @@ def _steps_ratio_check(
 def _steps_check(summary: Mapping[str, Any]) -> Check:
     return _steps_ratio_check(
         summary,
-        f"REVERB mean steps <= {MAX_STEPS_RATIO_TO_PERFECT} x Perfect's",
+        f"REVERB steps <= {MAX_STEPS_RATIO_TO_PERFECT} x Perfect's",
         ("reverb", "perfect"),
         lambda ratio: ratio <= MAX_STEPS_RATIO_TO_PERFECT,
         f"limit {MAX_STEPS_RATIO_TO_PERFECT}",
@@ -158,7 +162,7 @@ def _steps_check(summary: Mapping[str, Any]) -> Check:
 def _traditional_check(summary: Mapping[str, Any]) -> Check:
     return _steps_ratio_check(
         summary,
-        f"Traditional mean steps >= {MIN_TRADITIONAL_STEPS_RATIO} x REVERB's",
+        f"Traditional steps >= {MIN_TRADITIONAL_STEPS_RATIO} x REVERB's",
         ("traditional", "reverb"),
         lambda ratio: ratio >= MIN_TRADITIONAL_STEPS_RATIO,
         f"needed >= {MIN_TRADITIONAL_STEPS_RATIO}",
@@ -174,7 +178,7 @@ def _sensors(summary: Mapping[str, Any]) -> dict[str, float]:
 
 def _overhead_check(summary: Mapping[str, Any]) -> Check:
     low, high = OVERHEAD_RANGE
-    criterion = f"Error-based mean power sum / REVERB's between {low:g} and {high:g}"
+    criterion = f"Error-based power sum / REVERB's between {low:g} and {high:g}"
     skipped = _skip(criterion, summary, ("reverb", "error"))
     if skipped:
         return skipped
@@ -286,28 +290,74 @@ def _near_far_check(grid: StateSpaceGrid | None) -> Check:
     return _verdict(criterion, sides.near > sides.far, measured, "near_far")
 
 
+def _perfect_fastest_check(summary: Mapping[str, Any]) -> Check:
+    """Perfect, which sees the true state, should need the fewest QIs: its steps <= every
+    other scheme's, or the other's within Perfect's CI (at or above its low end)."""
+    criterion = "Perfect is the fastest scheme, or within its CI"
+    skipped = _skip(criterion, summary, ("perfect",))
+    if skipped:
+        return skipped
+    others = {s: _mean(summary, s, "steps") for s in summary if s != "perfect"}
+    if not others:
+        return Check(criterion, "SKIPPED", "not evaluated, no other scheme in results")
+    perfect = summary["perfect"]["steps"]
+    point, low = float(perfect["mean"]), min(float(perfect["low"]), float(perfect["mean"]))
+    fastest = min(others, key=others.__getitem__)
+    measured = (
+        f"Perfect {point:.4g} steps [95% CI {low:.4g}, {float(perfect['high']):.4g}]; the "
+        f"fastest other scheme, {display_name(fastest)}, {others[fastest]:.4g}"
+    )
+    faster = {s: v for s, v in others.items() if v < point and v < low}
+    if not faster:
+        return Check(criterion, "PASS", measured)
+    said = ", ".join(
+        f"{display_name(s)} by {point - v:.3g} QIs ({(point - v) / point:.1%})"
+        for s, v in sorted(faster.items(), key=lambda item: item[1])
+    )
+    return Check(criterion, "FAIL", measured, f"Faster than Perfect beyond its CI: {said}.")
+
+
 def evaluate_checks(
     summary: Mapping[str, Mapping[str, Any]],
     xi2: Mapping[str, float],
     grid: StateSpaceGrid | None = None,
+    compared: str = "means over runs",
 ) -> list[Check]:
-    """The paper's claims on the means of ``summary`` and on REVERB's state-space ``grid`` (None:
-    that check is SKIPPED); ``xi2`` maps feature -> xi^2."""
-    return [
+    """The paper's claims on the figures of ``summary`` (``compared`` names them: the means over
+    runs, or the IQMs across training seeds) and on REVERB's state-space ``grid`` (None: that
+    check is SKIPPED); ``xi2`` maps feature -> xi^2."""
+    on_summary = [
         _steps_check(summary),
+        _perfect_fastest_check(summary),
         _traditional_check(summary),
         _overhead_check(summary),
         *(_mrmse_check(summary, feature) for feature in xi2),
         *(_requirement_check(summary, f, requirement) for f, requirement in xi2.items()),
-        _near_far_check(grid),
     ]
+    said = [replace(c, criterion=f"{c.criterion} (compared: {compared})") for c in on_summary]
+    return [*said, _near_far_check(grid)]
+
+
+def checked_figures(
+    folder: Path, summary: Mapping[str, Mapping[str, Any]]
+) -> tuple[Mapping[str, Mapping[str, Any]], str]:
+    """The figures the checks compare, and their name: the across-seed IQMs where every scheme
+    has two training seeds or more, the means over runs of ``summary`` otherwise."""
+    across = across_seeds(read_seed_summary(folder))
+    if across:
+        seeds = sorted({entry["n_seeds"] for entry in across.values()})
+        counts = "/".join(map(str, seeds))
+        return across, f"IQMs across {counts} training seeds"
+    return summary, "means over runs"
 
 
 def paper_comparison(
-    summary: Mapping[str, Mapping[str, Any]], grid: StateSpaceGrid | None = None
+    summary: Mapping[str, Mapping[str, Any]],
+    grid: StateSpaceGrid | None = None,
+    compared: str = "means over runs",
 ) -> list[str]:
-    """Markdown table lines: the paper's reported numbers and claims, ours and the ratio
-    ours/paper where the paper gives a number."""
+    """Markdown table lines: the paper's reported numbers and claims, ours (the ``compared``
+    figures of ``summary``) and the ratio ours/paper where the paper gives a number."""
     rows = []
 
     def row(label: str, paper: float, scheme: str, metric: str) -> None:
@@ -330,7 +380,7 @@ def paper_comparison(
         ours = _ratio(
             _mean(summary, "error", "power_sum_w"), _mean(summary, "reverb", "power_sum_w")
         )
-        rows.append([label, paper, f"{ours:.3g} (ratio of means)", g(ours / PAPER_OVERHEAD)])
+        rows.append([label, paper, f"{ours:.3g} (ratio of {compared})", g(ours / PAPER_OVERHEAD)])
     else:
         rows.append([label, paper, "not run", "-"])
 
@@ -349,7 +399,7 @@ def paper_comparison(
     sides = sensors_near_far(grid) if grid is not None else None
     ours = f"{sides.near:.3g} / {sides.far:.3g}" if sides else "no state-space grid"
     rows.append([label, paper, ours, "-"])
-    return table(["quantity", "paper", "ours: mean [95% CI]", "ours / paper"], rows)
+    return table(["quantity", "paper", f"ours: {compared} [95% CI]", "ours / paper"], rows)
 
 
 DIFFERENCES_NOTE = (
@@ -380,8 +430,9 @@ def paper_sections(folder: Path, summary: Mapping[str, Any]) -> list[str]:
     """The report's sections on the paper: its checks and its numbers beside ours."""
     results = ResultsFolder(folder)
     grid = results.state_space()
+    summary, compared = checked_figures(folder, summary)
     lines = ["## Checks", ""]
-    checks = evaluate_checks(summary, results.xi2, grid)
+    checks = evaluate_checks(summary, results.xi2, grid, compared)
     lines += [c.line() for c in checks]
     failed = [c for c in checks if c.status == "FAIL"]
     skipped = [c for c in checks if c.status == "SKIPPED"]
@@ -390,9 +441,9 @@ def paper_sections(folder: Path, summary: Mapping[str, Any]) -> list[str]:
         verdict += f"; {len(failed)} fail"
     if skipped:
         verdict += f"; {len(skipped)} not evaluated"
-    lines += ["", verdict + ". Checks use the means over runs and REVERB's state-space grid."]
+    lines += ["", f"{verdict}. Checks use the {compared} and REVERB's state-space grid."]
     lines += ["", "## Comparison with the paper", ""]
-    lines += paper_comparison(summary, grid)
+    lines += paper_comparison(summary, grid, compared)
     lengths = episode_lengths(folder)
     if lengths:
         lines += ["", f"The episode drawn in our Fig. 3: {lengths}."]
