@@ -293,3 +293,59 @@ def test_default_schemes_are_those_shipped_for_the_plant():
         "with --policy SCHEME=FILE, runs them)"
     ]
     assert reproduce.default_schemes("pendulum", "train") == list(REPRODUCE_SCHEMES)
+
+
+def test_runs_split_evenly_over_the_seeds_or_within_one_run():
+    assert reproduce.seed_run_ranges(1000, 5) == [(i * 200, (i + 1) * 200) for i in range(5)]
+    assert reproduce.seed_run_ranges(7, 3) == [(0, 2), (2, 4), (4, 7)]
+    assert reproduce.seed_run_ranges(1, 1) == [(0, 1)]
+    with pytest.raises(ValueError, match=r"runs = 3 is out of range: allowed >= 5"):
+        reproduce.seed_run_ranges(3, 5)
+
+
+@pytest.mark.slow
+def test_two_shipped_seeds_split_the_runs_and_resume_verifies_each(tmp_path, monkeypatch):
+    """Seed 1 is a copy of seed 0: a run's episode is then the same whichever seed drives it,
+    so the split folder's episodes equal a one-seed folder's; the summary gets both seeds and
+    their IQM, and a changed seed file makes resume rerun the scheme."""
+    import shutil
+
+    from reverb_twin.agents import policy_file
+    from reverb_twin.results.summaries import read_seed_summary
+
+    config = load_config(Path(__file__).parents[2] / "configs" / "exact-model.toml")
+    shipped = tmp_path / "shipped"
+    for scheme in ("perfect", "error"):
+        (shipped / scheme).mkdir(parents=True)
+        for seed in (0, 1):
+            shutil.copy(
+                policy_file.shipped_seed_path(scheme, 0), shipped / scheme / f"seed{seed}.zip"
+            )
+    run = dict(runs=6, schemes=["perfect", "error"], seed=3, config=config, progress=False)
+    one = reproduce.reproduce(tmp_path / "one", log=lambda _: None, **run)
+    monkeypatch.setattr(policy_file, "SHIPPED_POLICIES", shipped)
+    two = reproduce.reproduce(tmp_path / "two", log=lambda _: None, **run)
+    for scheme in ("perfect", "error"):
+        # The policy's float32 batch of 3 runs may round its last bit unlike one of 6: the
+        # returns agree to 1e-6 relative, every count exactly.
+        name = f"episodes/{scheme}.parquet"
+        a, b = read_table(one / name), read_table(two / name)
+        assert a.keys() == b.keys()
+        for k in a:
+            same = np.allclose if a[k].dtype.kind == "f" else np.array_equal
+            assert same(a[k], b[k], **({"rtol": 1e-6} if same is np.allclose else {})), k
+        parts = scheme_records(read_manifest(two))[scheme].parts
+        assert [(p.seed, p.run_range) for p in parts] == [(0, (0, 3)), (1, (3, 6))]
+    seeds = read_seed_summary(two)
+    assert seeds["perfect"]["seeds"] == [0, 1]
+    assert seeds["perfect"]["per_seed"]["0"]["n_runs"] == 3
+    assert set(seeds["perfect"]["aggregate"]["steps"]) == {"mean", "low", "high"}
+    assert read_seed_summary(one)["perfect"]["seeds"] == [0]
+    text = (two / "report.md").read_text()
+    assert "## Across training seeds" in text and "Perfect, seed 1" in text
+    # With seed 1 gone, seed 0 alone would drive every run of Perfect: that scheme reruns.
+    (shipped / "perfect" / "seed1.zip").unlink()
+    said = []
+    reproduce.reproduce(two, resume=True, log=said.append, **run)
+    assert any(s.startswith("rerunning perfect: its runs were driven by other") for s in said)
+    assert any("error verified complete" in s for s in said)

@@ -30,7 +30,7 @@ from reverb_twin.reporting.colors import scheme_color
 from reverb_twin.results.atomic import atomic_write_bytes
 from reverb_twin.results.folder import ResultsFolder
 from reverb_twin.results.storage import STATE_SPACE, STATE_SPACE_ARRAYS, TRAJECTORIES
-from reverb_twin.results.summaries import read_summary
+from reverb_twin.results.summaries import across_seeds, read_seed_summary, read_summary
 from reverb_twin.stats.columns import EQUAL_RTOL, SHADOW_SCHEMES
 
 log = logging.getLogger(__name__)
@@ -283,7 +283,10 @@ def _bar_panel(
     ylabel: str,
     title: str,
     fmt: Callable[[float], str],
+    dots: Sequence[Sequence[float]] = (),
 ) -> None:
+    """Bars of ``entries``' means with their CIs, and ``dots`` (per scheme: the per-seed means)
+    as points over each bar."""
     means = np.array([e["mean"] for e in entries])
     low = np.array([e["low"] for e in entries])
     high = np.array([e["high"] for e in entries])
@@ -303,6 +306,10 @@ def _bar_panel(
         capsize=4,
         lw=1,
     )
+    for xi, values in zip(x, dots, strict=False):
+        ax.plot(np.full(len(values), xi), values, "o", ms=3.5, mfc="white", mec="k", mew=0.8)
+    if dots:  # the axis must reach the highest seed too
+        high = np.maximum(high, [max(v, default=0.0) for v in dots])
     if log_scale:
         ax.set_yscale("log")
         positive = means[means > 0]
@@ -327,13 +334,24 @@ def _bar_panel(
 
 def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
     """Fig. 4: power consumption (sum per episode) and MRMSE per feature, per scheme, with
-    95% CI error bars (from ``summary.json``), plus the DT requirement xi on the MRMSE panels."""
+    95% CI error bars (from ``summary.json``), plus the DT requirement xi on the MRMSE panels.
+
+    Where every scheme has two training seeds or more, the bars are the across-seed IQMs with
+    their stratified bootstrap CIs and the dots each seed's mean; otherwise (one seed, or a
+    summary written before seeds) the means and CIs over runs."""
     folder = Path(folder)
     try:
         summary = read_summary(folder)
+        seeds = read_seed_summary(folder)
     except FileNotFoundError as err:
         raise MissingDataError(str(err)) from None
+    across = across_seeds(seeds)
+    summary = across or summary
     schemes = list(summary)
+
+    def dots(metric: str) -> list[list[float]]:
+        return [[e[metric]["mean"] for e in seeds[s]["per_seed"].values()] for s in schemes]
+
     features = [m[len("mrmse_") :] for m in next(iter(summary.values())) if m.startswith("mrmse_")]
     results = ResultsFolder(folder)
     units, xi2 = results.units, results.xi2
@@ -347,6 +365,7 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
         "transmit power, sum per episode [W]",
         "(a) Power consumption",
         lambda v: f"{v:.3g} W",
+        dots("power_sum_w") if across else (),
     )
     for i, feature in enumerate(features, start=1):
         ax = axes[i]
@@ -357,6 +376,7 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
             f"MRMSE of {feature} [{units.get(feature, '-')}]",
             f"({'abcdefg'[i]}) MRMSE, {feature}",
             lambda v: f"{v:.2g}",
+            dots(f"mrmse_{feature}") if across else (),
         )
         if feature in xi2:
             xi = math.sqrt(xi2[feature])
@@ -379,7 +399,13 @@ def fig4_power_mrmse(folder: str | os.PathLike[str]) -> Path:
                 )
     runs = sorted({summary[s]["n_runs"] for s in schemes})
     n_text = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
-    fig.suptitle(f"Power consumption and MRMSE per scheme (mean and 95% CI over {n_text} runs)")
+    if across:
+        counts = "/".join(map(str, sorted({summary[s]["n_seeds"] for s in schemes})))
+        what = f"IQM and 95% stratified bootstrap CI over {counts} training seeds (dots: each "
+        what += f"seed's mean), {n_text} runs"
+    else:
+        what = f"mean and 95% CI over {n_text} runs"
+    fig.suptitle(f"Power consumption and MRMSE per scheme ({what})")
     return save_figure(fig, folder / FIG4_POWER_MRMSE)
 
 
