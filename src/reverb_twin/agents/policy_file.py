@@ -33,7 +33,7 @@ import numpy as np
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.config.schema import Config, config_from_dict
 from reverb_twin.core.engine import TwinEngine
-from reverb_twin.core.schemes import scheme_names
+from reverb_twin.core.schemes import is_scheme, scheme_names
 from reverb_twin.core.validation import validate
 from reverb_twin.results.atomic import atomic_write_bytes
 
@@ -389,7 +389,7 @@ def policy_from_bytes(
     if not isinstance(version, int) or isinstance(version, bool):
         raise PolicyError(f"{name} is corrupted: its meta.json has no format_version")
     if version != FORMAT_VERSION:
-        scheme_hint = meta.get("scheme") if meta.get("scheme") in scheme_names() else "SCHEME"
+        scheme_hint = meta.get("scheme") if is_scheme(meta.get("scheme")) else "SCHEME"
         raise PolicyError(
             f"{name} has format version {version}; this reverb-twin reads only version "
             f"{FORMAT_VERSION} (plain arrays, no pickled objects). Retrain it with "
@@ -401,7 +401,7 @@ def policy_from_bytes(
             f"{name} is corrupted: it {'lacks' if odd in MEMBERS else 'holds an unexpected'} "
             f"member {odd!r} (a policy file holds exactly {', '.join(MEMBERS)})"
         )
-    if meta.get("scheme") not in scheme_names():
+    if not is_scheme(meta.get("scheme")):
         raise PolicyError(
             f"{name} is for scheme {meta.get('scheme')!r}, which is not registered (registered: "
             f"{', '.join(scheme_names())}); register a scheme of your own first, e.g. with "
