@@ -50,6 +50,15 @@ ABLATION_SCHEMES = tuple(FIXED_ETA_PREFIX + word for word in FIXED_ETA_BOUNDS)
 """REVERB with eta fixed at ``agent.eta_min`` and at ``agent.eta_max``: what the learned eta is
 compared against (:mod:`reverb_twin.reporting.ablation`)."""
 
+ABLATION_SWEEP = (
+    ABLATION_SCHEMES[0],
+    *(f"{FIXED_ETA_PREFIX}1e{k}" for k in (3, 4, 5)),
+    ABLATION_SCHEMES[1],
+)
+"""What ``reproduce`` runs beside REVERB where policies are shipped for them: eta fixed at
+eta_min, at one constant per decade from 1e3 to 1e5, and at eta_max. Below 1 / xi^2 = 100 a
+fixed eta asks no more than the DT does, so the sweep starts a decade above it."""
+
 
 @dataclass(frozen=True)
 class Scheme:

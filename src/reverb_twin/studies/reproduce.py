@@ -46,7 +46,7 @@ from reverb_twin.core.loading import load_config
 from reverb_twin.core.plants import make_plant
 from reverb_twin.core.plants.base import feature_names
 from reverb_twin.core.radio.sensors import network_from_config
-from reverb_twin.core.schemes import REPRODUCE_SCHEMES
+from reverb_twin.core.schemes import ABLATION_SWEEP, REPRODUCE_SCHEMES
 from reverb_twin.reporting import figures, report
 from reverb_twin.results import storage, summaries
 from reverb_twin.results.formats import REPRODUCE
@@ -368,7 +368,8 @@ def default_schemes(
 ) -> list[str]:
     """:data:`~reverb_twin.core.schemes.REPRODUCE_SCHEMES`; with the shipped controller, those the
     package ships a policy of for ``plant`` (the paper's five at least), saying which it leaves
-    out."""
+    out, and then the fixed-eta variants of
+    :data:`~reverb_twin.core.schemes.ABLATION_SWEEP` it ships policies of (the ablation)."""
     if controller != "shipped":
         return list(REPRODUCE_SCHEMES)
     shipped = [s for s in REPRODUCE_SCHEMES if shipped_seeds(s, plant)]
@@ -378,7 +379,7 @@ def default_schemes(
             f"{', '.join(left_out)}: no shipped policy for {plant}; left out (--train, or "
             "--schemes with --policy SCHEME=FILE, runs them)"
         )
-    return shipped
+    return shipped + [s for s in ABLATION_SWEEP if shipped_seeds(s, plant)]
 
 
 def reproduce(
