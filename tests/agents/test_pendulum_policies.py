@@ -40,7 +40,11 @@ class RandomTorque:
 def test_shipped_pendulum_policies_load_and_act(scheme, pendulum):
     path = shipped_policy_path(scheme, "pendulum")
     assert path.is_file(), f"no shipped pendulum policy for {scheme} at {path}"
-    assert path.parent.name == "pendulum"
+    assert (path.parent.parent.name, path.parent.name, path.name) == (
+        "pendulum",
+        scheme,
+        "seed0.zip",
+    )
     policy = load_policy(path, pendulum, scheme)
     assert policy.scheme == scheme
     assert policy.config.plant.name == "pendulum"

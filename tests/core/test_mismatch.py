@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import EXACT_MODEL
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.loading import load_config
@@ -165,4 +166,4 @@ def test_without_mismatch_nothing_is_drawn():
     engine.reset(np.arange(3), s)
     assert engine.true_parameters == {} and engine.world.draw_parameters(3, s) == {}
     assert s._uniform.used.tolist() == [1, 1, 1]  # the initial position only
-    assert load_config("configs/exact-model.toml") == config
+    assert load_config(EXACT_MODEL) == config

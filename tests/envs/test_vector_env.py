@@ -67,9 +67,9 @@ def assert_info_equal(vector_info: dict, single_info: dict, i: int) -> None:
 @pytest.mark.parametrize("driver", ["random", "heuristic"])
 def test_vector_env_equals_single_envs_across_next_step_autoresets(scheme, driver):
     """Random forces: every episode hits the 25-step limit together. The heuristic: episodes
-    reach the goal at different steps (about 80 to 110; Traditional, acting on raw noisy
-    readings, 115 to 190), so live and restarting episodes mix."""
-    limit, steps = (25, STEPS) if driver == "random" else (200, 300)
+    reach the goal at different steps (about 80 to 130; Traditional, acting on raw noisy
+    readings, up to about 300 under the default's drag), so live and restarting episodes mix."""
+    limit, steps = (25, STEPS) if driver == "random" else (400, 500)
     overrides = {"plant.max_episode_steps": limit}
     venv = TwinVectorEnv(N, scheme, overrides=overrides)
     singles = [TwinEnv(scheme, overrides=overrides) for _ in range(N)]

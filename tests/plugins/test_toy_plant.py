@@ -53,6 +53,7 @@ def test_reproduce_trains_runs_and_reports_every_feature(config, tmp_path):
         runs=4,
         schemes=["reverb", "perfect", "error"],
         controller="train",
+        train_seeds=(0, 1),
         config=config,
         progress=False,
         log=lambda _: None,

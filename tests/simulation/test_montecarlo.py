@@ -132,9 +132,9 @@ def test_a_non_finite_state_names_the_run_and_the_qi(config, monkeypatch):
     real = World.advance
     qi = {"n": 0}
 
-    def poisoned(self, state, action, rngs):
+    def poisoned(self, state, action, rngs, parameters=None):
         qi["n"] += 1
-        out = real(self, state, action, rngs)
+        out = real(self, state, action, rngs, parameters)
         if qi["n"] == 3:
             out[5 - 4, 0] = np.inf  # the chunk starts at run 4: its row 1 is run 5
         return out
@@ -241,8 +241,8 @@ def test_a_chunk_s_error_comes_back_as_its_result(config, monkeypatch):
 
     real = World.advance
 
-    def poisoned(self, state, action, rngs):
-        out = real(self, state, action, rngs)
+    def poisoned(self, state, action, rngs, parameters=None):
+        out = real(self, state, action, rngs, parameters)
         out[0, 0] = np.nan
         return out
 

@@ -10,6 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
+from conftest import EXACT_MODEL
 from fake_results import rewrite_episodes
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.core.loading import load_config
@@ -27,6 +28,8 @@ from reverb_twin.stats.columns import SHADOW_SCHEMES, episode_columns, shadow_co
 from reverb_twin.studies import reproduce
 
 RUNS = 6
+# 0.2's exact-model scenario, where these runs hold QIs on which Algorithm 1 spends more than
+# optimal (under the default's drag the same six runs hold none, so the check would be vacuous).
 
 
 def _controller(config):
@@ -45,14 +48,14 @@ def _run(config, **kwargs):
 
 def _limited():
     """A power limit that leaves 12 of the M SAs schedulable."""
-    config = load_config()
+    config = load_config(EXACT_MODEL)
     power = DigitalTwin(config).sensor_power
     return config.with_overrides({"channel.max_power_w": float(np.sort(power)[11])})
 
 
 @pytest.fixture(scope="module", params=["no limit", "power limit"])
 def case(request):
-    config = load_config() if request.param == "no limit" else _limited()
+    config = load_config(EXACT_MODEL) if request.param == "no limit" else _limited()
     return config, _run(config)
 
 
@@ -176,7 +179,7 @@ def test_optimal_never_spends_more_where_both_meet_the_requirement(case):
 
 
 def test_scoring_against_shadows_changes_nothing_of_the_run():
-    config = load_config()
+    config = load_config(EXACT_MODEL)
     shadowed = _run(config, record=(1, 4))
     plain = _run(config, record=(1, 4), shadow=())
     assert list(plain.columns) == episode_columns(["position", "velocity"])
@@ -202,7 +205,7 @@ def _assert_same(a, b, exact: bool) -> None:
 
 @pytest.mark.slow
 def test_chunks_and_two_workers_give_the_result_of_one_batch():
-    config = load_config().with_overrides({"plant.max_episode_steps": 60})
+    config = load_config(EXACT_MODEL).with_overrides({"plant.max_episode_steps": 60})
     whole = _run(config, record=(0, 5))
     chunked = _run(config, record=(0, 5), chunk_runs=2)
     backend = make_backend("local", workers=2)
@@ -215,7 +218,7 @@ def test_chunks_and_two_workers_give_the_result_of_one_batch():
 
 
 def test_bad_shadows_are_refused():
-    config = load_config()
+    config = load_config(EXACT_MODEL)
     with pytest.raises(ValueError, match=r"shadow = \('reverb',\) is out of range: allowed"):
         _run(config, shadow=("reverb",))
     with pytest.raises(ValueError, match=r"shadow = \('optimal', 'x'\) is out of range"):
@@ -226,7 +229,7 @@ def test_bad_shadows_are_refused():
 
 
 def test_a_shadow_without_optimal_has_no_gap_columns():
-    columns = _run(load_config(), shadow=("energy",), record=()).columns
+    columns = _run(load_config(EXACT_MODEL), shadow=("energy",), record=()).columns
     assert [c for c in columns if c.startswith(("shadow_", "gap_"))] == shadow_columns(("energy",))
     assert shadow_columns(("energy",)) == ["shadow_energy_power_sum_w", "shadow_energy_met_qis"]
 
@@ -333,7 +336,7 @@ def _marks(order: np.ndarray) -> list[tuple[float, float]]:
 @pytest.mark.slow
 def test_fig5_marks_the_chosen_sas_and_optimal_choice_on_the_same_qi(folder):
     episode = figures.load_trajectory(folder, "reverb", 0)
-    assert episode["sensor_measures"].shape == (load_config().network.n_sensors, 2)
+    assert episode["sensor_measures"].shape == (load_config(EXACT_MODEL).network.n_sensors, 2)
     assert (episode["order"] >= 0).any() and (episode["shadow_optimal_order"] >= 0).any()
     marks = figures.uncertainty_figure(folder).axes[-1].collections
     own = np.concatenate([c.get_offsets() for c in marks[:-1]])

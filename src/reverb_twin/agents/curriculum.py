@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from stable_baselines3.common.callbacks import BaseCallback
 
 from reverb_twin.core.config.schema import Config
+from reverb_twin.core.plants.base import nominal_parameters
 from reverb_twin.core.world import World
 
 Ranges = Mapping[str, tuple[float, float]]
@@ -52,7 +53,7 @@ class MismatchCurriculum(BaseCallback):
         super().__init__()
         self.world, self.timesteps = world, timesteps
         self.full = dict(config.plant.parameter_ranges)
-        self.centres = model_centres(config, self.full, world.plant.nominal)
+        self.centres = model_centres(config, self.full, nominal_parameters(world.plant))
         world.parameter_ranges = widened(self.full, self.centres, 0.0)
 
     def _on_step(self) -> bool:

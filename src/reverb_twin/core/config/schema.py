@@ -180,7 +180,7 @@ def check_parameter_ranges(plant: PlantConfig) -> dict[str, tuple[float, float]]
     parameter's limits."""
     where = "plant.parameter_ranges"
     table = check_table(where, plant.parameter_ranges, "{drag = [0.0, 0.02]}")
-    reject_unknown(where, table, tuple(PLANTS[plant.name].nominal), "parameter")
+    reject_unknown(where, table, tuple(base.nominal_parameters(PLANTS[plant.name])), "parameter")
     ranges = {}
     for name, bounds in table.items():
         allowed = parameter_range(plant.name, name)
@@ -195,7 +195,7 @@ def check_model_parameters(plant: str, values: Any) -> dict[str, float]:
     """twin.model_parameters as {name: value}: known names of ``plant``, within their limits."""
     where = "twin.model_parameters"
     table = check_table(where, values, "{drag = 0.01}")
-    reject_unknown(where, table, tuple(PLANTS[plant].nominal), "parameter")
+    reject_unknown(where, table, tuple(base.nominal_parameters(PLANTS[plant])), "parameter")
     return {
         name: check_number(f"{where}.{name}", value, parameter_range(plant, name))
         for name, value in table.items()
@@ -208,7 +208,7 @@ def check_tracked_parameters(plant: str, twin: TwinConfig) -> dict[str, tuple[fl
     entry is a number (no random walk) or [initial, walk]; either std is at most the width of
     the parameter's limits, so that the belief stays about physical values."""
     names = check_names("twin.tracked_parameters", twin.tracked_parameters)
-    nominal = tuple(PLANTS[plant].nominal)
+    nominal = tuple(base.nominal_parameters(PLANTS[plant]))
     reject_unknown("twin.tracked_parameters", dict.fromkeys(names), nominal, "parameter")
     where = "twin.parameter_variance"
     table = check_table(where, twin.parameter_variance, "{drag = 3.3e-5}")

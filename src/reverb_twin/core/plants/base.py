@@ -63,7 +63,9 @@ class Plant(Protocol):
     """C_u (K, K), the covariance of the additive process noise u_t."""
     nominal: ClassVar[dict[str, float]]
     """The physical parameters f depends on, by name, at their nominal values. Each is also an
-    attribute of the instance: the nominal value, or what ``parameters`` gave."""
+    attribute of the instance: the nominal value, or what ``parameters`` gave. Optional, with
+    ``parameter_limits``: a plant without them has no parameters to draw or track
+    (:func:`nominal_parameters`)."""
     parameter_limits: ClassVar[dict[str, tuple[float, float]]]
     """[low, high] that each parameter may take, so that the plant stays physical."""
 
@@ -129,18 +131,23 @@ def periodic(plant: Plant | type) -> np.ndarray:
     return np.array([f.periodic for f in plant.features], dtype=bool)
 
 
+def nominal_parameters(plant: Plant | type) -> dict[str, float]:
+    """The plant's physical parameters at their nominal values; {} for a plant that names none
+    (a plant written before model mismatch existed)."""
+    return dict(getattr(plant, "nominal", {}))
+
+
 def physical(plant: Plant, parameters: ParameterValues) -> list[float | np.ndarray]:
     """The values of ``plant.nominal``'s parameters, in its order: those of ``parameters``, the
     plant's own for the rest (nominal ones while it is being built). A ValueError names an
     unknown parameter or a value out of its limits."""
     given = dict(parameters or {})
-    unknown = sorted(set(given) - set(plant.nominal))
+    known = nominal_parameters(plant)
+    unknown = sorted(set(given) - set(known))
     if unknown:
-        raise ValueError(
-            f"{plant.name} has no parameter {unknown[0]!r}: allowed {sorted(plant.nominal)}"
-        )
+        raise ValueError(f"{plant.name} has no parameter {unknown[0]!r}: allowed {sorted(known)}")
     values = []
-    for name, nominal in plant.nominal.items():
+    for name, nominal in known.items():
         value = given.get(name, getattr(plant, name, nominal))
         low, high = plant.parameter_limits[name]
         array = np.asarray(value, dtype=np.float64)
@@ -154,7 +161,7 @@ def with_parameters(plant: Plant, parameters: ParameterValues) -> Plant:
     """A copy of ``plant`` with ``parameters`` in place of its own: with (B,) arrays, one model
     per episode of a batch, in one object."""
     model = copy.copy(plant)
-    for name, value in zip(plant.nominal, physical(plant, parameters), strict=True):
+    for name, value in zip(nominal_parameters(plant), physical(plant, parameters), strict=True):
         setattr(model, name, value)
     return model
 
