@@ -34,7 +34,7 @@ from reverb_twin.reporting.figures import MissingDataError, save_figure
 from reverb_twin.reporting.markdown import ci, g, table
 from reverb_twin.reporting.report import ReportSection, register_report_section
 from reverb_twin.results.folder import ResultsFolder
-from reverb_twin.results.summaries import read_summary
+from reverb_twin.results.summaries import across_seeds, read_seed_summary, read_summary
 from reverb_twin.stats.metrics import features_of
 
 FIG_ABLATION = "fig_ablation_pareto.png"
@@ -46,10 +46,11 @@ ETA_COLOURS = "viridis"  # the fixed-eta points, by log eta
 
 def scheme_estimates(folder: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     """Per scheme, metric -> {mean, low, high}: the one place this module reads a folder's
-    figures. Today the mean and 95% CI over Monte Carlo runs (``summary.json``); a folder of
-    several training seeds per scheme would give the across-seed estimates here."""
+    figures. The across-seed IQM and its stratified bootstrap 95% CI where every scheme has two
+    training seeds or more, else the mean and 95% CI over Monte Carlo runs (``summary.json``),
+    as the paper checks choose (:func:`~reverb_twin.reporting.paper.checks.checked_figures`)."""
     try:
-        return read_summary(folder)
+        return across_seeds(read_seed_summary(folder)) or read_summary(folder)
     except FileNotFoundError as err:
         raise MissingDataError(str(err)) from None
 
