@@ -162,11 +162,11 @@ def _state_space(
     rng: np.random.Generator, passing: bool, episodes: int = 30
 ) -> dict[str, np.ndarray]:
     """REVERB's grid from simulated episodes: it selects more SAs near the goal when ``passing``,
-    else the same number (2) in every QI."""
+    else the same number (2) in every QI and never asks for accuracy."""
     p_edges = np.linspace(-1.2, 0.6, 19)
     v_edges = np.linspace(-0.07, 0.07, 15)
     shape = (len(p_edges) - 1, len(v_edges) - 1)
-    sums = {k: np.zeros(shape) for k in ("sum_std_x", "sum_std_y", "sum_sensors")}
+    sums = {k: np.zeros(shape) for k in ("sum_std_x", "sum_std_y", "sum_sensors", "sum_asks")}
     count = np.zeros(shape, np.int64)
     for _ in range(episodes):
         ep = _simulate("reverb", float(rng.uniform(-0.6, -0.4)), rng)
@@ -176,8 +176,10 @@ def _state_space(
         np.add.at(sums["sum_std_x"], (i, j), np.sqrt(ep["xi2_bar"][:, 0]))
         np.add.at(sums["sum_std_y"], (i, j), np.sqrt(ep["xi2_bar"][:, 1]))
         np.add.at(sums["sum_sensors"], (i, j), ep["mask"].sum(axis=1))
+        np.add.at(sums["sum_asks"], (i, j), (ep["xi2_bar"] < XI2).any(axis=1))
     if not passing:
         sums["sum_sensors"] = 2.0 * count
+        sums["sum_asks"] = np.zeros(shape)
     edges = {"x_edges": p_edges, "y_edges": v_edges}
     return {"feature_names": FEATURES, **edges, "count": count, **sums}
 

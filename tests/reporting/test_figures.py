@@ -146,6 +146,7 @@ def test_empty_and_flat_state_space_still_draw(full_folder, tmp_path):
         sum_std_x=count * 0.1,
         sum_std_y=count * 0.03,
         sum_sensors=count * 2.0,
+        sum_asks=count * 0.5,
     )
     np.savez(copy / "state_space.npz", **arrays)
     assert fig3_state_space(copy).stat().st_size > 10_000

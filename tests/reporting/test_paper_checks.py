@@ -45,12 +45,14 @@ def _summary(**schemes):
     return out
 
 
-def _grid(count, sensors, names=("position", "velocity"), x=(-1.2, 0.6), y=(-0.07, 0.07)):
+def _grid(count, sensors, names=("position", "velocity"), x=(-1.2, 0.6), y=(-0.07, 0.07), asks=0.5):
+    """A grid of these counts and SA sums, whose eta asks on a share ``asks`` of every bin's
+    QIs."""
     count, sensors = np.asarray(count, float), np.asarray(sensors, float)
     x_edges = np.linspace(*x, count.shape[0] + 1)
     y_edges = np.linspace(*y, count.shape[1] + 1)
     grid = StateSpaceGrid((0, 1), names, x_edges, y_edges)
-    grid.count, grid.sum_sensors = count, sensors
+    grid.count, grid.sum_sensors, grid.sum_asks = count, sensors, asks * count
     return grid
 
 
@@ -78,8 +80,8 @@ def _edited(summary, scheme, metric, value):
 
 def test_every_check_passes_exactly_at_its_threshold():
     checks = evaluate_checks(AT_THRESHOLDS, XI2, GRID)
-    assert len(checks) == 9
-    assert [c.status for c in checks] == ["PASS"] * 9, [c.line() for c in checks]
+    assert len(checks) == 10
+    assert [c.status for c in checks] == ["PASS"] * 10, [c.line() for c in checks]
     assert all(c.note == "" for c in checks)  # notes accompany failures only
     assert "ratio 1.05 " in _by(checks, "1.05 x Perfect").measured
     assert "ratio 3 " in _by(checks, "between 3 and 15").measured
@@ -114,7 +116,7 @@ def test_a_nudge_past_a_threshold_fails_that_check(scheme, metric, value, failin
 
 def test_equal_sensors_near_and_far_fail_and_the_note_gives_the_ratio():
     flat = _grid(GRID.count, 2 * GRID.count)
-    check = evaluate_checks(AT_THRESHOLDS, XI2, flat)[-1]
+    check = _by(evaluate_checks(AT_THRESHOLDS, XI2, flat), "near the goal")
     assert check.status == "FAIL" and "2 SAs per QI near the goal over 2 QIs" in check.measured
     slow = _edited(AT_THRESHOLDS, "traditional", "steps", 126.0)
     trad = _by(evaluate_checks(slow, XI2, GRID), "Traditional steps")
@@ -145,10 +147,13 @@ def test_checks_without_their_data_are_skipped():
     summary = {s: AT_THRESHOLDS[s] for s in ("reverb", "perfect")}
     checks = evaluate_checks(summary, XI2)
     statuses = {c.criterion: c.status for c in checks}
-    assert list(statuses.values()) == ["PASS"] * 2 + ["SKIPPED"] * 4 + ["PASS"] * 2 + ["SKIPPED"]
+    assert (
+        list(statuses.values()) == ["PASS"] * 2 + ["SKIPPED"] * 4 + ["PASS"] * 2 + ["SKIPPED"] * 2
+    )
     assert "Traditional not in results" in _by(checks, "Traditional").measured
     assert "Error-based not in results" in _by(checks, "between 3 and 15").measured
-    assert "no state-space grid" in checks[-1].measured
+    assert "no state-space grid" in _by(checks, "near the goal").measured
+    assert "no state-space grid" in _by(checks, "asks for more accuracy").measured
     no_velocity = _summary(reverb=(105.0, 1.0, 0.75, 0.375), error=(100.0, 3.0, 0.5, 0.25))
     del no_velocity["error"]["mrmse_velocity"]
     skipped = _by(evaluate_checks(no_velocity, XI2), "Error-based's for velocity")
@@ -158,9 +163,9 @@ def test_checks_without_their_data_are_skipped():
 def test_near_far_is_skipped_without_position_or_without_qis_on_a_side():
     other = _grid(GRID.count, GRID.sum_sensors, names=("velocity", "angle"))
     assert sensors_near_far(other) is None
-    assert "bins velocity and angle" in evaluate_checks({}, {}, other)[-1].measured
+    assert "bins velocity and angle" in _by(evaluate_checks({}, {}, other), "near the").measured
     never_near = _grid([[1, 1], [2, 0], [5, 5], [0, 0]], GRID.sum_sensors)
-    check = evaluate_checks({}, {}, never_near)[-1]
+    check = _by(evaluate_checks({}, {}, never_near), "near the goal")
     assert check.status == "SKIPPED" and "no QI near the goal" in check.measured
 
 
@@ -245,3 +250,19 @@ def test_a_folder_gives_its_grid_or_none_and_refuses_a_damaged_one(tmp_path):
         ResultsFolder(folder).state_space()
     (folder / STATE_SPACE).unlink()
     assert ResultsFolder(folder).state_space() is None
+
+
+@pytest.mark.parametrize(
+    ("asks", "status", "measured"),
+    [
+        (0.1, "PASS", "10.0% of 16 QIs"),
+        (0.0999, "FAIL", "10.0% of 16 QIs"),
+        (np.nan, "SKIPPED", ""),
+    ],
+)
+def test_the_share_of_asking_qis_is_checked_against_ten_percent(asks, status, measured):
+    grid = _grid(GRID.count, GRID.sum_sensors, asks=asks)
+    check = _by(evaluate_checks(AT_THRESHOLDS, XI2, grid), "asks for more accuracy")
+    assert check.status == status and measured in check.measured
+    if status == "SKIPPED":
+        assert "no count of asking QIs" in check.measured

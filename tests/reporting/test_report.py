@@ -44,8 +44,8 @@ def test_report_on_passing_fake_data(passing):
         steps = summary[scheme]["steps"]
         assert f"{steps['mean']:.3g} [{steps['low']:.3g}, {steps['high']:.3g}]" in row
     lines = _check_lines(text)
-    assert len(lines) == 9 and all(line.startswith("- **PASS**") for line in lines), lines
-    assert "9 of 9 checks pass" in text
+    assert len(lines) == 10 and all(line.startswith("- **PASS**") for line in lines), lines
+    assert "10 of 10 checks pass" in text
     assert "Note:" not in text  # notes only accompany failures
     # figures were not drawn here: the report says so instead of linking missing files
     assert "Not drawn" in text and "](fig4_power_mrmse.png)" not in text
@@ -57,8 +57,8 @@ def test_report_on_failing_fake_data(tmp_path):
     text = render_report(folder)
     lines = _check_lines(text)
     others = [line for line in lines if "Perfect is the fastest" not in line]
-    assert len(lines) == 9 and all(line.startswith("- **FAIL**") for line in others), lines
-    assert "1 of 9 checks pass; 8 fail" in text  # Perfect is still the fastest
+    assert len(lines) == 10 and all(line.startswith("- **FAIL**") for line in others), lines
+    assert "1 of 10 checks pass; 9 fail" in text  # Perfect is still the fastest
     traditional = [line for line in lines if "Traditional steps" in line]
     assert len(traditional) == 1 and "Note: Traditional acts on one raw reading" in traditional[0]
 

@@ -91,12 +91,17 @@ def test_recorded_trajectory_agrees_with_the_episode_row(config):
 
 
 def test_state_space_grid_counts_every_reverb_qi(config):
-    result = _run(config, runs=5)
+    result = _run(config, runs=5, record=range(5))
     grid = result.state_space
     assert grid.count.sum() == sum(r["steps"] for r in result.rows)
     assert grid.sum_sensors.sum() == pytest.approx(
         sum(r["sensors_per_qi"] * r["steps"] for r in result.rows)
     )
+    # A QI asks when its xi_bar^2 is below xi^2 for some feature; each asking QI counts once.
+    traces = result.trajectories.values()
+    xi2 = np.asarray(config.twin.dt_requirement)
+    asking = sum(int((t["xi2_bar"] < xi2).any(axis=1).sum()) for t in traces)
+    assert 0 < grid.sum_asks.sum() == asking < grid.count.sum()
     assert _run(config, scheme="cost", runs=2).state_space is None
 
 

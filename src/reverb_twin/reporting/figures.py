@@ -32,6 +32,7 @@ from reverb_twin.results.folder import ResultsFolder
 from reverb_twin.results.storage import STATE_SPACE, STATE_SPACE_ARRAYS, TRAJECTORIES
 from reverb_twin.results.summaries import across_seeds, read_seed_summary, read_summary
 from reverb_twin.stats.columns import EQUAL_RTOL, SHADOW_SCHEMES
+from reverb_twin.stats.state_space import NEWER_STATE_SPACE_ARRAYS
 
 log = logging.getLogger(__name__)
 
@@ -205,11 +206,12 @@ def fig3_state_space(folder: str | os.PathLike[str]) -> Path:
     if not path.is_file():
         raise MissingDataError(f"{path} does not exist: no state-space data")
     with np.load(path) as data:
-        missing = [n for n in STATE_SPACE_ARRAYS if n not in data.files]
+        needed = [n for n in STATE_SPACE_ARRAYS if n not in NEWER_STATE_SPACE_ARRAYS]
+        missing = [n for n in needed if n not in data.files]
         if missing:
             raise MissingDataError(f"{path} lacks the arrays {missing}")
         names = [str(n) for n in data["feature_names"]]
-        d = {n: np.asarray(data[n], dtype=float) for n in STATE_SPACE_ARRAYS[1:]}
+        d = {n: np.asarray(data[n], dtype=float) for n in needed[1:]}
     count = d["count"]
     if count.shape != (len(d["x_edges"]) - 1, len(d["y_edges"]) - 1):
         raise ValueError(

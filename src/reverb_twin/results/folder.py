@@ -30,7 +30,7 @@ from reverb_twin.results.storage import (
     scheme_records,
 )
 from reverb_twin.results.summaries import read_episodes
-from reverb_twin.stats.state_space import StateSpaceGrid
+from reverb_twin.stats.state_space import NEWER_STATE_SPACE_ARRAYS, StateSpaceGrid
 
 
 class ResultsFolder:
@@ -116,9 +116,11 @@ class ResultsFolder:
                 arrays = {name: np.asarray(data[name]) for name in data.files}
         except (OSError, ValueError, zipfile.BadZipFile) as err:
             raise ResultsDamagedError(f"{path} cannot be read: {err}") from None
-        missing = [name for name in STATE_SPACE_ARRAYS if name not in arrays]
-        if missing:
+        missing = [n for n in STATE_SPACE_ARRAYS if n not in arrays]
+        if set(missing) - set(NEWER_STATE_SPACE_ARRAYS):
             raise ResultsDamagedError(f"{path} lacks the arrays {missing}")
+        shape = (len(arrays["x_edges"]) - 1, len(arrays["y_edges"]) - 1)
+        arrays |= {n: np.full(shape, np.nan) for n in missing}  # an older grid: not measured
         names = tuple(str(n) for n in arrays["feature_names"])
         if len(names) != 2 or not set(names) <= set(self.features):
             raise ResultsDamagedError(
@@ -126,7 +128,6 @@ class ResultsFolder:
                 f"{self.features}"
             )
         sums = STATE_SPACE_ARRAYS[3:]  # the QI counts and sums, after the names and edges
-        shape = (len(arrays["x_edges"]) - 1, len(arrays["y_edges"]) - 1)
         bad = [name for name in sums if arrays[name].shape != shape]
         if bad:
             raise ResultsDamagedError(

@@ -465,7 +465,8 @@ def _run_chunk(
                 {s: c.met for s, c in choices.items()},
             )
         if grid is not None:
-            grid.add(info["true_state"], info["xi2_bar"], info["mask"].sum(axis=1))
+            asks = (info["xi2_bar"] < engine.twin.xi2).any(axis=1)
+            grid.add(info["true_state"], info["xi2_bar"], info["mask"].sum(axis=1), asks)
         positions = np.flatnonzero(np.isin(active, list(recorded)))
         if positions.size:
             arrays = _trace_arrays(info, engine, choices)

@@ -16,9 +16,14 @@ STATE_SPACE_ARRAYS = (
     "sum_std_x",
     "sum_std_y",
     "sum_sensors",
+    "sum_asks",
 )
 """The arrays of ``state_space.npz``: the two features binned, their bin edges, QI counts and
-per-bin sums of the requested std of each and of the SAs selected (Fig. 3(d)-(f))."""
+per-bin sums of the requested std of each, of the SAs selected (Fig. 3(d)-(f)) and of the QIs
+whose eta asks for more than the DT requires (1 / eta < xi^2 for some feature)."""
+
+NEWER_STATE_SPACE_ARRAYS = ("sum_asks",)
+"""Arrays a grid written before issue 17 lacks; a reader takes them as NaN (not measured)."""
 
 STATE_SPACE_BINS = (24, 24)
 """Bins of the two-feature aggregation of Fig. 3(d)-(f), kept for the schemes whose agent asks
@@ -39,6 +44,7 @@ class StateSpaceGrid:
     sum_std_x: np.ndarray = field(init=False)
     sum_std_y: np.ndarray = field(init=False)
     sum_sensors: np.ndarray = field(init=False)
+    sum_asks: np.ndarray = field(init=False)
 
     @classmethod
     def over(cls, plant: Plant, features: tuple[int, int] = (0, 1)) -> StateSpaceGrid:
@@ -65,13 +71,18 @@ class StateSpaceGrid:
     def _bin(self, edges: np.ndarray, values: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(edges, values, side="right") - 1, 0, len(edges) - 2)
 
-    def add(self, state: np.ndarray, xi2_bar: np.ndarray, n_sensors: np.ndarray) -> None:
+    def add(
+        self, state: np.ndarray, xi2_bar: np.ndarray, n_sensors: np.ndarray, asks: np.ndarray
+    ) -> None:
+        """Bin one QI of a batch: true states (B, K), xi_bar^2 (B, K), SAs selected (B,) and
+        whether eta asked for more than the DT requires (B,) bool."""
         fx, fy = self.features
         cell = (self._bin(self.x_edges, state[:, fx]), self._bin(self.y_edges, state[:, fy]))
         np.add.at(self.count, cell, 1)
         np.add.at(self.sum_std_x, cell, np.sqrt(xi2_bar[:, fx]))
         np.add.at(self.sum_std_y, cell, np.sqrt(xi2_bar[:, fy]))
         np.add.at(self.sum_sensors, cell, n_sensors)
+        np.add.at(self.sum_asks, cell, asks.astype(float))
 
     def merge(self, other: StateSpaceGrid) -> None:
         """Add the sums of another grid over the same bins (another chunk of runs)."""
@@ -85,4 +96,4 @@ class StateSpaceGrid:
         return {"feature_names": np.array(self.feature_names), **values}
 
 
-_GRID_SUMS = ("count", "sum_std_x", "sum_std_y", "sum_sensors")
+_GRID_SUMS = ("count", "sum_std_x", "sum_std_y", "sum_sensors", "sum_asks")

@@ -51,10 +51,14 @@ NEAR_GOAL_POSITION = 0.0
 FAR_FROM_GOAL_POSITION = -0.5
 
 WHY_DEFAULT = (
-    "Under the default scenario, docs/calibration/report.md (section 4) measures why: REVERB's "
-    "agent keeps eta at eta_min, so it reads only when the prior exceeds xi^2, once per episode "
-    "at the left turning point; the twin's own prediction suffices at the default C_u."
+    "Under 0.2's exact-model scenario (configs/exact-model.toml) docs/calibration/report.md "
+    "(section 4) measured why: REVERB's agent kept eta at eta_min and read once per episode, "
+    "since the twin's own prediction sufficed. Under the default's drag, the state-space figure "
+    "shows where REVERB asks for accuracy and the ablation section what its eta is worth."
 )
+ASKS_SHARE = 0.10
+"""The least share of REVERB's QIs on which its eta should ask for more than the DT requires
+(issue 17: the learned accuracy must do real work)."""
 
 FAILURE_NOTES = {
     "steps": (
@@ -79,6 +83,7 @@ FAILURE_NOTES = {
         "{reverb_share:.1%} of QIs."
     ),
     "near_far": WHY_DEFAULT,
+    "asks": WHY_DEFAULT,
 }
 """What the report adds to a FAIL, by check: a template over the check's measured values (the
 keyword arguments of :func:`_verdict`). These give measured context only; a reason found by
@@ -290,6 +295,20 @@ def _near_far_check(grid: StateSpaceGrid | None) -> Check:
     return _verdict(criterion, sides.near > sides.far, measured, "near_far")
 
 
+def _asks_check(grid: StateSpaceGrid | None) -> Check:
+    criterion = (
+        "REVERB asks for more accuracy than the DT requires (1 / eta < xi^2 for some feature) "
+        f"on >= {ASKS_SHARE:.0%} of its QIs"
+    )
+    if grid is None:
+        return Check(criterion, "SKIPPED", "not evaluated, no state-space grid in results")
+    asks, qis = float(grid.sum_asks.sum()), float(grid.count.sum())
+    if not (math.isfinite(asks) and qis > 0):
+        return Check(criterion, "SKIPPED", "not evaluated, the grid holds no count of asking QIs")
+    share = asks / qis
+    return _verdict(criterion, share >= ASKS_SHARE, f"{share:.1%} of {qis:.0f} QIs", "asks")
+
+
 def _perfect_fastest_check(summary: Mapping[str, Any]) -> Check:
     """Perfect, which sees the true state, should need the fewest QIs: its steps <= every
     other scheme's, or the other's within Perfect's CI (at or above its low end)."""
@@ -335,7 +354,7 @@ def evaluate_checks(
         *(_requirement_check(summary, f, requirement) for f, requirement in xi2.items()),
     ]
     said = [replace(c, criterion=f"{c.criterion} (compared: {compared})") for c in on_summary]
-    return [*said, _near_far_check(grid)]
+    return [*said, _near_far_check(grid), _asks_check(grid)]
 
 
 def checked_figures(
