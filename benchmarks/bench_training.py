@@ -52,6 +52,7 @@ def main() -> None:
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     passed: dict[str, list[bool]] = {}
+    kept: list[tuple[str, int, dict]] = []
     for scheme in args.schemes:
         for seed in args.seeds:
             start = time.perf_counter()
@@ -66,6 +67,7 @@ def main() -> None:
             attempts = len(policy.meta.get("selection", {}).get("attempts", [None]))
             ok = success >= MIN_SUCCESS and seconds <= MAX_TRAIN_SECONDS
             passed.setdefault(scheme, []).append(ok)
+            kept.append((scheme, seed, policy.meta))
             shown = f"{success:.1%}" if ok else f"**{success:.1%}**"
             print(
                 f"| {scheme} | {seed} | {policy.meta['total_timesteps']:,} | {seconds:.1f} | "
@@ -73,6 +75,8 @@ def main() -> None:
                 f"{s['sensors_per_qi']['mean']:.3g} |",
                 flush=True,
             )
+    print()
+    print("\n".join(attempt_lines(kept)))
     print()
     for scheme, results in passed.items():
         n, good = len(results), sum(results)
@@ -82,6 +86,27 @@ def main() -> None:
             f"{scheme}: {good} of {n} seeds reach >= {MIN_SUCCESS:.0%} success within "
             f"{MAX_TRAIN_SECONDS:.0f} s (needed {needed}): {verdict}"
         )
+
+
+def attempt_lines(kept: list[tuple[str, int, dict]]) -> list[str]:
+    """Every attempt of every training (its seed and each self-evaluation score: timesteps,
+    success, mean steps), and which one was kept, as Markdown list items."""
+    lines = ["Every attempt (timesteps: success on the self-evaluation, its mean steps):"]
+    for scheme, seed, meta in kept:
+        selection = meta.get("selection")
+        if selection is None:
+            lines.append(f"- {scheme} seed {seed}: one training, no self-evaluation")
+            continue
+        for k, attempt in enumerate(selection["attempts"]):
+            scores = ", ".join(
+                f"{s['timesteps'] // 1000}k: {s['success']:.0%} {s['steps']:.0f}"
+                for s in attempt["scores"]
+            )
+            mark = " (kept)" if k == selection["chosen_attempt"] else ""
+            lines.append(
+                f"- {scheme} seed {seed}, attempt {k} (seed {attempt['seed']}){mark}: {scores}"
+            )
+    return lines
 
 
 if __name__ == "__main__":
