@@ -163,3 +163,16 @@ def test_dominance_beyond_the_cis():
         assert ablation.dominates(a, b, "steps") == (pa <= pb and pa != pb)
     assert ablation.beyond_cis(point(1, 1, 0.1), point(2, 2, 0.1), "steps")
     assert not ablation.beyond_cis(point(1.1, 1.1, 1), point(2, 2, 0.1), "steps")
+
+
+def test_the_best_constant_is_the_highest_shaped_return_and_the_basis_is_named():
+    def point(eta, shaped, **extra):
+        metrics = {"shaped_return": {"mean": shaped, "low": shaped, "high": shaped}, **extra}
+        return ablation.Point(f"reverb-eta-{eta:g}", eta, {"n_runs": 1000, **metrics})
+
+    fixed = [point(1.0, 80.0), point(1e3, 90.0), point(1e6, 30.0)]
+    assert ablation.best_constant(fixed).eta == 1e3
+    assert ablation.best_constant([ablation.Point("x", 1.0, {"n_runs": 5})]) is None
+    assert ablation.basis(fixed) == "mean and 95% CI over 1000 runs"
+    seeded = [point(1.0, 80.0, n_seeds=5), point(1e3, 90.0, n_seeds=5)]
+    assert ablation.basis(seeded) == "IQM and 95% CI across 5 training seeds"

@@ -193,12 +193,20 @@ def ablation_figure(folder: str | os.PathLike[str]) -> Figure:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     fig.colorbar(colours, ax=list(axes), label="fixed eta")
-    runs = sorted({int(p.metrics["n_runs"]) for p in fixed + ([learned] if learned else [])})
+    points = fixed + ([learned] if learned else [])
     fig.suptitle(
-        "REVERB's learned eta against eta held constant (lower-left is better; mean and 95% CI "
-        f"over {runs[0] if len(runs) == 1 else f'{runs[0]}-{runs[-1]}'} runs)"
+        f"REVERB's learned eta against eta held constant (lower-left is better; {basis(points)})"
     )
     return fig
+
+
+def basis(points: Sequence[Point]) -> str:
+    """What the points' estimates are: IQMs across training seeds, or means over runs."""
+    seeds = sorted({int(p.metrics["n_seeds"]) for p in points if "n_seeds" in p.metrics})
+    if seeds:
+        return f"IQM and 95% CI across {'/'.join(map(str, seeds))} training seeds"
+    runs = sorted({int(p.metrics["n_runs"]) for p in points})
+    return f"mean and 95% CI over {runs[0] if len(runs) == 1 else f'{runs[0]}-{runs[-1]}'} runs"
 
 
 def _point(ax: Any, p: Point, metric: str, colour: Any, marker: str, size: float, label: str):
@@ -248,6 +256,13 @@ def comparison(learned: Point, reference: Point) -> str:
         f"{'fewer' if change <= 0 else 'more'}), at {g(power)} W against {g(ref_power)} W "
         f"({ratio})."
     )
+
+
+def best_constant(fixed: Sequence[Point]) -> Point | None:
+    """The fixed-eta point of the highest shaped return (the reward the agents maximize, its
+    eta cost included); None without that metric."""
+    scored = [p for p in fixed if "shaped_return" in p.metrics]
+    return max(scored, key=lambda p: p.at("shaped_return")) if scored else None
 
 
 def ablation_table(
@@ -304,7 +319,7 @@ def ablation_section(folder: Path) -> list[str]:
         "and at most its QIs (or MRMSE), and less of one; learned REVERB reaches the front when "
         "no fixed-eta point dominates it. Dominance is judged on the means; a dominating point "
         "is marked 'beyond the 95% CIs' when its upper CI ends lie below learned REVERB's lower "
-        "ones on both axes.",
+        f"ones on both axes. Figures: {basis([*fixed, *([learned] if learned else [])])}.",
         "",
     ]
     if learned is None:
@@ -313,6 +328,13 @@ def ablation_section(folder: Path) -> list[str]:
         lines += [f"- {verdict(learned, fixed, m)}" for m in objectives(fixed)]
         ends = [fixed[0], fixed[-1]] if len(fixed) > 1 else fixed
         lines += [f"- {comparison(learned, p)}" for p in ends]
+        best = best_constant(fixed)
+        if best is not None:
+            lines.append(
+                f"- The sweep's best constant by the agent's own objective (the highest shaped "
+                f"return, r_t - kappa mean eta) is eta = {eta_text(best.eta)}. "
+                + comparison(learned, best)
+            )
         lines.append("")
     lines += ablation_table(learned, fixed, ResultsFolder(folder).units)
     lines.append("")
