@@ -282,11 +282,13 @@ def test_episodes_too_large_for_the_disk_are_refused_before_anything_is_written(
 
 
 def test_default_schemes_are_those_shipped_for_the_plant():
-    from reverb_twin.core.schemes import PAPER_SCHEMES, REPRODUCE_SCHEMES
+    from reverb_twin.core.schemes import ABLATION_SWEEP, PAPER_SCHEMES, REPRODUCE_SCHEMES
 
     said = []
-    assert reproduce.default_schemes("mountain_car", log=said.append) == list(REPRODUCE_SCHEMES)
+    mountain_car = reproduce.default_schemes("mountain_car", log=said.append)
+    assert mountain_car == [*REPRODUCE_SCHEMES, *ABLATION_SWEEP]  # the ablation is shipped too
     assert not said
+    assert reproduce.default_schemes("mountain_car", "train") == list(REPRODUCE_SCHEMES)
     assert reproduce.default_schemes("pendulum", log=said.append) == list(PAPER_SCHEMES)
     assert said == [
         "optimal, energy: no shipped policy for pendulum; left out (--train, or --schemes "
