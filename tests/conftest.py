@@ -28,6 +28,9 @@ settings.load_profile("core")
 # 0.1.0's scenario (M = 20, SA noise std U[0.01, 0.1] and U[0.001, 0.01], path loss 2.5), kept
 # as configs/low-noise.toml: for the tests about that scenario's own numbers.
 LOW_NOISE = Path(str(resources.files("reverb_twin") / "configs" / "low-noise.toml"))
+PLAIN_TRAINING = {"ppo.select_schemes": [], "ppo.curriculum_timesteps": 0}
+"""PPO without the default's self-evaluation and curriculum: a test's tiny training checks the
+mechanics, and self-evaluation would score 100 episodes per attempt, up to three attempts."""
 EXACT_MODEL = Path(str(resources.files("reverb_twin") / "configs" / "exact-model.toml"))
 """0.2's default: the twin knows the car's exact model (no drag)."""
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import PLAIN_TRAINING
 from reverb_twin.agents import (
     EnergyPumpingController,
     TrainedPolicy,
@@ -26,6 +27,7 @@ from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
 from reverb_twin.envs import TwinEnv, TwinVecEnv, TwinVectorEnv
 
 SMALL_PPO = {"ppo.n_envs": 4, "ppo.n_steps": 128, "ppo.batch_size": 128, "ppo.n_epochs": 2}
+SMALL_PPO |= PLAIN_TRAINING
 TIMESTEPS = 2048
 
 

@@ -6,12 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import PLAIN_TRAINING
 from reverb_twin.agents import load_policy
 from reverb_twin.agents.ppo import train
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation.montecarlo import run_monte_carlo
 
 TINY_PPO = {"ppo.n_envs": 2, "ppo.n_steps": 64, "ppo.batch_size": 64, "ppo.n_epochs": 1}
+TINY_PPO |= PLAIN_TRAINING
 
 
 @pytest.mark.slow

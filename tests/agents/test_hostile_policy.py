@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import PLAIN_TRAINING
 from reverb_twin.agents import PolicyError, load_policy, shipped_policy_path
 from reverb_twin.agents.ppo import train
 from reverb_twin.cli import main
@@ -37,6 +38,7 @@ TINY_PPO = {
     "ppo.n_steps": 64,
     "ppo.batch_size": 64,
     "ppo.n_epochs": 1,
+    **PLAIN_TRAINING,
 }
 
 
@@ -283,6 +285,7 @@ def interrupted_once(tmp_path_factory) -> tuple[Path, dict]:
         "runs": 2,
         "schemes": ("perfect", "reverb"),
         "controller": "train",
+        "train_seeds": (0,),
         "config": load_config(overrides=TINY_PPO),
         "progress": False,
         "log": lambda line: None,
@@ -291,7 +294,7 @@ def interrupted_once(tmp_path_factory) -> tuple[Path, dict]:
         patch.setattr(reproduce_module, "run_monte_carlo", killed_at_reverb)
         with pytest.raises(KeyboardInterrupt):
             reproduce_module.reproduce(out, **kwargs)
-    assert (out / "policies" / "reverb.zip").is_file()
+    assert (out / "policies" / "reverb" / "seed0.zip").is_file()
     return out, kwargs
 
 
@@ -305,7 +308,7 @@ def interrupted(interrupted_once, tmp_path) -> tuple[Path, dict]:
 @pytest.mark.slow
 def test_a_resumed_folder_with_a_swapped_policy_retrains_it(interrupted, hostile):
     out, kwargs = interrupted
-    policy = out / "policies" / "reverb.zip"
+    policy = out / "policies" / "reverb" / "seed0.zip"
     policy.write_bytes(hostile["everywhere at once"].read_bytes())
     lines: list[str] = []
     reproduce_module.reproduce(out, **(kwargs | {"log": lines.append}), resume=True)
@@ -321,10 +324,10 @@ def test_a_resumed_folder_whose_manifest_vouches_for_the_swap_is_refused(
     """An attacker who can swap the policy can also rewrite its sha256 in the manifest: then
     the loader itself must refuse the file."""
     out, kwargs = interrupted
-    policy = out / "policies" / "reverb.zip"
+    policy = out / "policies" / "reverb" / "seed0.zip"
     policy.write_bytes(hostile[case].read_bytes())
     manifest = storage.read_manifest(out)
-    manifest["trained_policies"]["reverb"] = storage.sha256_file(policy)
+    manifest["trained_policies"]["reverb/seed0.zip"] = storage.sha256_file(policy)
     storage.write_manifest(out, manifest)
     with pytest.raises(PolicyError, match=str(policy)):
         reproduce_module.reproduce(out, **kwargs, resume=True)

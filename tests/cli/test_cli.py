@@ -93,6 +93,7 @@ def test_train_writes_the_policy_file(capsys, tmp_path):
         capsys, "train", "--scheme", "perfect", "--timesteps", "1024", "--eval-episodes", "5",
         "--out", str(out_dir), "--quiet", "--set", "ppo.n_envs=2", "--set", "ppo.n_steps=128",
         "--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=1",
+        "--set", "ppo.select_schemes=[]", "--set", "ppo.curriculum_timesteps=0",
     )  # fmt: skip
     assert code == 0
     path = out_dir / "perfect.zip"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import PLAIN_TRAINING
 from reverb_twin import plugins
 from reverb_twin.core import schemes
 
@@ -99,6 +100,7 @@ def test_a_users_scheme_end_to_end_through_the_python_api(tmp_path, monkeypatch)
 
     try:
         small = {"ppo.n_envs": 2, "ppo.n_steps": 64, "ppo.batch_size": 64, "ppo.n_epochs": 1}
+        small |= PLAIN_TRAINING
         config = load_config(overrides=small)
         policy = train("two_nearest", config, total_timesteps=128, progress=False)
         path = policy.save(tmp_path / "two_nearest.zip")

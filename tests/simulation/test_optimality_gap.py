@@ -240,10 +240,12 @@ def test_a_shadow_without_optimal_has_no_gap_columns():
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
     # The shipped policies: under the default network the heuristic's eta is met by the prior
-    # on every QI, so its REVERB schedules nobody and the gap and Fig. 5 would be empty.
+    # on every QI, so its REVERB schedules nobody and the gap and Fig. 5 would be empty. 50 runs:
+    # the shipped REVERB transmits on a both-met QI where Optimal transmits too on about 0.3%
+    # of its QIs (276 of 109106 in docs/results), none of them in its first 8 runs.
     return reproduce.reproduce(
         tmp_path_factory.mktemp("gap"),
-        runs=8,
+        runs=50,
         schemes=["reverb", "perfect"],
         controller="shipped",
         progress=False,
@@ -273,7 +275,7 @@ def test_the_report_gap_section_equals_the_episode_columns(folder):
     section = text[text.index("## Optimality gap (REVERB's runs)") : text.index("## Figures")]
     table = read_table(folder / "episodes" / "reverb.parquet")
     qis = table["steps"].sum()
-    assert f"REVERB's 8 runs ({qis} QIs" in section
+    assert f"REVERB's 50 runs ({qis} QIs" in section
     own_met = int(np.rint(table["requirement_share"] * table["steps"]).sum())
     first, second = _tables(section)
     for label, power, met in (
@@ -313,7 +315,7 @@ def test_the_report_gap_section_equals_the_episode_columns(folder):
 def test_the_gap_figure_draws_every_recorded_qi(folder):
     fig = figures.optimality_gap_figure(folder)
     runs = figures.trajectory_runs(folder, "reverb")
-    assert runs == list(range(8))  # reproduce keeps GAP_RUNS of REVERB's runs, here all 8
+    assert runs == list(range(reproduce.GAP_RUNS))  # reproduce keeps GAP_RUNS of its 50 runs
     episodes = [figures.load_trajectory(folder, "reverb", r) for r in runs]
     optimal = np.concatenate([e["shadow_optimal_power"] for e in episodes])
     for ax, key in zip(fig.axes, ("power", "shadow_energy_power"), strict=True):

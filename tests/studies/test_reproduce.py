@@ -201,7 +201,7 @@ def test_plot_redraws_from_saved_results(results, tmp_path, capsys):
 def test_shipped_policies_drive_a_small_reproduction(tmp_path):
     out = reproduce.reproduce(
         tmp_path / "shipped",
-        runs=4,
+        runs=5,
         schemes=["reverb", "perfect", "optimal", "energy"],
         progress=False,
         log=lambda _: None,
@@ -315,17 +315,22 @@ def test_two_shipped_seeds_split_the_runs_and_resume_verifies_each(tmp_path, mon
     from reverb_twin.agents import policy_file
     from reverb_twin.results.summaries import read_seed_summary
 
-    config = load_config(Path(__file__).parents[2] / "configs" / "exact-model.toml")
-    shipped = tmp_path / "shipped"
-    for scheme in ("perfect", "error"):
-        (shipped / scheme).mkdir(parents=True)
-        for seed in (0, 1):
-            shutil.copy(
-                policy_file.shipped_seed_path(scheme, 0), shipped / scheme / f"seed{seed}.zip"
-            )
+    config = load_config()
+    folders = {}
+    for name, seeds in (("one", (0,)), ("two", (0, 1))):  # shipped folders of one and two seeds
+        folders[name] = tmp_path / f"shipped-{name}"
+        for scheme in ("perfect", "error"):
+            (folders[name] / scheme).mkdir(parents=True)
+            for seed in seeds:
+                shutil.copy(
+                    policy_file.shipped_seed_path(scheme, 0),
+                    folders[name] / scheme / f"seed{seed}.zip",
+                )
     run = dict(runs=6, schemes=["perfect", "error"], seed=3, config=config, progress=False)
+    monkeypatch.setattr(policy_file, "SHIPPED_POLICIES", folders["one"])
     one = reproduce.reproduce(tmp_path / "one", log=lambda _: None, **run)
-    monkeypatch.setattr(policy_file, "SHIPPED_POLICIES", shipped)
+    monkeypatch.setattr(policy_file, "SHIPPED_POLICIES", folders["two"])
+    shipped = folders["two"]
     two = reproduce.reproduce(tmp_path / "two", log=lambda _: None, **run)
     for scheme in ("perfect", "error"):
         # The policy's float32 batch of 3 runs may round its last bit unlike one of 6: the

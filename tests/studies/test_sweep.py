@@ -19,6 +19,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+from conftest import PLAIN_TRAINING
 from reverb_twin.agents import load_policy
 from reverb_twin.agents.policy_file import policy_from_bytes
 from reverb_twin.cli import main
@@ -36,6 +37,7 @@ TINY = {
     "ppo.n_steps": 64,
     "ppo.n_envs": 8,
     "plant.max_episode_steps": 30,
+    **PLAIN_TRAINING,
 }
 SPEC = (
     'schemes = ["reverb", "error"]\nseeds = [0]\nruns = 50\neval_seed = 1000\n[set]\n'
