@@ -57,6 +57,7 @@ REPRODUCE = ManifestFormat(
     kind_required=False,  # format 3 had no kind field before reverb-twin 0.3
     old_versions=OLD_REPRODUCE_FORMATS,
     check=_check_records,
+    marks=("episodes", "summary.json", "summary.csv"),
 )
 
 SWEEP_IDENTITY = ("schemes", "seeds", "runs", "eval_seed", "controller")
@@ -93,6 +94,7 @@ SWEEP = ManifestFormat(
     this="this spec",
     other="another spec",
     describe=_sweep_points_difference,
+    marks=("points", "episodes.parquet", "summary.parquet"),
 )
 
 CALIBRATE = ManifestFormat(
@@ -105,6 +107,7 @@ CALIBRATE = ManifestFormat(
     folder_noun="calibration",
     this="this spec",
     other="another spec",
+    marks=("study.journal", "calibration.json", "trials.parquet"),
 )
 
 FORMATS = (REPRODUCE, SWEEP, CALIBRATE)

@@ -3,8 +3,10 @@
 :func:`open_results` holds the folder's lock (:mod:`reverb_twin.results.lock`) for the whole
 command and applies one rule before anything is written:
 
-- a folder that holds another command's manifest is refused, even with ``force``: ``--force``
-  replaces a command's own earlier results, never another command's;
+- a folder that holds another command's manifest, or an output only that command writes
+  (its ``marks``: a folder whose manifest was lost is still that command's), is refused, even
+  with ``force``: ``--force`` replaces a command's own earlier results, never another
+  command's (``reproduce`` and ``calibrate`` both write ``report.md``);
 - a folder of this command whose manifest records another experiment (the format's
   ``identity``) is refused unless ``force``;
 - a folder that holds results of this command (its manifest, damaged or not, or any of its
@@ -48,12 +50,15 @@ class Previous:
 
 
 def refuse_other_commands(folder: Path, fmt: ManifestFormat) -> None:
-    """ResultsConflictError if ``folder`` holds the manifest of another command than
-    ``fmt``'s."""
+    """ResultsConflictError if ``folder`` holds the manifest, or one of the marks, of another
+    command than ``fmt``'s."""
     for other in FORMATS:
-        if other.kind != fmt.kind and (folder / other.file).is_file():
+        if other.kind == fmt.kind:
+            continue
+        found = [n for n in (other.file, *other.marks) if (folder / n).exists()]
+        if found:
             raise ResultsConflictError(
-                f"{folder} holds {other.kind} results ({other.file}), not {fmt.kind} results: "
+                f"{folder} holds {other.kind} results ({found[0]}), not {fmt.kind} results: "
                 f"choose another output folder (--force replaces only {fmt.kind}'s own results)"
             )
 

@@ -53,6 +53,9 @@ class ManifestFormat:
     """The format's own check of a manifest read from the given path."""
     describe: Callable[[str, Any, Any], str | None] | None = None
     """How a differing identity entry is said, where not by both values (None)."""
+    marks: tuple[str, ...] = ()
+    """Outputs that only this command writes: a folder holding one is this command's, its
+    manifest lost or not (another command must not take it, nor delete what they share)."""
 
 
 def created() -> str:

@@ -5,12 +5,15 @@ Under the folder's lock, the driver
 1. checks the spec (and the controller of every scheme it needs) before anything is written;
 2. applies the rule of every results folder (:mod:`reverb_twin.results.lifecycle`): a folder
    that holds a calibration needs ``resume`` or ``force``, one of another spec ``force``, and
-   one of another command is refused; then records the spec in ``calibration-manifest.json``
-   and opens the study in ``DIR/study.journal`` (:mod:`.study`), new or resumed;
+   one of another command is refused; on resume, checks the journal against the seal the
+   manifest records (:mod:`.journal`) and each trial's loss against its figures; then opens
+   the study in ``DIR/study.journal`` (:mod:`.study`), new or resumed, and records the spec
+   and the journal's seal in ``calibration-manifest.json``;
 3. asks Optuna's TPE sampler for trials, as many at once as there are workers, and hands each
    trial's schemes to the backend as tasks (:mod:`.scoring`); a trial is told to the study,
-   with its figures, as its last task arrives, so a killed calibration loses only the trials
-   in flight; this goes on until the study holds the requested number of counted trials;
+   with its figures, as its last task arrives, and the journal sealed again, so a killed
+   calibration loses only the trials in flight; this goes on until the study holds the
+   requested number of counted trials;
 4. scans each parameter at the best point (:mod:`.sensitivity`);
 5. writes ``calibration.json``, ``trials.parquet``, ``sensitivity.parquet``,
    ``elasticities.parquet``, the figures and ``report.md`` (:mod:`.outputs`).
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -36,7 +40,7 @@ from reverb_twin.results.formats import CALIBRATE
 from reverb_twin.results.lifecycle import open_results
 from reverb_twin.results.manifest import write_manifest
 from reverb_twin.simulation.backends import Backend
-from reverb_twin.studies.calibration import outputs, sensitivity, study
+from reverb_twin.studies.calibration import journal, outputs, sensitivity, study
 from reverb_twin.studies.calibration.scoring import ConfigScore, config_or_error, score_configs
 from reverb_twin.studies.calibration.spec import CalibrationSpec, Parameter, load_calibration_spec
 from reverb_twin.studies.study_run import StudyRun
@@ -62,13 +66,22 @@ def run_calibration(
     started = time.perf_counter()
     record = outputs.make_manifest(spec, run.command)
     with (
-        open_results(out, CALIBRATE, record, outputs.OUTPUTS, run.resume, run.force, run.command),
+        open_results(
+            out, CALIBRATE, record, outputs.OUTPUTS, run.resume, run.force, run.command
+        ) as previous,
         study.quiet_optuna(),
     ):
-        write_manifest(out, CALIBRATE, record)
+        path = study.journal_path(out)
+        if previous.manifest is not None:  # resuming: the journal must be the one sealed
+            journal.verify(path, previous.manifest.get(journal.SEAL), run.log)
         storage = study.prepare_study(out, spec, run.log)
+
+        def seal() -> None:
+            write_manifest(out, CALIBRATE, {**record, journal.SEAL: journal.seal(path)})
+
+        seal()
         with contextlib.closing(run.backend_for()) as pool:
-            _search(storage, spec, pool, policy, run.progress)
+            _search(storage, spec, pool, policy, run.progress, seal)
             found = study.load(storage, spec)
             best = _best(found)
             probes = sensitivity.plan(spec, best)
@@ -95,8 +108,10 @@ def _search(
     pool: Backend,
     policy: PolicyBytes | None,
     progress: bool,
+    seal: Callable[[], None],
 ) -> None:
-    """Ask, evaluate and tell trials until the study has ``spec.trials`` counted ones."""
+    """Ask, evaluate and tell trials until the study has ``spec.trials`` counted ones, sealing
+    the journal in the manifest as each is told."""
     done = len(study.counted(study.load(storage, spec).trials))
     with tqdm(
         total=spec.trials,
@@ -115,6 +130,7 @@ def _search(
 
             def tell(i: int, evaluation: ConfigScore, batch=asked, study_=current) -> None:
                 _tell(study_, batch[i], evaluation)
+                seal()
                 bar.update()
 
             score_configs(spec, configs, pool, policy, tell)

@@ -15,6 +15,7 @@ its place is taken by a new trial.
 from __future__ import annotations
 
 import contextlib
+import math
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,6 +29,7 @@ from optuna.trial import FrozenTrial, TrialState
 from reverb_twin.results.errors import ResultsDamagedError
 from reverb_twin.results.formats import CALIBRATE
 from reverb_twin.results.manifest import compare, conflict_error
+from reverb_twin.studies.calibration import objective
 from reverb_twin.studies.calibration.spec import CalibrationSpec
 
 JOURNAL = "study.journal"
@@ -96,6 +98,7 @@ def prepare_study(folder: Path, spec: CalibrationSpec, log) -> JournalStorage:
     differ = compare(CALIBRATE, recorded, spec.identity())
     if differ:
         raise conflict_error(folder, CALIBRATE, differ)
+    check_losses(path, study.trials, spec)
     done = len(counted(study.trials))
     stale = [t for t in study.trials if t.state == TrialState.RUNNING]
     study_id = storage.get_study_id_from_name(STUDY_NAME)
@@ -107,6 +110,26 @@ def prepare_study(folder: Path, spec: CalibrationSpec, log) -> JournalStorage:
         + (f"; {len(stale)} interrupted trials marked failed" if stale else "")
     )
     return storage
+
+
+def check_losses(path: Path, trials: list[FrozenTrial], spec: CalibrationSpec) -> None:
+    """ResultsDamagedError naming the journal and the trial unless each complete trial's loss
+    is the loss of its recorded figures, sum_i weight_i * log(figure_i / value_i)^2
+    (:func:`.objective.loss`): a loss edited on disk would be the reported best."""
+    for trial in trials:
+        if trial.state != TrialState.COMPLETE:
+            continue
+        figures = trial.user_attrs.get("figures")
+        try:
+            measured = [float(figures[t.label]) for t in spec.targets]
+        except (KeyError, TypeError, ValueError):
+            measured = None
+        expected = objective.loss(spec.targets, measured) if measured else math.nan
+        if not math.isclose(trial.value, expected, rel_tol=1e-9, abs_tol=1e-12):
+            raise ResultsDamagedError(
+                f"{path}: trial {trial.number}'s loss {trial.value!r} is not the loss of its "
+                f"recorded figures ({expected!r}); pass --force to start afresh"
+            )
 
 
 def counted(trials: list[FrozenTrial]) -> list[FrozenTrial]:
