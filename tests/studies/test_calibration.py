@@ -162,7 +162,7 @@ def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_tr
         == 2
     )
     assert "--resume" in capsys.readouterr().err
-    # A trial left running by a killed calibration: marked failed on resume, not counted.
+    # A trial asked by a killed calibration after its last seal: cut off on resume, not counted.
     _study(out).ask()
     args = [
         "calibrate",
@@ -176,10 +176,10 @@ def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_tr
         "1",
     ]
     assert main(args) == 0
-    assert "1 interrupted trials marked failed" in capsys.readouterr().out
+    assert "bytes after the last sealed trial cut off" in capsys.readouterr().out
     trials = _study(out).trials
     states = [t.state.name for t in trials]
-    assert states == ["COMPLETE", "COMPLETE", "FAIL", "COMPLETE", "COMPLETE"]
+    assert states == ["COMPLETE"] * 4
     after = read_table(out / "trials.parquet")
     for column in ("channel.path_loss_exponent", "network.noise_std_range.1.0", "loss"):
         np.testing.assert_array_equal(after[column][:2], first[column])
@@ -187,7 +187,7 @@ def test_resume_continues_to_the_requested_count_and_never_repeats_a_finished_tr
     assert len(set(done)) == 4
     # Resuming a study that already holds the count runs no trial.
     assert main(args) == 0
-    assert len(_study(out).trials) == 5
+    assert len(_study(out).trials) == 4
 
 
 @pytest.mark.slow
@@ -388,7 +388,8 @@ def test_a_damaged_journal_is_refused_untouched_and_force_starts_afresh(tmp_path
     journal = out / "study.journal"
     journal.write_bytes(damage)
     assert main([*args, "--resume"]) == 2
-    assert f"{journal} cannot be read as an Optuna journal" in capsys.readouterr().err
+    err = capsys.readouterr().err  # its seal in the manifest does not verify
+    assert f"{journal} is cut or changed" in err and "--force" in err, err
     assert journal.read_bytes() == damage  # nothing appended to a log nobody can replay
     assert main([*args, "--force"]) == 0
     assert len(read_table(out / "trials.parquet")["loss"]) == 1
