@@ -27,9 +27,9 @@ from reverb_twin.core.config.checks import (
 )
 from reverb_twin.core.config.schema import DISTANCE, Config
 from reverb_twin.core.loading import load_config, parse_override
-from reverb_twin.core.schemes import REPRODUCE_SCHEMES
+from reverb_twin.core.schemes import REPRODUCE_SCHEMES, SCHEME_REGISTRY
 from reverb_twin.core.validation import check_scheme_name
-from reverb_twin.plugins import import_modules, load_entry_points
+from reverb_twin.plugins import guard_schemes, import_modules, load_entry_points
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, WorkerLostError
 
@@ -566,12 +566,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _import_plugins(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """Import the plugins before the real parse, which checks scheme names against the registry
     they add to; returns argv without the ``--import`` options, and the modules imported (for
-    worker processes to import in turn)."""
+    worker processes to import in turn). The schedulers they register are guarded, so that one
+    that raises inside a run is an error naming its scheme, not a traceback."""
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--import", dest="modules", action="append", default=[])
     known, rest = pre.parse_known_args(argv)
+    before = set(SCHEME_REGISTRY)
     load_entry_points()
     import_modules(known.modules)
+    guard_schemes(SCHEME_REGISTRY, [name for name in SCHEME_REGISTRY if name not in before])
     return rest, known.modules
 
 

@@ -13,32 +13,87 @@ packages (a callable is called once loaded), so a package can plug in with one l
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import importlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, MutableMapping
 from importlib import metadata
+from typing import Any
 
 GROUP = "reverb_twin.plugins"
 
+MODULE_FORM = "an absolute dotted module name, e.g. my_package.schemes"
 
-def import_modules(names: Iterable[str]) -> None:
-    """Import each named module; a clear ValueError for one that cannot be imported."""
+
+class PluginError(ValueError):
+    """A user's module failed: it cannot be imported, raised while importing, or one of its
+    schedulers raised inside a run. The message names the module or scheme and the exception."""
+
+
+def _failure(err: BaseException) -> str:
+    """``err`` in one line: its type, then its message (if it has one)."""
+    text = " ".join(str(err).split())
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def import_modules(names: Iterable[str], option: str = "--import") -> None:
+    """Import each named module; a one-line :class:`PluginError` (naming ``option`` and the
+    module) for a name that is not absolute, a module that cannot be imported, or one that raises
+    anything while importing: a user's code may raise any exception, and none reaches the user as
+    a traceback."""
     for name in names:
+        if not (isinstance(name, str) and all(part.isidentifier() for part in name.split("."))):
+            raise PluginError(f"{option} {name!r} is not a module name: allowed {MODULE_FORM}")
         try:
             importlib.import_module(name)
         except ImportError as err:
-            raise ValueError(f"--import {name}: cannot import it ({err})") from None
+            raise PluginError(f"{option} {name}: cannot import it ({err})") from None
+        except Exception as err:
+            raise PluginError(f"{option} {name}: importing it raised {_failure(err)}") from None
 
 
 def load_entry_points(group: str = GROUP) -> list[str]:
-    """Load every plugin of the entry-point ``group``; returns their names."""
+    """Load every plugin of the entry-point ``group`` (calling those that are callables);
+    returns their names. A plugin that cannot be imported, or raises while it is imported or
+    called, is a one-line :class:`PluginError` naming it and the exception."""
     loaded = []
     for entry in metadata.entry_points(group=group):
+        where = f"plugin {entry.name!r} ({entry.value})"
         try:
             plugin = entry.load()
         except ImportError as err:
-            message = f"plugin {entry.name!r} ({entry.value}) cannot be imported: {err}"
-            raise ValueError(message) from None
+            raise PluginError(f"{where} cannot be imported: {err}") from None
+        except Exception as err:
+            raise PluginError(f"{where}: importing it raised {_failure(err)}") from None
         if callable(plugin):
-            plugin()
+            try:
+                plugin()
+            except Exception as err:
+                raise PluginError(f"{where}: calling it raised {_failure(err)}") from None
         loaded.append(entry.name)
     return loaded
+
+
+def guarded(scheduler: Callable[..., Any], scheme: str) -> Callable[..., Any]:
+    """``scheduler`` of a user's ``scheme``, whose exceptions become a one-line
+    :class:`PluginError` naming the scheme and the exception."""
+
+    @functools.wraps(scheduler)
+    def schedule(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return scheduler(*args, **kwargs)
+        except PluginError:
+            raise
+        except Exception as err:
+            raise PluginError(f"scheme {scheme!r}: its scheduler raised {_failure(err)}") from None
+
+    return schedule
+
+
+def guard_schemes(registry: MutableMapping[str, Any], names: Iterable[str]) -> None:
+    """Guard the schedulers of the schemes ``names`` of ``registry`` (the schemes a user's
+    modules registered; a scheme is a dataclass with a ``scheduler`` field) with
+    :func:`guarded`."""
+    for name in names:
+        scheme = registry[name]
+        registry[name] = dataclasses.replace(scheme, scheduler=guarded(scheme.scheduler, name))
