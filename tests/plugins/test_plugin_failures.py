@@ -67,7 +67,7 @@ def test_an_entry_point_callable_that_raises_names_itself(monkeypatch):
 def test_a_name_that_is_not_an_absolute_module_is_refused(name):
     with pytest.raises(plugins.PluginError, match="is not a module name: allowed an absolute"):
         plugins.import_modules([name])
-    with pytest.raises(plugins.PluginError, match="^imports "):
+    with pytest.raises(plugins.PluginError, match=r"^imports "):
         plugins.import_modules([name], option="imports")
 
 
