@@ -246,6 +246,11 @@ def _corruptions(path: Path, tmp: Path) -> dict[str, Path]:
     meta_member("net_arch other widths", policy=dict(meta["policy"], net_arch=[32, 32]))
     meta_member("use_sde a string", policy=dict(meta["policy"], use_sde="yes"))
     meta_member("log_std_init nan", policy=dict(meta["policy"], log_std_init=float("nan")))
+    meta_member("log_std_init 1e30", policy=dict(meta["policy"], log_std_init=1e30))
+    meta_member("log_std_init -1e30", policy=dict(meta["policy"], log_std_init=-1e30))
+    meta_member("log_std_init 45", policy=dict(meta["policy"], log_std_init=45))
+    meta_member("log_std_init 10**400", policy=dict(meta["policy"], log_std_init=10**400))
+    meta_member("clip_obs 10**400", clip_obs=10**400)
     meta_member("policy extra setting", policy=dict(meta["policy"], activation_fn="ReLU"))
     meta_member("clip_obs negative", clip_obs=-1.0)
     meta_member("clip_obs missing", clip_obs=None)
@@ -352,6 +357,11 @@ def test_corrupted_files_give_a_clear_policy_error(corrupted, cfg):
         ),
         ("net_arch huge", "is too large"),
         ("use_sde a string", "use_sde 'yes' is not a boolean"),
+        ("log_std_init 1e30", r"log_std_init 1e\+30 is outside \[-40, 40\]"),
+        ("log_std_init -1e30", r"log_std_init -1e\+30 is outside \[-40, 40\]"),
+        ("log_std_init 45", r"log_std_init 45 is outside \[-40, 40\]"),
+        ("log_std_init 10**400", r"log_std_init 10{400} is not a number"),
+        ("clip_obs 10**400", r"clip_obs 10{400} is not a positive number"),
         ("future format", "format version 99; this reverb-twin reads only version 2"),
         ("format as a string", "its meta.json has no format_version"),
     ],

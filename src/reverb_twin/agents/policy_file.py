@@ -291,13 +291,32 @@ def _architecture(meta: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"meta.json's net_arch {net_arch!r} is too large")
     if not isinstance(arch["use_sde"], bool):
         raise ValueError(f"meta.json's use_sde {arch['use_sde']!r} is not a boolean")
-    if not _finite_number(arch["log_std_init"]):
-        raise ValueError(f"meta.json's log_std_init {arch['log_std_init']!r} is not a number")
+    log_std = arch["log_std_init"]
+    if not _finite_number(log_std):
+        raise ValueError(f"meta.json's log_std_init {log_std!r} is not a number")
+    if abs(log_std) > LOG_STD_BOUND:
+        raise ValueError(
+            f"meta.json's log_std_init {log_std!r} is outside [-{LOG_STD_BOUND:g}, "
+            f"{LOG_STD_BOUND:g}] (the exploration variance exp(2 log_std_init) must be a finite, "
+            "positive float32)"
+        )
     return arch
 
 
+LOG_STD_BOUND = 40.0
+"""The largest ``|log_std_init|`` a policy file may hold: exp(2 log_std) overflows float32 above
+about 44 and underflows to 0 below about -52 (and exp(1e30) is an OverflowError)."""
+
+
 def _finite_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    """Whether ``value`` is an int or float (not a bool) of finite float value: JSON's ints are
+    unbounded, and one past float's range is no finite number (nor an OverflowError)."""
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _corrupted(name: str, err: Exception) -> PolicyError:
@@ -313,9 +332,18 @@ def _read_archive(data: bytes) -> tuple[set[str], dict[str, bytes]]:
     return set(members), found
 
 
-_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, RuntimeError)
+_ERRORS = (
+    zipfile.BadZipFile,
+    zlib.error,
+    EOFError,
+    ValueError,
+    OSError,
+    RuntimeError,
+    ArithmeticError,
+)
 """What reading a damaged file raises: zipfile, zlib, numpy's header parser, json (a
-RecursionError, too deeply nested, is a RuntimeError), an encrypted member."""
+RecursionError, too deeply nested, is a RuntimeError), an encrypted member, a number out of
+range in the network's construction (an OverflowError)."""
 
 
 def file_name(path: str | Path) -> str:
