@@ -123,8 +123,8 @@ def test_a_scheme_mismatch_is_refused(saved, cfg):
 def test_a_missing_file(tmp_path, cfg):
     with pytest.raises(PolicyError, match="does not exist"):
         load_policy(tmp_path / "nope.zip", cfg, "reverb")
-    with pytest.raises(PolicyError, match="does not exist"):
-        load_policy(tmp_path, cfg, "reverb")  # a folder is not a policy file
+    with pytest.raises(PolicyError, match=r"'[^']+' is a folder, not a policy file"):
+        load_policy(tmp_path, cfg, "reverb")
 
 
 def _rewrite(source: Path, target: Path, change, extra: dict[str, bytes] | None = None) -> Path:

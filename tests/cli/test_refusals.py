@@ -35,3 +35,27 @@ def test_a_run_seed_past_int64_is_refused_with_the_allowed_range(capsys, command
 def test_the_largest_run_seed_runs(capsys, tmp_path):
     argv = ["evaluate", "--scheme", "error", "--policy", "heuristic", "--episodes", "1"]
     assert main([*argv, "--quiet", "--seed", str(int(RUN_SEED.high))]) == 0
+
+
+def _failed(capsys, *argv: str) -> str:
+    assert main(list(argv)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+def test_a_policy_for_a_scheme_not_run_is_refused_naming_it(capsys, tmp_path):
+    policy = tmp_path / "reverb.zip"
+    policy.write_bytes(b"never read")
+    err = _failed(
+        capsys, "reproduce", "--heuristic", "--schemes", "error", "--runs", "2",
+        "--policy", f"reverb={policy}", "--out", str(tmp_path / "out"), "--quiet",
+    )  # fmt: skip
+    assert "--policy reverb=FILE: scheme 'reverb' is not run" in err
+    assert "the schemes run: error" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_evaluate_with_a_folder_for_a_policy_says_it_is_a_folder(capsys, tmp_path):
+    err = _failed(capsys, "evaluate", "--scheme", "error", "--policy", str(tmp_path), "--quiet")
+    assert f"policy file '{tmp_path}' is a folder, not a policy file" in err

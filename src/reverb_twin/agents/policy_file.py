@@ -356,6 +356,8 @@ def read_policy_file(path: str | Path) -> bytes:
     :class:`PolicyError` naming it when it is missing, too large or cannot be read."""
     path = Path(path)
     name = file_name(path)
+    if path.is_dir():
+        raise PolicyError(f"{name} is a folder, not a policy file (a .zip that train saved)")
     if not path.is_file():
         raise PolicyError(f"{name} does not exist")
     try:

@@ -39,7 +39,7 @@ from reverb_twin.agents import load_policy, shipped_seeds
 from reverb_twin.agents.base import Controller
 from reverb_twin.agents.policy_file import PolicyError, shipped_seed_path
 from reverb_twin.agents.resolver import ControllerSource, resolve_controller, source_named
-from reverb_twin.core.config.checks import LEGACY_SEED, check_integer
+from reverb_twin.core.config.checks import LEGACY_SEED, ConfigError, check_integer
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import check_scheme
 from reverb_twin.core.loading import load_config
@@ -416,6 +416,12 @@ def reproduce(
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
     how = source_named(controller, allowed=CONTROLLERS)
     policy_files = {check_scheme(s): Path(p) for s, p in (policy_files or {}).items()}
+    unused = [s for s in policy_files if s not in schemes]
+    if unused:
+        raise ConfigError(
+            f"--policy {unused[0]}=FILE: scheme {unused[0]!r} is not run (the schemes run: "
+            f"{', '.join(schemes)}): add it to --schemes, or drop its policy file"
+        )
     train_seeds = check_train_seeds(TRAIN_SEEDS if train_seeds is None else train_seeds)
     check_runs(runs)
     # Every controller that needs no training is built now, so a bad policy file or a
