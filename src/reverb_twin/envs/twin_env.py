@@ -23,6 +23,7 @@ from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.twin import check_shape
 from reverb_twin.envs.defaults import resolve_config
+from reverb_twin.envs.options import check_reset_options
 from reverb_twin.envs.spaces import action_space, observation_space
 
 
@@ -95,6 +96,7 @@ class TwinEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        check_reset_options(options)
         super().reset(seed=seed)
         obs = self.engine.reset(np.array([0]), self._streams())
         self._selected = None

@@ -23,6 +23,7 @@ from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.random_streams import EpisodeStreams
 from reverb_twin.core.twin import check_count, check_shape
 from reverb_twin.envs.defaults import resolve_config
+from reverb_twin.envs.options import check_reset_options
 from reverb_twin.envs.spaces import action_space, observation_space
 
 
@@ -89,6 +90,7 @@ class TwinVectorEnv(EngineBatch, VectorEnv):
         seed: int | Sequence[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        check_reset_options(options)
         if seed is not None:
             self._rngs = episode_streams(seed, self.num_envs)
         self._needs_reset[:] = False
