@@ -29,7 +29,7 @@ from reverb_twin.core.config.schema import DISTANCE, Config
 from reverb_twin.core.loading import load_config, parse_override
 from reverb_twin.core.schemes import REPRODUCE_SCHEMES, SCHEME_REGISTRY
 from reverb_twin.core.validation import check_scheme_name
-from reverb_twin.plugins import guard_schemes, import_modules, load_entry_points
+from reverb_twin.plugins import load_plugins
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, WorkerLostError
 
@@ -577,10 +577,7 @@ def _import_plugins(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--import", dest="modules", action="append", default=[])
     known, rest = pre.parse_known_args(argv)
-    before = set(SCHEME_REGISTRY)
-    load_entry_points()
-    import_modules(known.modules)
-    guard_schemes(SCHEME_REGISTRY, [name for name in SCHEME_REGISTRY if name not in before])
+    load_plugins(known.modules, SCHEME_REGISTRY)
     return rest, known.modules
 
 

@@ -97,3 +97,13 @@ def guard_schemes(registry: MutableMapping[str, Any], names: Iterable[str]) -> N
     for name in names:
         scheme = registry[name]
         registry[name] = dataclasses.replace(scheme, scheduler=guarded(scheme.scheduler, name))
+
+
+def load_plugins(modules: Iterable[str], registry: MutableMapping[str, Any]) -> None:
+    """What a process does first (the command line, a worker): load the entry points, import
+    ``modules`` (``--import``), then guard the schedulers of the schemes they added to the
+    scheme ``registry`` (:func:`guard_schemes`)."""
+    before = set(registry)
+    load_entry_points()
+    import_modules(modules)
+    guard_schemes(registry, [name for name in registry if name not in before])
