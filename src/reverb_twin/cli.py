@@ -27,9 +27,9 @@ from reverb_twin.core.config.checks import (
 )
 from reverb_twin.core.config.schema import DISTANCE, Config
 from reverb_twin.core.loading import load_config, parse_override
-from reverb_twin.core.schemes import REPRODUCE_SCHEMES
+from reverb_twin.core.schemes import REPRODUCE_SCHEMES, SCHEME_REGISTRY
 from reverb_twin.core.validation import check_scheme_name
-from reverb_twin.plugins import import_modules, load_entry_points
+from reverb_twin.plugins import load_plugins
 from reverb_twin.results.lock import folder_lock
 from reverb_twin.simulation.backends import Backend, WorkerLostError
 
@@ -114,6 +114,12 @@ def _load(args: argparse.Namespace) -> Config:
 
 # --- argument types: each value goes through the one checker, as a config field does ----------
 SCHEME_OF_YOUR_OWN = "a scheme of your own: --import MODULE"
+
+RUN_SEED = Range(
+    SEED.low,
+    2**63 - 1,
+    reason="the base seed of Monte Carlo runs: the episodes tables hold it in an int64 column",
+)
 
 
 def _argument(check: Callable[[str], T]) -> Callable[[str], T]:
@@ -411,7 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     p.add_argument(
         "--seed",
-        type=_integer("--seed", SEED),
+        type=_integer("--seed", RUN_SEED),
         default=0,
         help="base seed; run r uses (seed, r)",
     )
@@ -526,7 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=200,
         help="evaluation episodes after training (0: none)",
     )
-    p.add_argument("--eval-seed", type=_integer("--eval-seed", SEED), default=1000)
+    p.add_argument("--eval-seed", type=_integer("--eval-seed", RUN_SEED), default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
     p.set_defaults(func=cmd_train)
@@ -544,7 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="policy file, or 'heuristic' (default: the shipped policy)",
     )
-    p.add_argument("--seed", type=_integer("--seed", SEED), default=1000)
+    p.add_argument("--seed", type=_integer("--seed", RUN_SEED), default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
     _backend_arguments(p)
@@ -566,12 +572,12 @@ def build_parser() -> argparse.ArgumentParser:
 def _import_plugins(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """Import the plugins before the real parse, which checks scheme names against the registry
     they add to; returns argv without the ``--import`` options, and the modules imported (for
-    worker processes to import in turn)."""
+    worker processes to import in turn). The schedulers they register are guarded, so that one
+    that raises inside a run is an error naming its scheme, not a traceback."""
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--import", dest="modules", action="append", default=[])
     known, rest = pre.parse_known_args(argv)
-    load_entry_points()
-    import_modules(known.modules)
+    load_plugins(known.modules, SCHEME_REGISTRY)
     return rest, known.modules
 
 
