@@ -222,3 +222,18 @@ def test_policy_fingerprints_keep_what_the_agent_sees_of_the_channel():
         assert policy_fingerprint(base, scheme, 0) != policy_fingerprint(path_loss, scheme, 0)
     assert policy_fingerprint(base, "reverb", 0) != policy_fingerprint(base, "reverb", 1)
     assert policy_fingerprint(base, "reverb", 0) != policy_fingerprint(base, "optimal", 0)
+
+
+def test_a_run_count_that_cannot_fit_is_refused_before_any_work(tmp_path, monkeypatch):
+    from reverb_twin.studies.sweep import runner
+
+    def started(*_args, **_kwargs):
+        raise AssertionError("the sweep started work on runs = 10**18")
+
+    monkeypatch.setattr(runner, "open_results", started)
+    spec = write(tmp_path, VALID + f'controller = "heuristic"\nruns = {10**18}\n')
+    with pytest.raises(
+        ValueError, match=r"runs = 10+ needs about .* allowed up to about [\d,]+ runs"
+    ):
+        run_sweep(spec, tmp_path / "out", workers=1, progress=False, log=print)
+    assert not (tmp_path / "out").exists()

@@ -92,16 +92,17 @@ def seed_run_ranges(runs: int, seeds: int) -> list[tuple[int, int]]:
     return list(itertools.pairwise(edges))
 
 
-def check_disk(out: Path, runs: int, schemes: int) -> int:
-    """Refuse, before any work, episode tables that cannot fit on the disk of ``out``; returns
-    the bytes they need at least. (Memory does not grow with the runs: they are streamed.)"""
+def check_disk(out: Path, runs: int, schemes: int, tables: str = "schemes'") -> int:
+    """Refuse, before any work, episode tables that cannot fit on the disk of ``out``: one row
+    per run in each of ``schemes`` tables (said as ``tables``' episodes); returns the bytes they
+    need at least. (Memory does not grow with the runs: they are streamed.)"""
     needed = runs * schemes * EPISODE_BYTES
     where = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
     free = shutil.disk_usage(where).free
     if needed > free:
         raise ValueError(
             f"runs = {runs} needs about {needed / 2**30:.1f} GiB of disk for {schemes} "
-            f"schemes' episodes, more than {where} has free ({free / 2**30:.1f} GiB): allowed "
+            f"{tables} episodes, more than {where} has free ({free / 2**30:.1f} GiB): allowed "
             f"up to about {free // (schemes * EPISODE_BYTES):,} runs"
         )
     return needed

@@ -39,6 +39,7 @@ from reverb_twin.results.formats import SWEEP
 from reverb_twin.results.lifecycle import open_results
 from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import ChunkTask, chunk_tasks, joined_columns, run_jobs
+from reverb_twin.studies.reproduce import check_disk
 from reverb_twin.studies.study_run import StudyRun
 from reverb_twin.studies.sweep import cache, manifest, results
 from reverb_twin.studies.sweep.spec import (
@@ -67,8 +68,12 @@ def run_sweep(
     run = StudyRun.of(run, options)
     log = run.log
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
-    shipped = _ready_controllers(spec)
     out = Path(out)
+    # Each (point, scheme, training seed) has its runs twice: in its point file and in
+    # episodes.parquet.
+    tables = 2 * len(spec.points) * len(spec.schemes) * len(spec.train_seeds)
+    check_disk(out, spec.runs, tables, "point, scheme and seed tables'")
+    shipped = _ready_controllers(spec)
     state = manifest.make_manifest(spec, run.command)
     with open_results(out, SWEEP, state, OUTPUTS, run.resume, run.force, run.command) as previous:
         if previous.manifest is not None:
