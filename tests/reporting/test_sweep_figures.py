@@ -16,6 +16,7 @@ from reverb_twin.reporting import sweep_figures as figures
 from reverb_twin.reporting.sweep_figures import (
     draw_sweep_figures,
     load_sweep_summary,
+    save_sweep_figures,
     metrics_figure,
     pareto_figure,
     power_ratio_figure,
@@ -88,6 +89,12 @@ def make_sweep(folder, grid: dict[str, list], schemes: list[str]):
     return points
 
 
+def draw(folder, notes=None):
+    """The figures of a fake sweep folder's summary as it is: it has no point files to verify
+    it against (:func:`draw_sweep_figures` refuses it, tested below)."""
+    return save_sweep_figures(load_sweep_summary(folder), folder, notes)
+
+
 def png_size(path) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
@@ -123,7 +130,7 @@ def line(ax, scheme: str):
 def test_a_1d_numeric_sweep_draws_each_metric_against_the_field(tmp_path):
     grid = {"network.noise_scale": [2.0, 0.5, 8.0, 1.0, 4.0]}  # not sorted: the axis sorts
     make_sweep(tmp_path, grid, ["traditional", "perfect"])
-    paths = draw_sweep_figures(tmp_path)
+    paths = draw(tmp_path)
     assert_pngs(paths, ["pareto.png", "metrics.png"])
 
     fig = metrics_figure(load_sweep_summary(tmp_path))
@@ -153,7 +160,7 @@ def test_a_1d_numeric_sweep_draws_each_metric_against_the_field(tmp_path):
 def test_a_1d_categorical_sweep_keeps_the_points_order(tmp_path):
     grid = {"channel.power_method": ["exact", "azari"]}
     make_sweep(tmp_path, grid, ["reverb"])
-    assert_pngs(draw_sweep_figures(tmp_path), ["pareto.png", "metrics.png"])
+    assert_pngs(draw(tmp_path), ["pareto.png", "metrics.png"])
     ax = axes_by_ylabel(metrics_figure(load_sweep_summary(tmp_path)), "SAs per QI")
     x, y = line(ax, "reverb").get_data()
     np.testing.assert_array_equal(x, [0, 1])
@@ -165,7 +172,7 @@ def test_a_1d_categorical_sweep_keeps_the_points_order(tmp_path):
 def test_list_values_are_categories_shown_as_their_json_text(tmp_path):
     grid = {"twin.dt_requirement": [[0.01, 0.001], [0.1, 0.01]]}
     make_sweep(tmp_path, grid, ["reverb", "cost"])
-    assert_pngs(draw_sweep_figures(tmp_path), ["pareto.png", "metrics.png"])
+    assert_pngs(draw(tmp_path), ["pareto.png", "metrics.png"])
     ax = axes_by_ylabel(metrics_figure(load_sweep_summary(tmp_path)), "MRMSE of velocity")
     assert [t.get_text() for t in ax.get_xticklabels()] == ["[0.01, 0.001]", "[0.1, 0.01]"]
 
@@ -213,7 +220,7 @@ GRID_2D = {"channel.path_loss_exponent": [2.0, 3.0, 2.5], "twin.max_sensors": [2
 
 def test_a_2d_sweep_draws_a_power_ratio_heatmap_per_baseline(tmp_path):
     points = make_sweep(tmp_path, GRID_2D, ["reverb", "error", "cost"])
-    paths = draw_sweep_figures(tmp_path)
+    paths = draw(tmp_path)
     assert_pngs(paths, ["pareto.png", "power_ratio_error.png", "power_ratio_cost.png"])
     summary = load_sweep_summary(tmp_path)
     x_axis, y_axis, ratio = power_ratios(summary, "error")
@@ -254,7 +261,7 @@ def test_a_2d_sweep_without_reverb_skips_the_heatmaps_with_a_note(tmp_path, capl
     make_sweep(tmp_path, GRID_2D, ["error", "cost"])
     notes: list[str] = []
     with caplog.at_level(logging.WARNING, logger=figures.__name__):
-        assert_pngs(draw_sweep_figures(tmp_path, notes), ["pareto.png"])
+        assert_pngs(draw(tmp_path, notes), ["pareto.png"])
     assert notes == [
         "power ratio heatmaps skipped: the sweep has no 'reverb' scheme (schemes: error, cost)"
     ]
@@ -264,7 +271,7 @@ def test_a_2d_sweep_without_reverb_skips_the_heatmaps_with_a_note(tmp_path, capl
 def test_a_2d_sweep_of_reverb_alone_has_no_baseline_to_compare(tmp_path, caplog):
     make_sweep(tmp_path, GRID_2D, ["reverb"])
     with caplog.at_level(logging.WARNING, logger=figures.__name__):
-        assert_pngs(draw_sweep_figures(tmp_path), ["pareto.png"])
+        assert_pngs(draw(tmp_path), ["pareto.png"])
     assert "it has no baseline scheme (schemes: reverb)" in caplog.text
 
 
@@ -272,7 +279,7 @@ def test_a_2d_sweep_of_reverb_alone_has_no_baseline_to_compare(tmp_path, caplog)
 def test_a_3d_sweep_draws_the_pareto_view_only(tmp_path):
     grid = {**GRID_2D, "network.noise_scale": [1.0, 2.0]}
     points = make_sweep(tmp_path, grid, ["reverb", "error"])
-    assert_pngs(draw_sweep_figures(tmp_path), ["pareto.png"])
+    assert_pngs(draw(tmp_path), ["pareto.png"])
     ax = pareto_figure(load_sweep_summary(tmp_path)).axes[0]
     assert len(ax.containers[0].lines[0].get_xdata()) == len(points) == 12
 
@@ -283,13 +290,13 @@ def test_a_missing_or_damaged_summary_names_the_file(tmp_path):
     summary = tmp_path / "summary.parquet"
     summary.write_bytes(b"not parquet")
     with pytest.raises(ResultsDamagedError, match=rf"{summary}.* is damaged"):
-        draw_sweep_figures(tmp_path)
+        draw(tmp_path)
     summary.unlink()
     with pytest.raises(ResultsDamagedError, match=rf"{summary}.* is missing"):
-        draw_sweep_figures(tmp_path)
+        draw(tmp_path)
     write_table(summary, {"point": np.arange(2), "scheme": ["reverb"] * 2})
     with pytest.raises(ResultsDamagedError, match=r"lacks the columns \['metric', 'mean'"):
-        draw_sweep_figures(tmp_path)
+        draw(tmp_path)
     assert not (tmp_path / "figures").exists()
 
 
@@ -298,13 +305,28 @@ def test_a_missing_or_damaged_sweep_json_names_the_file(tmp_path):
     manifest = tmp_path / "sweep.json"
     manifest.write_text("{")
     with pytest.raises(ResultsDamagedError, match=rf"{manifest} is damaged"):
-        draw_sweep_figures(tmp_path)
+        draw(tmp_path)
     manifest.write_text(json.dumps({"format": 1}))
     with pytest.raises(ResultsDamagedError, match=rf"{manifest} lacks 'fields'"):
-        draw_sweep_figures(tmp_path)
+        draw(tmp_path)
     manifest.unlink()
     with pytest.raises(ResultsDamagedError, match=rf"{manifest} is missing"):
+        draw(tmp_path)
+
+
+def test_a_folder_without_its_point_files_is_refused(tmp_path):
+    make_sweep(tmp_path, {"twin.max_sensors": [2, 5]}, ["reverb"])
+    manifest = json.loads((tmp_path / "sweep.json").read_text())
+    manifest["spec"] |= {"seeds": [0], "eval_seed": 1000, "controller": "train"}
+    (tmp_path / "sweep.json").write_text(json.dumps(manifest))
+    point = tmp_path / "points" / "0.parquet"
+    with pytest.raises(ResultsDamagedError, match=rf"{point}: point 0 is not finished"):
         draw_sweep_figures(tmp_path)
+    manifest["completed"] = {"0": {"file": "points/0.parquet", "sha256": "0" * 64, "rows": 50}}
+    (tmp_path / "sweep.json").write_text(json.dumps(manifest))
+    with pytest.raises(ResultsDamagedError, match=rf"^{point} is missing$"):
+        draw_sweep_figures(tmp_path)
+    assert not (tmp_path / "figures").exists()
 
 
 def test_the_errors_are_value_errors_for_the_cli():

@@ -1,4 +1,6 @@
-"""The sweep figures (issue 9), drawn from a sweep folder's ``summary.parquet``.
+"""The sweep figures (issue 9), drawn from a sweep folder's summary, once it is verified: the
+summary recomputed from the point files (each checked against ``sweep.json``: sha256 and the
+identity of its point) must be the one in ``summary.parquet``.
 
 - ``pareto.png``: per plant feature, the transmit power (sum per episode) against the MRMSE,
   one marker series per scheme over every point, with 95% CI bars: down and left is better;
@@ -9,8 +11,9 @@
 
 A grid of more fields gets the Pareto view only. Each ``*_figure`` function builds a
 :class:`~matplotlib.figure.Figure` from a :class:`SweepSummary` and returns it, so that the
-drawn data can be read back; :func:`draw_sweep_figures` saves them under ``figures/``
-atomically, as the reproduction figures are saved (:mod:`reverb_twin.reporting.figures`).
+drawn data can be read back; :func:`draw_sweep_figures` verifies a folder and
+:func:`save_sweep_figures` saves its figures under ``figures/`` atomically, as the
+reproduction figures are saved (:mod:`reverb_twin.reporting.figures`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ from reverb_twin.core.schemes import display_name
 from reverb_twin.reporting.colors import scheme_color
 from reverb_twin.reporting.figures import save_figure
 from reverb_twin.results.errors import ResultsDamagedError
+from reverb_twin.results.formats import SWEEP
+from reverb_twin.results.manifest import read_manifest
+from reverb_twin.results.sweep_tables import verified_summary
 from reverb_twin.results.tables import read_table
 
 log = logging.getLogger(__name__)
@@ -169,9 +175,9 @@ class SweepSummary:
 
 
 def load_sweep_summary(folder: str | os.PathLike[str]) -> SweepSummary:
-    """Read ``sweep.json``'s swept fields and ``summary.parquet``; a missing or damaged file,
-    or a table without the columns of the sweep format, raises :class:`ResultsDamagedError`
-    naming it."""
+    """Read ``sweep.json``'s swept fields and ``summary.parquet`` as they are (unverified:
+    :func:`verified_sweep_summary` checks them); a missing or damaged file, or a table without
+    the columns of the sweep format, raises :class:`ResultsDamagedError` naming it."""
     folder = Path(folder)
     manifest = folder / SWEEP_MANIFEST
     try:
@@ -190,6 +196,31 @@ def load_sweep_summary(folder: str | os.PathLike[str]) -> SweepSummary:
     if not len(columns["point"]):
         raise ResultsDamagedError(f"{path} holds no rows")
     return SweepSummary(path, tuple(fields), columns)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    if a.dtype.kind == "f" or b.dtype.kind == "f":
+        return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
+    return bool(np.array_equal(a, b))
+
+
+def verified_sweep_summary(folder: str | os.PathLike[str]) -> SweepSummary:
+    """A finished sweep's summary, verified: ``sweep.json`` checked by the one manifest reader,
+    every point file checked against it (:func:`.sweep_tables.verified_summary`), and the
+    summary recomputed from them equal to ``summary.parquet``; anything else raises
+    :class:`ResultsDamagedError` naming the file."""
+    folder = Path(folder)
+    recomputed = verified_summary(folder, read_manifest(folder, SWEEP))
+    summary = load_sweep_summary(folder)
+    stored = summary.columns
+    if list(stored) != list(recomputed) or not all(
+        _same(stored[name], recomputed[name]) for name in recomputed
+    ):
+        raise ResultsDamagedError(
+            f"{summary.path} is not the summary of the point files beside it: run the sweep "
+            "again with --resume to rewrite it"
+        )
+    return summary
 
 
 # --------------------------------------------------------------------------------------------
@@ -360,14 +391,21 @@ def power_ratio_figure(summary: SweepSummary, baseline: str) -> Figure:
 def draw_sweep_figures(
     folder: str | os.PathLike[str], notes: list[str] | None = None
 ) -> list[Path]:
-    """Draw a sweep folder's figures into ``folder/figures/``; returns the paths written.
+    """Verify a sweep folder (:func:`verified_sweep_summary`), then draw its figures into
+    ``folder/figures/`` (:func:`save_sweep_figures`); returns the paths written."""
+    return save_sweep_figures(verified_sweep_summary(folder), folder, notes)
+
+
+def save_sweep_figures(
+    summary: SweepSummary, folder: str | os.PathLike[str], notes: list[str] | None = None
+) -> list[Path]:
+    """Draw ``summary``'s figures into ``folder/figures/``; returns the paths written.
 
     Always the Pareto view; the metrics against the field for a 1-D grid; the power ratio
     heatmaps for a 2-D grid (skipped without a REVERB scheme or a baseline: a note saying so
     is logged and, when ``notes`` is given, appended to it, as :func:`figures.draw_all` does).
     """
     folder = Path(folder)
-    summary = load_sweep_summary(folder)
     figures = {PARETO: pareto_figure(summary)}
     if len(summary.fields) == 1:
         figures[METRICS] = metrics_figure(summary)

@@ -27,12 +27,12 @@ from reverb_twin.results.errors import ResultsDamagedError
 Columns = Mapping[str, np.ndarray | Sequence[Any]]
 
 
-def to_arrow(columns: Columns) -> pa.Table:
-    """An Arrow table of equal-length columns."""
+def to_arrow(columns: Columns, metadata: Mapping[str, str] | None = None) -> pa.Table:
+    """An Arrow table of equal-length columns, with the key-value ``metadata`` of its schema."""
     lengths = {name: len(values) for name, values in columns.items()}
     if len(set(lengths.values())) > 1:
         raise ValueError(f"columns differ in length: {lengths}")
-    return pa.table({name: _array(values) for name, values in columns.items()})
+    return pa.table({name: _array(values) for name, values in columns.items()}, metadata=metadata)
 
 
 def _array(values: np.ndarray | Sequence[Any]) -> pa.Array:
@@ -42,9 +42,12 @@ def _array(values: np.ndarray | Sequence[Any]) -> pa.Array:
     return pa.array(values)
 
 
-def write_table(path: str | os.PathLike[str], columns: Columns) -> Path:
-    """Write one table atomically; returns the path."""
-    table = to_arrow(columns)
+def write_table(
+    path: str | os.PathLike[str], columns: Columns, metadata: Mapping[str, str] | None = None
+) -> Path:
+    """Write one table atomically, with the key-value ``metadata`` of its schema; returns the
+    path."""
+    table = to_arrow(columns, metadata)
     return atomic_write(path, lambda handle: pq.write_table(table, handle, compression="zstd"))
 
 
@@ -107,6 +110,22 @@ def read_table(
     except (OSError, pa.ArrowException, ValueError) as err:
         raise ResultsDamagedError(f"{path} is damaged or not a Parquet table ({err})") from None
     return {name: _numpy(table.column(name)) for name in table.column_names}
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The key-value metadata a table was written with (:func:`write_table`), without reading
+    its rows."""
+    path = Path(path)
+    try:
+        metadata = pq.read_schema(path).metadata or {}
+    except FileNotFoundError:
+        raise ResultsDamagedError(f"{path} is missing") from None
+    except (OSError, pa.ArrowException, ValueError) as err:
+        raise ResultsDamagedError(f"{path} is damaged or not a Parquet table ({err})") from None
+    try:
+        return {key.decode(): value.decode() for key, value in metadata.items()}
+    except UnicodeDecodeError as err:
+        raise ResultsDamagedError(f"{path} has metadata that is not text ({err})") from None
 
 
 def _numpy(column: pa.ChunkedArray) -> np.ndarray:

@@ -2,8 +2,9 @@
 
 It holds ``format`` (1) and ``kind`` ("sweep"); ``spec``, the spec as resolved (base config
 files with their sha256, [set], grid, explicit points, schemes, seeds, runs, eval_seed,
-controller, imports); ``fields``, the swept dotted fields in order; ``points``, each point's id,
-overrides and config fingerprint; ``completed``, per finished point its file, sha256 and rows;
+controller, imports); ``fields``, the swept dotted fields in order; ``columns``, those of every
+point file; ``points``, each point's id, overrides and config fingerprint; ``completed``, per
+finished point its file, sha256 and rows;
 ``policies``, per cached policy fingerprint its file, sha256, scheme and seed; the command
 line and the package version. Only the driver writes it, atomically, after every finished
 training and point. It is read and checked by the one manifest reader, in the format
@@ -19,6 +20,7 @@ from typing import Any
 from reverb_twin import __version__
 from reverb_twin.results import manifest
 from reverb_twin.results.formats import SWEEP
+from reverb_twin.results.sweep_tables import episode_table_columns
 from reverb_twin.studies.sweep.spec import SweepSpec
 
 MANIFEST = SWEEP.file
@@ -32,6 +34,7 @@ def make_manifest(spec: SweepSpec, command: str | None = None) -> dict[str, Any]
         "kind": SWEEP.kind,
         "spec": spec.resolved(),
         "fields": spec.fields,
+        "columns": episode_table_columns(spec.fields, spec.features, spec.shadow),
         "points": [
             {
                 "point": p.id,

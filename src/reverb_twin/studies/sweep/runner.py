@@ -6,7 +6,8 @@ Under the folder's lock, for the whole run, the driver
 2. applies the rule of every results folder (:mod:`reverb_twin.results.lifecycle`): a folder
    that holds a sweep needs ``resume`` or ``force``, one of another spec ``force``, and one of
    another command is refused; with ``resume`` it keeps the points whose files prove them
-   complete (sha256, rows, columns) and the cached policies whose files match;
+   complete (sha256, the identity of their point, rows,
+   columns) and the cached policies whose files match;
 3. trains every policy that the missing points need and the cache lacks, one task per
    (fingerprint of what the agent sees and learns, scheme, seed); each is written to
    ``policies/`` and recorded as it arrives;
@@ -37,6 +38,7 @@ from reverb_twin.agents.resolver import PortableController, read_policy, resolve
 from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.formats import SWEEP
 from reverb_twin.results.lifecycle import open_results
+from reverb_twin.results.sweep_tables import check_point, point_identity
 from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import ChunkTask, chunk_tasks, joined_columns, run_jobs
 from reverb_twin.studies.reproduce import check_disk
@@ -78,7 +80,7 @@ def run_sweep(
     with open_results(out, SWEEP, state, OUTPUTS, run.resume, run.force, run.command) as previous:
         if previous.manifest is not None:
             state["policies"] = previous.manifest["policies"]
-            state["completed"] = _verified_points(out, spec, previous.manifest, log)
+            state["completed"] = _verified_points(out, spec, previous.manifest, state, log)
             log(f"resuming in {out}: {len(state['completed'])} of {len(spec.points)} points done")
         elif run.resume:
             why = f" ({previous.problem})" if previous.problem else ""
@@ -118,17 +120,16 @@ def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], PolicyBytes | N
 
 
 def _verified_points(
-    out: Path, spec: SweepSpec, old: dict, log: Callable[[str], None]
+    out: Path, spec: SweepSpec, old: dict, new: dict, log: Callable[[str], None]
 ) -> dict[str, dict]:
-    """The recorded points whose files prove them complete; the others are said and rerun."""
-    columns = results.episode_table_columns(spec.fields, spec.features, spec.shadow)
-    rows = len(spec.schemes) * len(spec.train_seeds) * spec.runs
+    """The points recorded in ``old`` whose files prove them complete and of this spec's point
+    (the identity in ``new``, the manifest of this run); the others are said and rerun."""
     done = {}
     for point in spec.points:
         record = old["completed"].get(str(point.id))
         if not isinstance(record, dict):
             continue
-        problem = results.check_point(out, record, columns, rows)
+        problem = check_point(out, record, point_identity(new, point.id))
         if problem:
             log(f"rerunning point {point.id}: {problem}")
         else:
@@ -260,5 +261,7 @@ class _Driver:
                 table = results.point_table(
                     point, self.fields, parts, self.spec.features, self.spec.shadow
                 )
-                self.state["completed"][str(point)] = results.write_point(self.out, point, table)
+                self.state["completed"][str(point)] = results.write_point(
+                    self.out, point, table, point_identity(self.state, point)
+                )
                 manifest.write_manifest(self.out, self.state)

@@ -45,6 +45,7 @@ from reverb_twin.core.plants import make_plant
 from reverb_twin.core.plants.base import feature_names
 from reverb_twin.core.validation import check_scheme_name
 from reverb_twin.plugins import import_modules
+from reverb_twin.results.sweep_tables import evaluated_seeds
 from reverb_twin.simulation.montecarlo import default_shadow
 from reverb_twin.studies.specs import (
     SpecError,
@@ -111,7 +112,7 @@ class SweepSpec:
     @property
     def train_seeds(self) -> tuple[int, ...]:
         """The training seeds evaluated: ``seeds`` when training, else (0,) (no training)."""
-        return self.seeds if self.controller == "train" else (0,)
+        return tuple(evaluated_seeds(self.controller, self.seeds))
 
     @property
     def fields(self) -> list[str]:
