@@ -16,11 +16,11 @@ from reverb_twin.reporting import sweep_figures as figures
 from reverb_twin.reporting.sweep_figures import (
     draw_sweep_figures,
     load_sweep_summary,
-    save_sweep_figures,
     metrics_figure,
     pareto_figure,
     power_ratio_figure,
     power_ratios,
+    save_sweep_figures,
 )
 from reverb_twin.results.errors import ResultsDamagedError
 from reverb_twin.results.tables import write_table

@@ -355,6 +355,59 @@ def test_plot_draws_a_sweep_folders_figures(reference, tmp_path, capsys):
     assert (out / "figures" / "pareto.png").stat().st_size > 0
 
 
+def test_plot_refuses_a_summary_that_is_not_that_of_the_point_files(reference, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(reference[0], out)
+    summary = pd.read_parquet(out / "summary.parquet")
+    summary["mean"] = 999.0
+    summary.to_parquet(out / "summary.parquet")
+    assert main(["plot", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / 'summary.parquet'} is not the summary of the point files" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (out / "figures").exists()
+
+
+def test_plot_refuses_a_sweep_with_a_point_file_missing(reference, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(reference[0], out)
+    (out / "points" / "2.parquet").unlink()
+    assert main(["plot", str(out)]) == 2
+    assert f"{out / 'points' / '2.parquet'} is missing" in capsys.readouterr().err
+    assert not (out / "figures").exists()
+
+
+def swap_points(out: Path, a: int, b: int) -> None:
+    """Swap two point files and their records in sweep.json, sha256 and all: every digest
+    still matches the file beside it."""
+    first, second = out / "points" / f"{a}.parquet", out / "points" / f"{b}.parquet"
+    data = first.read_bytes()
+    first.write_bytes(second.read_bytes())
+    second.write_bytes(data)
+    manifest = json.loads((out / "sweep.json").read_text())
+    done = manifest["completed"]
+    for key in ("sha256", "rows"):
+        done[str(a)][key], done[str(b)][key] = done[str(b)][key], done[str(a)][key]
+    (out / "sweep.json").write_text(json.dumps(manifest))
+
+
+def test_swapped_point_files_are_refused_by_plot_and_rerun_by_resume(
+    spec_path, reference, tmp_path, capsys
+):
+    out = tmp_path / "copy"
+    shutil.copytree(reference[0], out)
+    swap_points(out, 0, 1)
+    assert main(["plot", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / 'points' / '0.parquet'} is not the file of point 0" in err
+    said = []
+    run_sweep(spec_path, out, workers=1, progress=False, resume=True, log=said.append)
+    assert any(s.startswith("rerunning point 0: ") and "holds point 1" in s for s in said)
+    assert any(s.startswith("rerunning point 1: ") and "holds point 0" in s for s in said)
+    assert f"resuming in {out}: 2 of 4 points done" in said
+    same_results(reference[0], out)
+
+
 @pytest.mark.parametrize("controller", ["shipped", "heuristic"])
 def test_controllers_without_training_equal_evaluate(controller, tmp_path, monkeypatch):
     from reverb_twin.agents import EnergyPumpingController, ppo, shipped_policy_path
