@@ -98,7 +98,7 @@ BAD_SPECS = [
     (VALID + "seeds = 3\n", r"seeds must be a list of integers, got 3"),
     (VALID + "seeds = [1, 1]\n", r"seeds names 1 twice"),
     (VALID + 'controller = "magic"\n', r"controller = 'magic' is unknown: allowed train, heur"),
-    (VALID + 'imports = ["no_such_module_xyz"]\n', r"imports: --import no_such_module_xyz: cannot"),
+    (VALID + 'imports = ["no_such_module_xyz"]\n', r"imports no_such_module_xyz: cannot"),
     (VALID + "imports = [3]\n", r"imports must be a list of names"),
     (VALID + 'base = "missing.toml"\n', r"base: config file '.*missing.toml' does not exist"),
     (VALID + 'base = ["a.toml", ""]\n', r"base must be a config file name or a list"),

@@ -18,7 +18,8 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, Protocol
 
 from reverb_twin.core.config.checks import COUNT, check_choice, check_integer
-from reverb_twin.plugins import import_modules, load_entry_points
+from reverb_twin.core.schemes import SCHEME_REGISTRY
+from reverb_twin.plugins import load_plugins
 
 BACKENDS = ("local", "dask")
 
@@ -56,8 +57,7 @@ def prepare_worker(imports: Sequence[str] = ()) -> None:
         pass
     else:
         torch.set_num_threads(1)
-    load_entry_points()
-    import_modules(imports)
+    load_plugins(imports, SCHEME_REGISTRY)  # as the driver's CLI did: its schedulers guarded
     _PREPARED.add(key)
 
 

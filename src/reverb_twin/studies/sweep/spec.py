@@ -191,9 +191,9 @@ def load_spec(path: str | Path) -> SweepSpec:
         reject_unknown("", data, KEYS, "key")
         imports = check_names("imports", data.get("imports", []))
         try:
-            import_modules(imports)
+            import_modules(imports, option="imports")
         except ValueError as err:
-            raise SpecError(f"{where}: imports: {err}") from None
+            raise SpecError(f"{where}: {err}") from None
         controller = check_choice("controller", data.get("controller", "train"), CONTROLLERS)
         if "schemes" not in data:
             raise ConfigError('schemes is missing: give a list, e.g. schemes = ["reverb"]')
