@@ -16,8 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from reverb_twin.core.config.checks import (
+    check_all_finite,
+    check_batch,
+    check_covariances,
+    check_shape,
+)
 from reverb_twin.core.plants import Plant
-from reverb_twin.core.plants.base import wrap_residual
+from reverb_twin.core.plants.base import action_dim, state_dim, wrap_residual
 from reverb_twin.core.random_streams import symmetrize
 
 
@@ -25,7 +31,15 @@ def predict(
     mean: np.ndarray, cov: np.ndarray, plant: Plant, action: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """EKF prior (eq. mu_prior, prior_error): (B, K) mean and (B, K, K) covariance, after the
-    plant's ``action`` (B, A)."""
+    plant's ``action`` (B, A) ((B,) for one action component). A ValueError names a belief or
+    action of the wrong shape, an empty batch, a non-finite value or a covariance that is not
+    symmetric PSD."""
+    k, a = state_dim(plant), action_dim(plant)
+    mean = check_batch("mean", mean, (k,), f"(B, K) = (B, {k})")
+    b = len(mean)
+    cov = check_covariances("cov", check_shape(cov, "cov", (b, k, k), "(B, K, K)"))
+    shape, symbols = ((b,), "(B,)") if a == 1 and np.ndim(action) == 1 else ((b, a), "(B, A)")
+    action = check_all_finite("action", check_shape(action, "action", shape, symbols))
     jac = batch_last(plant.jacobian(mean, action))
     # Batch last (see below): numpy's matmul over B tiny matrices is several times slower.
     prior_cov = _mm(_mm(jac, batch_last(cov)), _t(jac)) + plant.process_noise_cov[..., None]
@@ -125,7 +139,23 @@ def update(
 
     mean (B, K), cov (B, K, K); H (M, D, K) and R (M, D, D) of the SA network; readings z
     (B, M, D) (unscheduled entries are ignored, NaN allowed); mask (B, M) of the scheduled SAs.
+    A ValueError names an argument of the wrong shape, an empty batch, a non-finite value, or a
+    covariance (cov, R) that is not symmetric PSD.
     """
+    if np.ndim(H) != 3:
+        raise ValueError(f"H must have shape (M, D, K), got {np.shape(H)}")
+    m, d, k = np.shape(H)
+    H = check_all_finite("H", check_shape(H, "H", (m, d, k), "(M, D, K)"))
+    mean = check_batch("mean", mean, (k,), f"(B, K) = (B, {k})")
+    b = len(mean)
+    cov = check_covariances("cov", check_shape(cov, "cov", (b, k, k), "(B, K, K)"))
+    R = check_covariances("R", check_shape(R, "R", (m, d, d), "(M, D, D)"))
+    mask = np.asarray(mask)
+    if mask.dtype != bool or mask.shape != (b, m):
+        raise ValueError(f"mask must be booleans of shape (B, M) = {(b, m)}, got {mask.shape}")
+    z = check_shape(z, "z", (b, m, d), "(B, M, D)")
+    if not np.isfinite(z[mask]).all():
+        raise ValueError("z must be finite where mask schedules an SA: it holds NaN or infinity")
     return _fold_selected(mean, cov, H, R, z, mask)
 
 

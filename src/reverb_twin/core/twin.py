@@ -34,6 +34,7 @@ import numpy as np
 
 from reverb_twin.core import ekf
 from reverb_twin.core.beliefs import Belief, Evidence, KalmanBelief, TrackingBelief
+from reverb_twin.core.config.checks import check_shape
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.plants import Plant, make_plant
 from reverb_twin.core.plants.base import action_dim, periodic, state_dim
@@ -100,18 +101,6 @@ def check_index(index: object, size: int, name: str = "index") -> np.ndarray:
     if repeated.size:
         raise ValueError(f"{name} must not repeat an episode, got {repeated[0]} more than once")
     return index
-
-
-def check_shape(value: object, name: str, shape: tuple[int, ...], symbols: str) -> np.ndarray:
-    """``value`` as a float64 array of ``shape``, or a ValueError naming ``name`` and the shape,
-    both in ``symbols`` (e.g. "(B, K)") and in numbers."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a numeric array of shape {symbols} = {shape}") from None
-    if array.shape != shape:
-        raise ValueError(f"{name} must have shape {symbols} = {shape}, got {array.shape}")
-    return array
 
 
 def check_finite(finite: dict[str, np.ndarray], episodes: np.ndarray, qi: np.ndarray) -> None:

@@ -246,3 +246,58 @@ def as_tuples(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return tuple(as_tuples(v) for v in value)
     return value
+
+
+# --------------------------------------------------------------------------------------------
+# Arrays given to the Python API (the EKF, schedulers, channel, SA network, twin). Each is one
+# vectorized pass over the batch, so that a hot path pays a few microseconds for it.
+# --------------------------------------------------------------------------------------------
+def check_shape(value: object, name: str, shape: tuple[int, ...], symbols: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``, or a ValueError naming ``name`` and the shape,
+    both in ``symbols`` (e.g. "(B, K)") and in numbers."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape {symbols} = {shape}") from None
+    if array.shape != shape:
+        raise ValueError(f"{name} must have shape {symbols} = {shape}, got {array.shape}")
+    return array
+
+
+def check_all_finite(name: str, array: np.ndarray) -> np.ndarray:
+    """``array`` if it holds no NaN or infinity, else a ValueError naming ``name``."""
+    if not np.isfinite(array).all():
+        raise ValueError(f"{name} must be finite: it holds NaN or infinity")
+    return array
+
+
+def check_batch(name: str, value: object, tail: tuple[int, ...], symbols: str) -> np.ndarray:
+    """A non-empty, finite float64 batch (B, *tail), B >= 1; ``symbols`` names the shape."""
+    array = check_shape(value, name, (np.shape(value)[:1] or (0,))[:1] + tail, symbols)
+    if not len(array):
+        raise ValueError(f"{name} must have shape {symbols} with B >= 1, got an empty batch")
+    return check_all_finite(name, array)
+
+
+def check_covariances(name: str, cov: np.ndarray) -> np.ndarray:
+    """Refuse a batch of covariances (B, K, K) that is not finite, symmetric and positive
+    semi-definite, within 1e-9 of each matrix's largest entry (round-off of the Joseph form)."""
+    check_all_finite(name, cov)
+    scale = np.abs(cov).max(axis=(1, 2), initial=0.0)[:, None, None] + np.finfo(float).tiny
+    if not np.all(np.abs(cov - cov.swapaxes(1, 2)) <= 1e-9 * scale):
+        raise ValueError(f"{name} must be symmetric (B, K, K) covariances")
+    # K = 1, 2 in closed form (the plants of the paper); larger K by eigenvalues.
+    k, tol = cov.shape[1], -1e-9 * scale[:, 0, 0]
+    diag = np.diagonal(cov, axis1=1, axis2=2)
+    if k <= 2:
+        ok = np.all(diag >= tol[:, None], axis=1)
+        if k == 2:
+            ok &= diag[:, 0] * diag[:, 1] - cov[:, 0, 1] * cov[:, 1, 0] >= tol * scale[:, 0, 0]
+    else:
+        ok = np.linalg.eigvalsh(cov)[:, 0] >= tol
+    if not ok.all():
+        raise ValueError(
+            f"{name} must be positive semi-definite: episode {int(np.flatnonzero(~ok)[0])} "
+            "has a negative eigenvalue (allowed >= 0)"
+        )
+    return cov
