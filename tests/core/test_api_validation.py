@@ -207,15 +207,19 @@ def test_a_non_finite_reading_or_eta_is_refused(value):
     twin = DigitalTwin(load_config(), "error", batch_size=B)  # schedules C SAs every QI
     rng = np.random.default_rng(4)
     state = _state()
-    state[1, 0] = value  # the world's SAs read a broken state
-    with pytest.raises(ValueError, match=r"^non-finite observations in episode 1 at QI 1$"):
+    state[1, 0] = value  # the world's SAs refuse to read a broken state (SensorNetwork.observe)
+    with pytest.raises(
+        ValueError, match=r"^true_state must be finite, got NaN or inf.* \(row 1\)$"
+    ):
         qi(twin, state, np.zeros(B), None, rng)
     eta = np.full((B, 2), 10.0)
     eta[3, 1] = value
     with pytest.raises(ValueError, match=r"^non-finite eta in episode 3 at QI 1$"):
         qi(twin, _state(), np.zeros(B), eta, rng)
-    # With index, the error names the twin's episode, not the position in the arrays.
-    with pytest.raises(ValueError, match=r"^non-finite observations in episode 3 at QI 1$"):
+    # A non-finite reading of a finite state (the poisoned tests below) names the twin's episode.
+    with pytest.raises(
+        ValueError, match=r"^true_state must be finite, got NaN or inf.* \(row 1\)$"
+    ):
         qi(twin, state[:2], np.zeros(2), None, rng, index=[0, 3])
     assert np.isfinite(twin.mean).all() and np.all(twin.qi == 0)
 

@@ -332,6 +332,12 @@ class DigitalTwin:
             belief = JointBelief(self.mean[rows], self.parameter_mean[rows], self.joint_cov[rows])
             joint_prior = self.tracker.tracking.predict(belief, self.plant, action)
             prior_mean, prior_cov = joint_prior.mean, joint_prior.state_cov
+        # A non-finite prior is the twin's own result: named here, before a scheduler sees it.
+        check_finite(
+            {"belief covariance": np.isfinite(prior_cov), "belief mean": np.isfinite(prior_mean)},
+            episodes,
+            qi,
+        )
         xi2_bar = self.xi2_bar(eta, batch)
         schedule = self.schedule(prior_cov, xi2_bar, rng)
         seen = observe(schedule.mask, self.belief.starts_exact)

@@ -265,9 +265,12 @@ def check_shape(value: object, name: str, shape: tuple[int, ...], symbols: str) 
 
 
 def check_all_finite(name: str, array: np.ndarray) -> np.ndarray:
-    """``array`` if it holds no NaN or infinity, else a ValueError naming ``name``."""
-    if not np.isfinite(array).all():
-        raise ValueError(f"{name} must be finite: it holds NaN or infinity")
+    """``array`` if it holds no NaN or infinity, else a ValueError naming ``name`` and, for a
+    batch, the first row that does."""
+    finite = np.isfinite(array)
+    if not finite.all():
+        row = f" (row {int(np.flatnonzero(~finite.reshape(len(array), -1).all(axis=1))[0])})"
+        raise ValueError(f"{name} must be finite, got NaN or infinity{row if array.ndim else ''}")
     return array
 
 

@@ -19,9 +19,29 @@ from typing import Literal
 import numpy as np
 from scipy import stats
 
+from reverb_twin.core.config.checks import (
+    COUNT,
+    NON_NEGATIVE,
+    POSITIVE,
+    Range,
+    check_all_finite,
+    check_integer,
+    check_number,
+)
 from reverb_twin.core.config.schema import ChannelConfig
 
 PowerMethod = Literal["exact", "azari"]
+# An outage probability strictly inside (0, 1): y_Q is 0 at eps = 0 (infinite power) and
+# undefined beyond 1.
+PROBABILITY = Range(0, 1, True, True, "an outage probability: y_Q is 0 at 0, undefined past 1")
+
+
+def _non_negative(name: str, value: np.ndarray | float) -> np.ndarray:
+    """``value`` as a finite float64 array >= 0, or a ValueError naming ``name``."""
+    array = check_all_finite(name, np.asarray(value, dtype=np.float64))
+    if np.any(array < 0):
+        raise ValueError(f"{name} must be in [0, inf), got {array[array < 0].flat[0]:g}")
+    return array
 
 
 def snr_threshold(channel: ChannelConfig) -> float:
@@ -30,12 +50,17 @@ def snr_threshold(channel: ChannelConfig) -> float:
 
 
 def marcum_q1(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
-    """Marcum Q1(a, b) = ncx2.sf(b^2, 2, a^2), exact (docs/design.md, 'Reading the paper')."""
+    """Marcum Q1(a, b) = ncx2.sf(b^2, 2, a^2), exact (docs/design.md, 'Reading the paper'), for
+    finite a, b >= 0 (a ValueError names the other)."""
+    a, b = _non_negative("a", a), _non_negative("b", b)
     return stats.ncx2.sf(np.square(b), 2, np.square(a))
 
 
 def y_q_exact(rician_factor: float, eps: float) -> float:
-    """y_Q with 1 - Q1(sqrt(2G), y_Q) = eps, by inverting the non-central chi-square exactly."""
+    """y_Q with 1 - Q1(sqrt(2G), y_Q) = eps, by inverting the non-central chi-square exactly,
+    for G in [0, inf) and eps in (0, 1) (a ValueError names the other)."""
+    rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
+    eps = check_number("eps", eps, PROBABILITY)
     return float(np.sqrt(stats.ncx2.ppf(eps, 2, 2.0 * rician_factor)))
 
 
@@ -108,8 +133,14 @@ def outage_probability(
     n_samples: int,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Estimate P[latency > tau_max] at ``power`` [W] and ``distance`` [m] from sampled fading."""
-    power, distance = np.broadcast_arrays(np.asarray(power, float), np.asarray(distance, float))
+    """Estimate P[latency > tau_max] at ``power`` [W] in [0, inf) and ``distance`` [m] in
+    (0, inf) from ``n_samples`` >= 1 sampled fadings (a ValueError names a value out of range)."""
+    power = _non_negative("power", power)
+    distance = _non_negative("distance", distance)
+    if np.any(distance == 0):
+        raise ValueError(f"distance must be in {POSITIVE} metres, got 0")
+    n_samples = check_integer("n_samples", n_samples, COUNT)
+    power, distance = np.broadcast_arrays(power, distance)
     gains = sample_rician_gain(channel.rician_factor, (n_samples, *power.shape), rng)
     snr = (
         channel.system_gain

@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from reverb_twin.core.config.checks import ConfigError, check_covariance
+from reverb_twin.core.config.checks import ConfigError, check_batch, check_covariance
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.radio.channel import required_power
 from reverb_twin.core.random_streams import RandomSource, psd_factor, standard_normal
@@ -117,11 +117,14 @@ class SensorNetwork:
 
         Noise is drawn for every SA whatever the mask, so the random stream, and therefore every
         other draw, is the same under any scheduler (common random numbers across schemes).
+        A ValueError names a state that is not a finite, non-empty (B, K) or a mask not (B, M).
         """
-        b, (m, d, k) = len(true_state), self.H.shape
-        clean = (np.asarray(true_state, dtype=np.float64) @ self.H.reshape(m * d, k).T).reshape(
-            b, m, d
-        )
+        m, d, k = self.H.shape
+        true_state = check_batch("true_state", true_state, (k,), f"(B, K) = (B, {k})")
+        b = len(true_state)
+        if np.shape(mask) != (b, m):
+            raise ValueError(f"mask must have shape (B, M) = {(b, m)}, got {np.shape(mask)}")
+        clean = (true_state @ self.H.reshape(m * d, k).T).reshape(b, m, d)
         white = standard_normal(rng, b, (m, d))
         if d == 1:  # scalar readings: the factor of C_w_m is the noise std
             noise = white * self._noise_factor[:, :, 0]

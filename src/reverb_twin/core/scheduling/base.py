@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from reverb_twin.core import ekf
+from reverb_twin.core.config.checks import check_covariances
 from reverb_twin.core.radio.sensors import SensorNetwork
 
 
@@ -61,10 +62,14 @@ def meets_requirement(cov: np.ndarray, xi2_bar: np.ndarray) -> np.ndarray:
 def check_inputs(
     prior_cov: np.ndarray, network: SensorNetwork, xi2_bar: np.ndarray, max_sensors: int
 ) -> None:
-    """Raise ValueError for inputs a scheduler cannot take, naming the argument."""
+    """Raise ValueError for inputs a scheduler cannot take, naming the argument: shapes, an
+    empty batch, a prior that is not finite, symmetric PSD, a requirement not in (0, inf)."""
+    if np.ndim(xi2_bar) != 2 or not len(xi2_bar):
+        raise ValueError(f"xi2_bar must have shape (B, K) with B >= 1, got {np.shape(xi2_bar)}")
     b, k = xi2_bar.shape
-    if prior_cov.shape != (b, k, k):
-        raise ValueError(f"prior_cov must have shape {(b, k, k)}, got {prior_cov.shape}")
+    if np.shape(prior_cov) != (b, k, k):
+        raise ValueError(f"prior_cov must have shape {(b, k, k)}, got {np.shape(prior_cov)}")
+    check_covariances("prior_cov", np.asarray(prior_cov, dtype=np.float64))
     if network.state_dim != k:
         raise ValueError(f"the network measures K = {network.state_dim} features, not {k}")
     if (
@@ -73,5 +78,5 @@ def check_inputs(
         or max_sensors < 1
     ):
         raise ValueError(f"max_sensors (C) = {max_sensors!r} is out of range: allowed [1, inf)")
-    if not np.all(xi2_bar > 0):
-        raise ValueError("xi2_bar must be positive variances: allowed (0, inf)")
+    if not np.all((xi2_bar > 0) & (xi2_bar < np.inf)):
+        raise ValueError("xi2_bar must be positive finite variances: allowed (0, inf)")
