@@ -34,7 +34,7 @@ import numpy as np
 
 from reverb_twin.core import ekf
 from reverb_twin.core.beliefs import Belief, Evidence, KalmanBelief, TrackingBelief
-from reverb_twin.core.config.checks import check_shape
+from reverb_twin.core.config.checks import check_covariances, check_shape
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.plants import Plant, make_plant
 from reverb_twin.core.plants.base import action_dim, periodic, state_dim
@@ -214,12 +214,57 @@ class DigitalTwin:
         """The scheme's schedule for priors (B, K, K) and requirements (B, K), chosen among the
         schedulable SAs only; SA indices and the order are the whole network's."""
         if self.schedulable.all():
-            return self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
+            chosen = self.scheduler(prior_cov, self.network, xi2_bar, self.max_sensors, rng)
+            return self._check_schedule(chosen, prior_cov.shape)
         index = np.flatnonzero(self.schedulable)
         reachable = self.network.subset(index)
         c = min(self.max_sensors, len(index))
         chosen = self.scheduler(prior_cov, reachable, xi2_bar, c, rng)
-        return chosen.embedded(index, self.network, self.max_sensors)
+        if not isinstance(chosen, Schedule) or np.shape(chosen.mask) != (
+            len(prior_cov),
+            len(index),
+        ):
+            self._refuse(
+                f"it must return a Schedule of mask (B, M) = {(len(prior_cov), len(index))}"
+            )
+        return self._check_schedule(
+            chosen.embedded(index, self.network, self.max_sensors), prior_cov.shape
+        )
+
+    def _refuse(self, problem: str) -> None:
+        raise ValueError(
+            f"scheme {self.scheme!r}'s scheduler broke the scheduler contract: {problem}"
+        )
+
+    def _check_schedule(self, chosen: object, shape: tuple[int, ...]) -> Schedule:
+        """``chosen`` if it keeps the scheduler contract: a :class:`Schedule` whose mask (B, M)
+        picks at most C SAs per episode, all schedulable (within channel.max_power_w), and
+        whose posterior, if the scheduler gave one, is a finite symmetric PSD (B, K, K); else a
+        ValueError naming the scheme. One vectorized pass per check, as the twin's others."""
+        b, m = shape[0], self.network.n_sensors
+        if not isinstance(chosen, Schedule) or np.shape(chosen.mask) != (b, m):
+            self._refuse(f"it must return a Schedule of mask (B, M) = {(b, m)}")
+        mask = np.asarray(chosen.mask, dtype=bool)
+        widest = int(mask.sum(axis=1).max(initial=0))
+        if widest > self.max_sensors:
+            self._refuse(
+                f"it scheduled {widest} SAs in a QI, more than C = {self.max_sensors} "
+                "(twin.max_sensors)"
+            )
+        unreachable = (mask & ~self.schedulable).any(axis=0)
+        if unreachable.any():
+            sa = int(np.flatnonzero(unreachable)[0])
+            self._refuse(
+                f"it scheduled SA {sa}, whose Lemma 1 power {self.sensor_power[sa]:.4g} W is over "
+                f"channel.max_power_w = {self.config.channel.max_power_w:g} W"
+            )
+        if chosen.given_posterior is not None:  # the scheduler's own, not the EKF's
+            try:
+                posterior = check_shape(chosen.given_posterior, "posterior", shape, "(B, K, K)")
+                check_covariances("posterior", posterior)
+            except ValueError as err:
+                self._refuse(str(err))
+        return chosen
 
     def scheduled_power(self, mask: np.ndarray) -> np.ndarray:
         """(B,) eq. power_require summed over each episode's scheduled SAs, ``mask`` (B, M), in
@@ -315,6 +360,8 @@ class DigitalTwin:
         else:
             rows = episodes = check_index(index, self.batch_size)
             batch, b = len(rows), "len(index)"
+            if not batch:
+                raise ValueError("index must name at least one episode, got none")
         k, a = state_dim(self.plant), action_dim(self.plant)
         if a == 1 and np.ndim(action) == 1:
             action = np.asarray(action)[:, None]

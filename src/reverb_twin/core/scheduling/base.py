@@ -39,6 +39,12 @@ class Schedule:
             )
         return self._posterior
 
+    @property
+    def given_posterior(self) -> np.ndarray | None:
+        """The posterior the scheduler gave, None where it is left to the EKF (the twin checks
+        the scheduler's own)."""
+        return self._posterior
+
     def embedded(self, index: np.ndarray, network: SensorNetwork, max_sensors: int) -> Schedule:
         """This schedule, chosen among the SAs ``index`` of ``network`` only, in that network's
         SA indices: mask (B, M), order (B, max_sensors) -1 padded, the same posterior."""
