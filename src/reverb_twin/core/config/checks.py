@@ -269,8 +269,10 @@ def check_all_finite(name: str, array: np.ndarray) -> np.ndarray:
     batch, the first row that does."""
     finite = np.isfinite(array)
     if not finite.all():
-        row = f" (row {int(np.flatnonzero(~finite.reshape(len(array), -1).all(axis=1))[0])})"
-        raise ValueError(f"{name} must be finite, got NaN or infinity{row if array.ndim else ''}")
+        row = ""
+        if array.ndim:
+            row = f" (row {int(np.flatnonzero(~finite.reshape(len(array), -1).all(axis=1))[0])})"
+        raise ValueError(f"{name} must be finite, got NaN or infinity{row}")
     return array
 
 
