@@ -288,18 +288,20 @@ def check_covariances(name: str, cov: np.ndarray) -> np.ndarray:
     """Refuse a batch of covariances (B, K, K) that is not finite, symmetric and positive
     semi-definite, within 1e-9 of each matrix's largest entry (round-off of the Joseph form)."""
     check_all_finite(name, cov)
-    scale = np.abs(cov).max(axis=(1, 2), initial=0.0)[:, None, None] + np.finfo(float).tiny
-    if not np.all(np.abs(cov - cov.swapaxes(1, 2)) <= 1e-9 * scale):
-        raise ValueError(f"{name} must be symmetric (B, K, K) covariances")
-    # K = 1, 2 in closed form (the plants of the paper); larger K by eigenvalues.
-    k, tol = cov.shape[1], -1e-9 * scale[:, 0, 0]
+    k = cov.shape[1]
     diag = np.diagonal(cov, axis1=1, axis2=2)
-    if k <= 2:
-        ok = np.all(diag >= tol[:, None], axis=1)
-        if k == 2:
-            ok &= diag[:, 0] * diag[:, 1] - cov[:, 0, 1] * cov[:, 1, 0] >= tol * scale[:, 0, 0]
+    if k <= 2:  # the plants of the paper, in closed form: a few vector operations over B
+        scale = np.abs(diag).max(axis=1, initial=0.0) + np.finfo(float).tiny
+        upper, lower = cov[:, 0, -1], cov[:, -1, 0]
+        symmetric = np.abs(upper - lower) <= 1e-9 * scale
+        det = diag[:, 0] * diag[:, -1] - upper * lower if k == 2 else 0.0
+        ok = (diag.min(axis=1) >= -1e-9 * scale) & (det >= -1e-9 * scale**2)
     else:
-        ok = np.linalg.eigvalsh(cov)[:, 0] >= tol
+        scale = np.abs(cov).max(axis=(1, 2)) + np.finfo(float).tiny
+        symmetric = np.all(np.abs(cov - cov.swapaxes(1, 2)) <= 1e-9 * scale[:, None, None], (1, 2))
+        ok = np.linalg.eigvalsh(cov)[:, 0] >= -1e-9 * scale
+    if not symmetric.all():
+        raise ValueError(f"{name} must be symmetric (B, K, K) covariances")
     if not ok.all():
         raise ValueError(
             f"{name} must be positive semi-definite: episode {int(np.flatnonzero(~ok)[0])} "
