@@ -15,7 +15,9 @@ from reverb_twin.results.formats import CALIBRATE, FORMATS, REPRODUCE, SWEEP
 from reverb_twin.results.lifecycle import Previous, open_results, prepare
 from reverb_twin.results.lock import LOCK_FILE
 
-OUTPUTS = ("episodes", "summary.csv")
+OUTPUTS = ("tables", "table.csv")
+"""Outputs of a test command: none is any real command's mark (results.formats), so a folder
+belongs to a command through its manifest alone."""
 
 
 def _valid(fmt: manifest.ManifestFormat, **changes) -> dict:
@@ -38,9 +40,9 @@ def _write(folder: Path, fmt: manifest.ManifestFormat, data) -> Path:
 def _with_results(folder: Path, fmt=REPRODUCE, **changes) -> Path:
     """A folder holding ``fmt``'s manifest and two outputs, and a file of nobody's."""
     _write(folder, fmt, _valid(fmt, **changes))
-    (folder / "episodes").mkdir()
-    (folder / "episodes" / "perfect.parquet").write_bytes(b"rows")
-    (folder / "summary.csv").write_text("scheme\n")
+    (folder / "tables").mkdir()
+    (folder / "tables" / "perfect.parquet").write_bytes(b"rows")
+    (folder / "table.csv").write_text("scheme\n")
     (folder / "notes.txt").write_text("mine")
     return folder
 
@@ -164,10 +166,10 @@ def test_a_folder_with_results_needs_resume_or_force(tmp_path, fmt):
 def test_outputs_without_a_manifest_are_results_too(tmp_path):
     folder = tmp_path / "out"
     folder.mkdir()
-    (folder / "summary.csv").write_text("scheme\n")
+    (folder / "table.csv").write_text("scheme\n")
     with pytest.raises(ResultsConflictError, match="pass --resume"):
         prepare(folder, REPRODUCE, _valid(REPRODUCE), OUTPUTS, resume=False, force=False)
-    assert (folder / "summary.csv").is_file()
+    assert (folder / "table.csv").is_file()
 
 
 @pytest.mark.parametrize("flags", [{}, {"resume": True}, {"force": True}])
@@ -183,7 +185,7 @@ def test_another_commands_folder_is_refused_even_with_force(tmp_path, fmt, flags
             f"{folder} holds {other.kind} results ({other.file}), not {fmt.kind} results: "
             f"choose another output folder (--force replaces only {fmt.kind}'s own results)"
         )
-        assert (folder / other.file).is_file() and (folder / "summary.csv").is_file()
+        assert (folder / other.file).is_file() and (folder / "table.csv").is_file()
 
 
 @pytest.mark.parametrize("resume", [False, True])
