@@ -115,12 +115,6 @@ def _load(args: argparse.Namespace) -> Config:
 # --- argument types: each value goes through the one checker, as a config field does ----------
 SCHEME_OF_YOUR_OWN = "a scheme of your own: --import MODULE"
 
-RUN_SEED = Range(
-    SEED.low,
-    2**63 - 1,
-    reason="the base seed of Monte Carlo runs: the episodes tables hold it in an int64 column",
-)
-
 
 def _argument(check: Callable[[str], T]) -> Callable[[str], T]:
     """An argparse type: ``check(text)``, whose :class:`ConfigError` (naming the option, the
@@ -417,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     p.add_argument(
         "--seed",
-        type=_integer("--seed", RUN_SEED),
+        type=_integer("--seed", SEED),
         default=0,
         help="base seed; run r uses (seed, r)",
     )
@@ -532,7 +526,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=200,
         help="evaluation episodes after training (0: none)",
     )
-    p.add_argument("--eval-seed", type=_integer("--eval-seed", RUN_SEED), default=1000)
+    p.add_argument("--eval-seed", type=_integer("--eval-seed", SEED), default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
     p.set_defaults(func=cmd_train)
@@ -550,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="policy file, or 'heuristic' (default: the shipped policy)",
     )
-    p.add_argument("--seed", type=_integer("--seed", RUN_SEED), default=1000)
+    p.add_argument("--seed", type=_integer("--seed", SEED), default=1000)
     p.add_argument("--quiet", action="store_true")
     _config_arguments(p)
     _backend_arguments(p)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from reverb_twin.cli import RUN_SEED, main
+from reverb_twin.cli import main
+from reverb_twin.core.config.checks import SEED
 
 TOO_LARGE = [2**63, 2**64, 2**200]
 
@@ -34,7 +35,7 @@ def test_a_run_seed_past_int64_is_refused_with_the_allowed_range(capsys, command
 
 def test_the_largest_run_seed_runs(capsys, tmp_path):
     argv = ["evaluate", "--scheme", "error", "--policy", "heuristic", "--episodes", "1"]
-    assert main([*argv, "--quiet", "--seed", str(int(RUN_SEED.high))]) == 0
+    assert main([*argv, "--quiet", "--seed", str(int(SEED.high))]) == 0
 
 
 def _failed(capsys, *argv: str) -> str:

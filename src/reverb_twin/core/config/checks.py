@@ -66,8 +66,11 @@ VARIANCE = Range(
 )
 VARIANCE_OR_ZERO = dataclasses.replace(VARIANCE, low=0)
 COVARIANCE_ENTRY = dataclasses.replace(VARIANCE, low=-VARIANCE.high)
-SEED = dataclasses.replace(
-    NON_NEGATIVE, reason="numpy's SeedSequence takes any non-negative integer"
+SEED = Range(
+    0,
+    2**63 - 1,
+    reason="numpy's SeedSequence takes any non-negative integer, but the episodes tables hold a "
+    "base seed in an int64 column",
 )
 LEGACY_SEED = Range(
     0,
