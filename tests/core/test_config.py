@@ -641,3 +641,13 @@ def test_process_noise_scale_one_runs_the_episodes_of_the_unscaled_c_u(monkeypat
 def test_a_bad_process_noise_scale_names_the_field_and_the_range(scale, message):
     with pytest.raises(ConfigError, match=rf"^plant\.process_noise_scale .*{message}"):
         load_config().with_overrides({"plant.process_noise_scale": scale})
+
+
+@pytest.mark.parametrize("value", [1e30, -1e30, 40.5, -52.0])
+def test_a_log_std_init_whose_exp_overflows_is_refused_naming_the_field_and_the_range(value):
+    # exp(2 log_std_init) overflows float32 above about 44 (and exp(1e30) is an OverflowError):
+    # refused with the range a policy file's log_std_init is held to.
+    message = r"^ppo\.log_std_init = \S+ is out of range: allowed \[-40, 40\] \(the exploration"
+    with pytest.raises(ConfigError, match=message):
+        load_config(overrides={"ppo.log_std_init": value})
+    assert load_config(overrides={"ppo.log_std_init": -40.0}).ppo.log_std_init == -40.0

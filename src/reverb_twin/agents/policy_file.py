@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from reverb_twin.core.config.checks import ConfigError
-from reverb_twin.core.config.schema import Config, config_from_dict
+from reverb_twin.core.config.schema import LOG_STD_INIT, Config, config_from_dict
 from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.schemes import is_scheme, scheme_names
 from reverb_twin.core.validation import validate
@@ -294,18 +294,9 @@ def _architecture(meta: dict[str, Any]) -> dict[str, Any]:
     log_std = arch["log_std_init"]
     if not _finite_number(log_std):
         raise ValueError(f"meta.json's log_std_init {log_std!r} is not a number")
-    if abs(log_std) > LOG_STD_BOUND:
-        raise ValueError(
-            f"meta.json's log_std_init {log_std!r} is outside [-{LOG_STD_BOUND:g}, "
-            f"{LOG_STD_BOUND:g}] (the exploration variance exp(2 log_std_init) must be a finite, "
-            "positive float32)"
-        )
+    if log_std not in LOG_STD_INIT:
+        raise ValueError(f"meta.json's log_std_init {log_std!r} is outside {LOG_STD_INIT}")
     return arch
-
-
-LOG_STD_BOUND = 40.0
-"""The largest ``|log_std_init|`` a policy file may hold: exp(2 log_std) overflows float32 above
-about 44 and underflows to 0 below about -52 (and exp(1e30) is an OverflowError)."""
 
 
 def _finite_number(value: Any) -> bool:

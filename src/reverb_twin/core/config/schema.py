@@ -123,6 +123,12 @@ NOISE_DISTANCE_WEIGHT = Range(
     "alone, 1 sets it by the distance alone",
 )
 NET_WIDTH = Range(1, 1024, reason="units per hidden layer")
+LOG_STD_INIT = Range(
+    -40.0,
+    40.0,
+    reason="the exploration variance exp(2 log_std_init) must be a finite, positive float32: it "
+    "overflows above about 44 and underflows to 0 below about -52",
+)
 NET_DEPTH = 8
 
 
@@ -524,7 +530,7 @@ class PPOConfig:
             check_integer(f"ppo.scheme_timesteps.{scheme}", steps, COUNT)
         check_boolean("ppo.use_sde", self.use_sde)
         check_integer("ppo.sde_sample_freq", self.sde_sample_freq, SDE_SAMPLE_FREQ)
-        check_number("ppo.log_std_init", self.log_std_init)
+        check_number("ppo.log_std_init", self.log_std_init, LOG_STD_INIT)
         arch = check_integers("ppo.net_arch", self.net_arch, NET_WIDTH)
         if len(arch) > NET_DEPTH:
             raise ConfigError(
