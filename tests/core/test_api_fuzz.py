@@ -1,7 +1,8 @@
 """A fuzz of the public core API (issue 18): shapes, NaN and infinity, non-PSD covariances and
-empty batches into ekf.predict / ekf.update, the schedulers, the channel functions and
-SensorNetwork.observe. Each call either returns finite, sane output for valid input or raises
-ValueError: never another exception, never a finite answer for invalid input."""
+empty batches into ekf.predict / update / update_covariance / update_mean, the schedulers, every
+public channel function and SensorNetwork.observe. Each call either returns finite, sane output
+for valid input or raises ValueError: never another exception, never a finite answer for invalid
+input."""
 
 from __future__ import annotations
 
@@ -153,6 +154,63 @@ def test_update(case, other):
         assert np.all(np.diagonal(post_cov, 0, 1, 2) <= np.diagonal(cov, 0, 1, 2) * (1 + 1e-9))
 
 
+def _update_arguments(case, other):
+    """A valid update's arguments (mean, cov, R, z, mask), and which of them ``case`` broke
+    (None: none)."""
+    b, flaw, where, seed = case
+    rng = np.random.default_rng(seed)
+    mean, cov = rng.normal(size=(b, K)), _covariances(rng, b, K)
+    R = NETWORK.noise_cov.copy()
+    mask = rng.random((b, M)) < 0.3
+    z = np.where(mask[..., None], rng.normal(size=(b, M, D)), np.nan)
+    broken = None if flaw == "none" else where
+    if where == "cov":
+        cov = _flawed_cov(cov, flaw, rng)
+    elif where == "mean" and flaw not in ("negative", "asymmetric"):
+        mean = _flawed(mean, flaw, rng)
+    elif other == "R" and flaw in ("nan", "inf", "negative"):  # D = 1: R is never asymmetric
+        R, broken = _flawed_cov(R, flaw, rng), "R"
+    elif other == "mask" and flaw in ("shape", "empty"):
+        mask, broken = (np.ones((b, M + 1), dtype=bool) if flaw == "shape" else mask[:0]), "mask"
+    elif other == "z" and flaw in ("nan", "inf", "shape"):
+        broken = "z"
+        mask[0, 0] = True
+        z = z.copy()
+        z[0, 0] = rng.normal(size=D)
+        z = _flawed(z[:, :1], flaw, rng) if flaw == "shape" else z
+        if flaw != "shape":
+            z[0, 0, 0] = np.nan if flaw == "nan" else np.inf
+    else:
+        broken = None
+    return (mean, cov, R, z, mask), broken
+
+
+@settings(max_examples=120, **FUZZ)
+@given(cases, st.sampled_from(["R", "mask"]))
+def test_update_covariance(case, other):
+    (_, cov, R, _, mask), broken = _update_arguments(case, other)
+    valid = broken in (None, "mean")  # the mean is no argument
+    post = _expect(lambda: ekf.update_covariance(cov, NETWORK.H, R, mask), valid)
+    if post is not None:
+        assert post.shape == cov.shape
+        np.testing.assert_allclose(
+            post,
+            ekf.update(
+                np.zeros(cov.shape[:2]), cov, NETWORK.H, R, np.zeros((len(cov), M, D)), mask
+            )[1],
+        )
+
+
+@settings(max_examples=120, **FUZZ)
+@given(cases, st.sampled_from(["z", "R", "mask"]))
+def test_update_mean(case, other):
+    """update_mean with a posterior (here cov itself, PSD, standing for the scheduler's)."""
+    (mean, cov, R, z, mask), broken = _update_arguments(case, other)
+    out = _expect(lambda: ekf.update_mean(mean, cov, NETWORK.H, R, z, mask), broken is None)
+    if out is not None:
+        assert out.shape == mean.shape
+
+
 @settings(max_examples=80, **FUZZ)
 @given(cases, st.sampled_from(range(len(SCHEDULERS))))
 def test_schedulers(case, which):
@@ -183,6 +241,36 @@ def test_channel_inverse_and_marcum(rician, eps):
     )
     if q is not None:
         assert 0 <= q <= 1
+
+
+@settings(max_examples=60, **FUZZ)
+@given(st.one_of(st.floats(-5, 1e6), ODD), st.one_of(st.floats(-0.5, 1.5), ODD))
+def test_channel_azari(rician, eps):
+    """Azari's y_Q: invalid input is refused; valid input gives a finite y_Q > 0 or, without a
+    strong line of sight, a ValueError that says so."""
+    valid = np.isfinite(rician) and rician >= 0 and 0 < eps < 1
+    if not valid:
+        with pytest.raises(ValueError):
+            channel.y_q_azari(rician, eps)
+        return
+    try:
+        y = channel.y_q_azari(rician, eps)
+    except ValueError as err:
+        assert "line of sight" in str(err)
+    else:
+        assert np.isfinite(y) and y > 0
+
+
+@settings(max_examples=40, **FUZZ)
+@given(st.one_of(st.floats(-5, 1e6), ODD), st.sampled_from([3, (2, 3), 0, -1, 2.5, (2, -1)]))
+def test_sample_rician_gain(rician, size):
+    valid = np.isfinite(rician) and rician >= 0
+    valid &= all(isinstance(n, int) and n >= 0 for n in np.atleast_1d(size).tolist())
+    rng = np.random.default_rng(0)
+    out = _expect(lambda: channel.sample_rician_gain(rician, size, rng), valid)
+    if out is not None:
+        assert out.shape == tuple(np.atleast_1d(size))
+        assert (out >= 0).all()
 
 
 @settings(max_examples=40, **FUZZ)

@@ -132,6 +132,39 @@ def _fold_selected(
     return (None if mean is None else batch_first(mean)), batch_first(cov)
 
 
+def _network(H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The SA network's H (M, D, K), finite, and R (M, D, D), symmetric PSD, or a ValueError."""
+    if np.ndim(H) != 3:
+        raise ValueError(f"H must have shape (M, D, K), got {np.shape(H)}")
+    m, d, k = np.shape(H)
+    H = check_all_finite("H", check_shape(H, "H", (m, d, k), "(M, D, K)"))
+    return H, check_covariances("R", check_shape(R, "R", (m, d, d), "(M, D, D)"))
+
+
+def _mask(mask: np.ndarray, b: int, m: int) -> np.ndarray:
+    mask = np.asarray(mask)
+    if mask.dtype != bool or mask.shape != (b, m):
+        raise ValueError(f"mask must be booleans of shape (B, M) = {(b, m)}, got {mask.shape}")
+    return mask
+
+
+def _readings(z: np.ndarray, mask: np.ndarray, d: int) -> np.ndarray:
+    """z (B, M, D), finite where ``mask`` (B, M) schedules an SA."""
+    z = check_shape(z, "z", (*mask.shape, d), "(B, M, D)")
+    if (mask & ~np.isfinite(z).all(axis=2)).any():  # no gather: one pass over (B, M, D)
+        raise ValueError("z must be finite where mask schedules an SA: it holds NaN or infinity")
+    return z
+
+
+def _belief(
+    mean: np.ndarray, cov: np.ndarray, k: int, cov_name: str = "cov"
+) -> tuple[np.ndarray, np.ndarray]:
+    """A finite mean (B, K), B >= 1, and a symmetric PSD covariance (B, K, K)."""
+    mean = check_batch("mean", mean, (k,), f"(B, K) = (B, {k})")
+    cov = check_shape(cov, cov_name, (len(mean), k, k), "(B, K, K)")
+    return mean, check_covariances(cov_name, cov)
+
+
 def update(
     mean: np.ndarray, cov: np.ndarray, H: np.ndarray, R: np.ndarray, z: np.ndarray, mask: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -142,28 +175,22 @@ def update(
     A ValueError names an argument of the wrong shape, an empty batch, a non-finite value, or a
     covariance (cov, R) that is not symmetric PSD.
     """
-    if np.ndim(H) != 3:
-        raise ValueError(f"H must have shape (M, D, K), got {np.shape(H)}")
-    m, d, k = np.shape(H)
-    H = check_all_finite("H", check_shape(H, "H", (m, d, k), "(M, D, K)"))
-    mean = check_batch("mean", mean, (k,), f"(B, K) = (B, {k})")
-    b = len(mean)
-    cov = check_covariances("cov", check_shape(cov, "cov", (b, k, k), "(B, K, K)"))
-    R = check_covariances("R", check_shape(R, "R", (m, d, d), "(M, D, D)"))
-    mask = np.asarray(mask)
-    if mask.dtype != bool or mask.shape != (b, m):
-        raise ValueError(f"mask must be booleans of shape (B, M) = {(b, m)}, got {mask.shape}")
-    z = check_shape(z, "z", (b, m, d), "(B, M, D)")
-    if not np.isfinite(z[mask]).all():
-        raise ValueError("z must be finite where mask schedules an SA: it holds NaN or infinity")
-    return _fold_selected(mean, cov, H, R, z, mask)
+    H, R = _network(H, R)
+    m, d, k = H.shape
+    mean, cov = _belief(mean, cov, k)
+    mask = _mask(mask, len(mean), m)
+    return _fold_selected(mean, cov, H, R, _readings(z, mask, d), mask)
 
 
 def update_covariance(
     cov: np.ndarray, H: np.ndarray, R: np.ndarray, mask: np.ndarray
 ) -> np.ndarray:
-    """The posterior covariance alone (eq. pos_variance), which a scheduler needs to plan."""
-    return _fold_selected(None, cov, H, R, None, mask)[1]
+    """The posterior covariance alone (eq. pos_variance), which a scheduler needs to plan.
+    A ValueError names an argument as :func:`update` does."""
+    H, R = _network(H, R)
+    m, _, k = H.shape
+    cov = check_covariances("cov", check_batch("cov", cov, (k, k), f"(B, K, K) = (B, {k}, {k})"))
+    return _fold_selected(None, cov, H, R, None, _mask(mask, len(cov), m))[1]
 
 
 def update_mean(
@@ -183,14 +210,22 @@ def update_mean(
     The twin uses this with the posterior that the scheduler computed while choosing, so the
     covariance is not folded a second time. ``weight`` is H_m^T C_w_m^{-1} (M, K, D) if cached.
     ``wrapped`` (M, D) marks the readings of an angle, whose innovations wrap to [-pi, pi).
+    A ValueError names an argument as :func:`update` does.
     """
+    H, R = _network(H, R)
+    m, d, k = H.shape
+    mean, posterior_cov = _belief(mean, posterior_cov, k, "posterior_cov")
+    mask = _mask(mask, len(mean), m)
+    z = _readings(z, mask, d)
     if weight is None:
         weight = np.linalg.solve(R, H).swapaxes(1, 2)
-    m, d, k = H.shape
+    weight = check_all_finite("weight", check_shape(weight, "weight", (m, k, d), "(M, K, D)"))
     # The M readings of D values side by side: (B, M D) innovations against (M D, K) matrices.
     innovation = z.reshape(len(z), m * d) - mean @ H.reshape(m * d, k).T
     if wrapped is not None:
-        innovation = wrap_residual(innovation, wrapped.reshape(m * d))
-    innovation = np.where(np.repeat(np.asarray(mask, dtype=bool), d, axis=1), innovation, 0.0)
+        if np.shape(wrapped) != (m, d):
+            raise ValueError(f"wrapped must have shape (M, D) = {(m, d)}, got {np.shape(wrapped)}")
+        innovation = wrap_residual(innovation, np.asarray(wrapped).reshape(m * d))
+    innovation = np.where(np.repeat(mask, d, axis=1), innovation, 0.0)
     info = innovation @ weight.swapaxes(1, 2).reshape(m * d, k)
     return mean + (posterior_cov @ info[:, :, None])[:, :, 0]

@@ -69,8 +69,11 @@ def y_q_azari(rician_factor: float, eps: float) -> float:
 
         y_Q = sqrt(2G) + log(sqrt(2G) / (sqrt(2G) - q)) / (2 q) - q,   q = Q^{-1}(eps).
 
-    It holds for a strong line of sight, sqrt(2G) > q > 0; outside that it raises ValueError.
+    It holds for a strong line of sight, sqrt(2G) > q > 0; outside that, and for G outside
+    [0, inf) or eps outside (0, 1), it raises ValueError.
     """
+    rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
+    eps = check_number("eps", eps, PROBABILITY)
     x = np.sqrt(2.0 * rician_factor)
     q = float(stats.norm.isf(eps))
     if not (q > 0 and x > q):
@@ -119,10 +122,14 @@ def sample_rician_gain(
     rician_factor: float, size: int | tuple[int, ...], rng: np.random.Generator
 ) -> np.ndarray:
     """Normalized Rician power gains G_m = |h|^2, E[G_m] = 1: a line-of-sight part of power
-    G / (G + 1) plus circular Gaussian scatter of power 1 / (G + 1).
+    G / (G + 1) plus circular Gaussian scatter of power 1 / (G + 1), for G in [0, inf), of
+    shape ``size`` (non-negative integers; a ValueError names the other).
     """
+    rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
+    size = (size,) if np.ndim(size) == 0 else tuple(size)
+    size = tuple(check_integer(f"size[{i}]", n, NON_NEGATIVE) for i, n in enumerate(size))
     los = np.sqrt(rician_factor / (rician_factor + 1.0))
-    scatter = rng.standard_normal((2, *np.atleast_1d(size))) * np.sqrt(0.5 / (rician_factor + 1.0))
+    scatter = rng.standard_normal((2, *size)) * np.sqrt(0.5 / (rician_factor + 1.0))
     return (los + scatter[0]) ** 2 + scatter[1] ** 2
 
 
