@@ -13,10 +13,11 @@ packages (a callable is called once loaded), so a package can plug in with one l
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import importlib
-from collections.abc import Callable, Iterable, MutableMapping
+from collections.abc import Callable, Iterable, Iterator, MutableMapping
 from importlib import metadata
 from typing import Any
 
@@ -36,20 +37,32 @@ def _failure(err: BaseException) -> str:
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
+@contextlib.contextmanager
+def _user_code(what: str) -> Iterator[None]:
+    """Run a user's code: whatever it raises, an Exception or not (SystemExit from sys.exit(),
+    GeneratorExit, a BaseException of its own), becomes a one-line :class:`PluginError`
+    "WHAT raised TYPE: MESSAGE". Only KeyboardInterrupt, the user's own Ctrl-C, goes through."""
+    try:
+        yield
+    except (KeyboardInterrupt, PluginError):
+        raise
+    except BaseException as err:
+        raise PluginError(f"{what} raised {_failure(err)}") from None
+
+
 def import_modules(names: Iterable[str], option: str = "--import") -> None:
     """Import each named module; a one-line :class:`PluginError` (naming ``option`` and the
     module) for a name that is not absolute, a module that cannot be imported, or one that raises
-    anything while importing: a user's code may raise any exception, and none reaches the user as
-    a traceback."""
+    anything while importing, sys.exit() included: a user's code may raise any exception, and
+    none reaches the user as a traceback or a silent exit."""
     for name in names:
         if not (isinstance(name, str) and all(part.isidentifier() for part in name.split("."))):
             raise PluginError(f"{option} {name!r} is not a module name: allowed {MODULE_FORM}")
-        try:
-            importlib.import_module(name)
-        except ImportError as err:
-            raise PluginError(f"{option} {name}: cannot import it ({err})") from None
-        except Exception as err:
-            raise PluginError(f"{option} {name}: importing it raised {_failure(err)}") from None
+        with _user_code(f"{option} {name}: importing it"):
+            try:
+                importlib.import_module(name)
+            except ImportError as err:
+                raise PluginError(f"{option} {name}: cannot import it ({err})") from None
 
 
 def load_entry_points(group: str = GROUP) -> list[str]:
@@ -59,17 +72,14 @@ def load_entry_points(group: str = GROUP) -> list[str]:
     loaded = []
     for entry in metadata.entry_points(group=group):
         where = f"plugin {entry.name!r} ({entry.value})"
-        try:
-            plugin = entry.load()
-        except ImportError as err:
-            raise PluginError(f"{where} cannot be imported: {err}") from None
-        except Exception as err:
-            raise PluginError(f"{where}: importing it raised {_failure(err)}") from None
-        if callable(plugin):
+        with _user_code(f"{where}: importing it"):
             try:
+                plugin = entry.load()
+            except ImportError as err:
+                raise PluginError(f"{where} cannot be imported: {err}") from None
+        if callable(plugin):
+            with _user_code(f"{where}: calling it"):
                 plugin()
-            except Exception as err:
-                raise PluginError(f"{where}: calling it raised {_failure(err)}") from None
         loaded.append(entry.name)
     return loaded
 
@@ -80,12 +90,8 @@ def guarded(scheduler: Callable[..., Any], scheme: str) -> Callable[..., Any]:
 
     @functools.wraps(scheduler)
     def schedule(*args: Any, **kwargs: Any) -> Any:
-        try:
+        with _user_code(f"scheme {scheme!r}: its scheduler"):
             return scheduler(*args, **kwargs)
-        except PluginError:
-            raise
-        except Exception as err:
-            raise PluginError(f"scheme {scheme!r}: its scheduler raised {_failure(err)}") from None
 
     return schedule
 

@@ -20,6 +20,10 @@ RAISES = {
     "TypeError": "len(3)",
     "AttributeError": "object().nope",
     "ZeroDivisionError": "1 / 0",
+    # BaseExceptions that are no Exception: a module that exits, or raises its own.
+    "SystemExit": "import sys\nsys.exit(0)",
+    "GeneratorExit": "raise GeneratorExit",
+    "Halt": "class Halt(BaseException):\n    pass\nraise Halt('stop')",
 }
 
 
@@ -94,3 +98,33 @@ def test_a_scheduler_that_raises_inside_a_run_is_one_line_naming_its_scheme(
     finally:
         schemes.SCHEME_REGISTRY.pop("raising", None)
         sys.modules.pop("raising_scheme", None)
+
+
+def test_a_keyboard_interrupt_while_importing_is_not_swallowed(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "interrupted.py").write_text("raise KeyboardInterrupt\n")
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            plugins.import_modules(["interrupted"])
+    finally:
+        sys.modules.pop("interrupted", None)
+
+
+def test_the_cli_reports_a_module_that_exits_in_one_line(failing_module, capsys):
+    name = failing_module("SystemExit")
+    assert cli.main(["--import", name, "config"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"reverb-twin: error: --import {name}: importing it raised SystemExit: 0\n"
+
+
+@pytest.mark.parametrize("error", [SystemExit(1), GeneratorExit()])
+def test_a_scheduler_that_exits_is_one_line_naming_its_scheme(error):
+    def scheduler(*args):
+        raise error
+
+    with pytest.raises(
+        plugins.PluginError, match=f"^scheme 'x': its scheduler raised {type(error).__name__}"
+    ):
+        plugins.guarded(scheduler, "x")()
+    with pytest.raises(KeyboardInterrupt):
+        plugins.guarded(lambda: (_ for _ in ()).throw(KeyboardInterrupt), "x")()
