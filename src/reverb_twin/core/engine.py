@@ -186,7 +186,7 @@ class TwinEngine:
         if index is None:
             index, n = np.arange(self.n), "N"
         else:
-            index, n = check_index(index, self.n), "len(index)"
+            index, n = check_index(index, self.n, empty=False), "len(index)"
         action = check_shape(action, "action", (len(index), self.action_dim), f"({n}, action_dim)")
         check_finite({"action": np.isfinite(action)}, index, self.steps[index] + 1)
         plant_action = self.plant_action(action)

@@ -78,21 +78,24 @@ def check_count(value: object, name: str) -> int:
     return int(value)
 
 
-def check_index(index: object, size: int, name: str = "index") -> np.ndarray:
-    """Episode indices (1-D integers in [0, size), none repeated) or a boolean mask of length
-    ``size``, as int64 indices; a ValueError naming ``name`` otherwise."""
+def check_index(index: object, size: int, name: str = "index", empty: bool = True) -> np.ndarray:
+    """Episode indices (1-D integers in [0, size), none repeated, at least one unless ``empty``)
+    or a boolean mask of length ``size``, as int64 indices; a ValueError naming ``name``
+    otherwise."""
     index = np.asarray(index)
     if index.dtype == bool:
         if index.shape != (size,):
             raise ValueError(
                 f"a boolean {name} must have shape (B,) = ({size},), got {index.shape}"
             )
-        return np.flatnonzero(index)
+        index = np.flatnonzero(index)
     if index.ndim != 1 or (index.size and index.dtype.kind not in "iu"):
         raise ValueError(
             f"{name} must be 1-D episode indices or a boolean mask of shape (B,) = ({size},), "
             f"got {index.dtype} of shape {index.shape}"
         )
+    if not (empty or index.size):
+        raise ValueError(f"{name} must name at least one episode, got none")
     index = index.astype(np.int64, copy=False)
     if index.size and (index.min() < 0 or index.max() >= size):
         bad = index[(index < 0) | (index >= size)][0]
@@ -358,10 +361,8 @@ class DigitalTwin:
             rows, batch, b = slice(None), self.batch_size, "B"
             episodes = np.arange(batch)
         else:
-            rows = episodes = check_index(index, self.batch_size)
+            rows = episodes = check_index(index, self.batch_size, empty=False)
             batch, b = len(rows), "len(index)"
-            if not batch:
-                raise ValueError("index must name at least one episode, got none")
         k, a = state_dim(self.plant), action_dim(self.plant)
         if a == 1 and np.ndim(action) == 1:
             action = np.asarray(action)[:, None]
