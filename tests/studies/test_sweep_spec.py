@@ -88,7 +88,10 @@ BAD_SPECS = [
     (VALID + "runs = 2.5\n", r"runs must be an integer in \[1, inf\), got 2.5"),
     (VALID + "runs = true\n", r"runs must be an integer in \[1, inf\), got True"),
     (VALID + 'runs = "10"\n', r"runs must be an integer in \[1, inf\), got '10'"),
-    (VALID + "eval_seed = -1\n", r"eval_seed = -1 is out of range: allowed \[0, inf\) \(numpy"),
+    (
+        VALID + "eval_seed = -1\n",
+        r"eval_seed = -1 is out of range: allowed \[0, 9223372036854775807\] \(numpy",
+    ),
     (
         VALID + "seeds = [-1]\n",
         r"seeds\[0\] = -1 is out of range: allowed \[0, 4294967295\] \(Stable-Baselines3",
