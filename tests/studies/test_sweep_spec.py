@@ -240,3 +240,27 @@ def test_a_run_count_that_cannot_fit_is_refused_before_any_work(tmp_path, monkey
     ):
         run_sweep(spec, tmp_path / "out", workers=1, progress=False, log=print)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_run_count_whose_points_cannot_fit_in_memory_is_refused_within_seconds(
+    tmp_path, monkeypatch
+):
+    # As reproduce's check_memory refuses runs its machine cannot hold: a point's evaluations
+    # (2 schemes x 1 seed x 10**6 runs) are held together until its file is written.
+    from reverb_twin.simulation import montecarlo
+    from reverb_twin.studies.sweep import runner
+
+    def started(*_args, **_kwargs):
+        raise AssertionError("the sweep started work on runs that cannot fit in memory")
+
+    monkeypatch.setattr(runner, "open_results", started)
+    monkeypatch.setattr(montecarlo, "_available_memory", lambda: 200 * 2**20)  # 200 MiB free
+    spec = write(tmp_path, VALID + f'controller = "heuristic"\nruns = {10**6}\n')
+    message = (
+        rf"^{spec}: runs = 1000000 for the 2 scheme and seed evaluations of point 0: "
+        r"runs = 2000000 is out of range: allowed up to about [\d,]+ runs .* more than this "
+        r"machine has free"
+    )
+    with pytest.raises(SpecError, match=message):
+        run_sweep(spec, tmp_path / "out", workers=1, progress=False, log=print)
+    assert not (tmp_path / "out").exists()
