@@ -120,40 +120,6 @@ def test_predict(case, plant_name):
         assert np.linalg.eigvalsh(prior_cov).min() >= -1e-9 * np.abs(prior_cov).max()
 
 
-@settings(max_examples=120, **FUZZ)
-@given(cases, st.sampled_from(["z", "R", "mask"]))
-def test_update(case, other):
-    b, flaw, where, seed = case
-    rng = np.random.default_rng(seed)
-    mean, cov = rng.normal(size=(b, K)), _covariances(rng, b, K)
-    H, R = NETWORK.H, NETWORK.noise_cov.copy()
-    mask = rng.random((b, M)) < 0.3
-    z = np.where(mask[..., None], rng.normal(size=(b, M, D)), np.nan)
-    if where == "cov":
-        cov = _flawed_cov(cov, flaw, rng)
-    elif where == "mean" and flaw not in ("negative", "asymmetric"):
-        mean = _flawed(mean, flaw, rng)
-    elif other == "R" and flaw in ("nan", "inf", "negative"):
-        R = _flawed_cov(R, flaw, rng)
-    elif other == "mask" and flaw == "shape":
-        mask = np.ones((b, M + 1), dtype=bool)
-    elif other == "z" and flaw in ("nan", "inf", "shape"):
-        mask[0, 0] = True
-        z = z.copy()
-        z[0, 0] = rng.normal(size=D)
-        z = _flawed(z[:, :1], flaw, rng) if flaw == "shape" else z
-        if flaw != "shape":
-            z[0, 0, 0] = np.nan if flaw == "nan" else np.inf
-    else:
-        flaw = "none"
-    out = _expect(lambda: ekf.update(mean, cov, H, R, z, mask), flaw == "none")
-    if out is not None:
-        post_mean, post_cov = out
-        assert post_mean.shape == (b, K) and post_cov.shape == (b, K, K)
-        # A reading never raises the variance of a feature.
-        assert np.all(np.diagonal(post_cov, 0, 1, 2) <= np.diagonal(cov, 0, 1, 2) * (1 + 1e-9))
-
-
 def _update_arguments(case, other):
     """A valid update's arguments (mean, cov, R, z, mask), and which of them ``case`` broke
     (None: none)."""
@@ -183,6 +149,18 @@ def _update_arguments(case, other):
     else:
         broken = None
     return (mean, cov, R, z, mask), broken
+
+
+@settings(max_examples=120, **FUZZ)
+@given(cases, st.sampled_from(["z", "R", "mask"]))
+def test_update(case, other):
+    (mean, cov, R, z, mask), broken = _update_arguments(case, other)
+    out = _expect(lambda: ekf.update(mean, cov, NETWORK.H, R, z, mask), broken is None)
+    if out is not None:
+        post_mean, post_cov = out
+        assert post_mean.shape == mean.shape and post_cov.shape == cov.shape
+        # A reading never raises the variance of a feature.
+        assert np.all(np.diagonal(post_cov, 0, 1, 2) <= np.diagonal(cov, 0, 1, 2) * (1 + 1e-9))
 
 
 @settings(max_examples=120, **FUZZ)
