@@ -14,11 +14,15 @@ controller = "heuristic"
 "channel.path_loss_exponent" = [2.0, 3.0]
 """
 
-CALIBRATION_SPEC = """\
+
+def calibration_spec(trials: int = 2) -> str:
+    """A calibration of channel.path_loss_exponent in [2, 4] to Error-based's power, ``trials``
+    trials (the first at random), no sensitivity scan."""
+    return f"""\
 controller = "heuristic"
 runs = 2
 eval_seed = 7
-trials = 2
+trials = {trials}
 startup_trials = 1
 sensitivity_points = 0
 [set]
@@ -31,3 +35,6 @@ scheme = "error"
 metric = "power_sum_w"
 value = 2.0
 """
+
+
+CALIBRATION_SPEC = calibration_spec()

@@ -5,8 +5,6 @@ checks across domains are validate(config)'s."""
 
 from __future__ import annotations
 
-import textwrap
-
 import pytest
 
 from reverb_twin.agents.ppo import train
@@ -31,22 +29,9 @@ from reverb_twin.simulation.montecarlo import check_runs
 from reverb_twin.studies.calibration import load_calibration_spec
 from reverb_twin.studies.specs import SpecError
 from reverb_twin.studies.sweep import load_spec
+from tiny_specs import CALIBRATION_SPEC
 
 SWEEP = 'schemes = ["error"]\ncontroller = "heuristic"\nruns = 2\n'
-CALIBRATION = """
-    controller = "heuristic"
-    runs = 2
-    sensitivity_points = 0
-    [set]
-    "plant.max_episode_steps" = 30
-    [parameters."channel.path_loss_exponent"]
-    low = 2.0
-    high = 4.0
-    [[targets]]
-    scheme = "error"
-    metric = "power_sum_w"
-    value = 2.0
-"""
 SCHEMES = (
     "allowed reverb, perfect, cost, error, traditional, all, optimal, energy, reverb-eta-min, "
     "reverb-eta-max, reverb-eta-<value>"
@@ -56,7 +41,7 @@ SCHEMES = (
 def _spec(tmp_path, kind: str, top: str = "", old: str = "", new: str = ""):
     """A valid spec of ``kind`` ("sweep" or "calibrate"), with ``top`` as its first lines and
     ``old`` replaced by ``new``."""
-    body = SWEEP if kind == "sweep" else textwrap.dedent(CALIBRATION)
+    body = SWEEP if kind == "sweep" else CALIBRATION_SPEC
     path = tmp_path / f"{kind}.toml"
     path.write_text(top + body.replace(old, new), encoding="utf-8")
     return path

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -19,30 +18,13 @@ from reverb_twin.results.lock import LOCK_FILE
 from reverb_twin.studies import reproduce
 from reverb_twin.studies.calibration import journal, outputs
 from reverb_twin.studies.sweep import runner as sweep_runner
-
-SPEC = """
-    controller = "heuristic"
-    runs = 2
-    eval_seed = 7
-    trials = 2
-    startup_trials = 1
-    sensitivity_points = 0
-    [set]
-    "plant.max_episode_steps" = 30
-    [parameters."channel.path_loss_exponent"]
-    low = 2.0
-    high = 4.0
-    [[targets]]
-    scheme = "error"
-    metric = "power_sum_w"
-    value = 2.0
-"""
+from tiny_specs import CALIBRATION_SPEC
 
 
 @pytest.fixture(scope="module")
 def spec(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("spec") / "spec.toml"
-    path.write_text(textwrap.dedent(SPEC), encoding="utf-8")
+    path.write_text(CALIBRATION_SPEC, encoding="utf-8")
     return path
 
 

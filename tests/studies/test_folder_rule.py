@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import textwrap
 from pathlib import Path
 
 import optuna
@@ -19,36 +18,11 @@ from reverb_twin.cli import main
 from reverb_twin.results.lock import LOCK_FILE
 from reverb_twin.results.storage import read_manifest, scheme_records
 from reverb_twin.studies.calibration.study import STUDY_NAME, open_storage
+from tiny_specs import SWEEP_SPEC, calibration_spec
 
 pytestmark = pytest.mark.slow  # reproduce, sweep and calibrate (Optuna) runs, three of each
 
-SWEEP_SPEC = """
-    schemes = ["error"]
-    seeds = [0]
-    runs = 4
-    controller = "heuristic"
-    [set]
-    "plant.max_episode_steps" = 30
-    [grid]
-    "channel.path_loss_exponent" = [2.0, 3.0]
-"""
-CALIBRATION_SPEC = """
-    controller = "heuristic"
-    runs = 2
-    eval_seed = 7
-    trials = 1
-    startup_trials = 1
-    sensitivity_points = 0
-    [set]
-    "plant.max_episode_steps" = 30
-    [parameters."channel.path_loss_exponent"]
-    low = 2.0
-    high = 4.0
-    [[targets]]
-    scheme = "error"
-    metric = "power_sum_w"
-    value = 2.0
-"""
+CALIBRATION_SPEC = calibration_spec(trials=1)
 
 
 def _reproduce(out: Path, *extra: str) -> list[str]:
@@ -58,7 +32,7 @@ def _reproduce(out: Path, *extra: str) -> list[str]:
 
 def _spec(folder: Path, name: str, text: str) -> Path:
     path = folder / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    path.write_text(text, encoding="utf-8")
     return path
 
 
