@@ -38,13 +38,14 @@ def _failure(err: BaseException) -> str:
 
 
 @contextlib.contextmanager
-def _user_code(what: str) -> Iterator[None]:
+def user_code(what: str, passes: tuple[type[BaseException], ...] = ()) -> Iterator[None]:
     """Run a user's code: whatever it raises, an Exception or not (SystemExit from sys.exit(),
     GeneratorExit, a BaseException of its own), becomes a one-line :class:`PluginError`
-    "WHAT raised TYPE: MESSAGE". Only KeyboardInterrupt, the user's own Ctrl-C, goes through."""
+    "WHAT raised TYPE: MESSAGE". KeyboardInterrupt, the user's own Ctrl-C, goes through, and so
+    do the ``passes`` (refusals already in one line)."""
     try:
         yield
-    except (KeyboardInterrupt, PluginError):
+    except (KeyboardInterrupt, PluginError, *passes):
         raise
     except BaseException as err:
         raise PluginError(f"{what} raised {_failure(err)}") from None
@@ -58,7 +59,7 @@ def import_modules(names: Iterable[str], option: str = "--import") -> None:
     for name in names:
         if not (isinstance(name, str) and all(part.isidentifier() for part in name.split("."))):
             raise PluginError(f"{option} {name!r} is not a module name: allowed {MODULE_FORM}")
-        with _user_code(f"{option} {name}: importing it"):
+        with user_code(f"{option} {name}: importing it"):
             try:
                 importlib.import_module(name)
             except ImportError as err:
@@ -72,13 +73,13 @@ def load_entry_points(group: str = GROUP) -> list[str]:
     loaded = []
     for entry in metadata.entry_points(group=group):
         where = f"plugin {entry.name!r} ({entry.value})"
-        with _user_code(f"{where}: importing it"):
+        with user_code(f"{where}: importing it"):
             try:
                 plugin = entry.load()
             except ImportError as err:
                 raise PluginError(f"{where} cannot be imported: {err}") from None
         if callable(plugin):
-            with _user_code(f"{where}: calling it"):
+            with user_code(f"{where}: calling it"):
                 plugin()
         loaded.append(entry.name)
     return loaded
@@ -90,7 +91,7 @@ def guarded(scheduler: Callable[..., Any], scheme: str) -> Callable[..., Any]:
 
     @functools.wraps(scheduler)
     def schedule(*args: Any, **kwargs: Any) -> Any:
-        with _user_code(f"scheme {scheme!r}: its scheduler"):
+        with user_code(f"scheme {scheme!r}: its scheduler"):
             return scheduler(*args, **kwargs)
 
     return schedule
