@@ -240,14 +240,17 @@ class DigitalTwin:
         )
 
     def _check_schedule(self, chosen: object, shape: tuple[int, ...]) -> Schedule:
-        """``chosen`` if it keeps the scheduler contract: a :class:`Schedule` whose mask (B, M)
-        picks at most C SAs per episode, all schedulable (within channel.max_power_w), and
-        whose posterior, if the scheduler gave one, is a finite symmetric PSD (B, K, K); else a
-        ValueError naming the scheme. One vectorized pass per check, as the twin's others."""
+        """``chosen`` if it keeps the scheduler contract: a :class:`Schedule` whose boolean mask
+        (B, M) picks at most C SAs per episode, all schedulable (within channel.max_power_w),
+        whose order names those SAs, and whose posterior is given (a finite symmetric PSD
+        (B, K, K)) or can be computed; else a ValueError naming the scheme. One vectorized pass
+        per check, as the twin's others."""
         b, m = shape[0], self.network.n_sensors
         if not isinstance(chosen, Schedule) or np.shape(chosen.mask) != (b, m):
             self._refuse(f"it must return a Schedule of mask (B, M) = {(b, m)}")
-        mask = np.asarray(chosen.mask, dtype=bool)
+        mask = np.asarray(chosen.mask)
+        if mask.dtype != bool:
+            self._refuse(f"its mask must be booleans, got {mask.dtype}")
         widest = int(mask.sum(axis=1).max(initial=0))
         if widest > self.max_sensors:
             self._refuse(
@@ -261,6 +264,11 @@ class DigitalTwin:
                 f"it scheduled SA {sa}, whose Lemma 1 power {self.sensor_power[sa]:.4g} W is over "
                 f"channel.max_power_w = {self.config.channel.max_power_w:g} W"
             )
+        self._check_order(chosen.order, mask)
+        if not chosen.has_posterior:
+            self._refuse(
+                "its Schedule gives no posterior, nor the prior_cov and network to compute it"
+            )
         if chosen.given_posterior is not None:  # the scheduler's own, not the EKF's
             try:
                 posterior = check_shape(chosen.given_posterior, "posterior", shape, "(B, K, K)")
@@ -268,6 +276,21 @@ class DigitalTwin:
             except ValueError as err:
                 self._refuse(str(err))
         return chosen
+
+    def _check_order(self, order: object, mask: np.ndarray) -> None:
+        """The order (B, width), -1 padded, must name each episode's scheduled SAs, each once."""
+        order = np.asarray(order)
+        b, m = mask.shape
+        if order.ndim != 2 or len(order) != b or order.dtype.kind not in "iu":
+            self._refuse(f"its order must be SA indices (B, C) = ({b}, C), -1 padded")
+        named = order >= 0
+        if (order >= m).any() or (order < -1).any():
+            self._refuse(f"its order must hold SAs in [0, {m}) or -1")
+        listed = np.zeros((b, m + 1), dtype=bool)  # column m takes the padding
+        listed[np.arange(b)[:, None], np.where(named, order, m)] = True
+        # The SAs named are those scheduled, and as many names as SAs: none named twice.
+        if (listed[:, :m] != mask).any() or (named.sum(axis=1) != mask.sum(axis=1)).any():
+            self._refuse("its order must name each scheduled SA once, and no other")
 
     def scheduled_power(self, mask: np.ndarray) -> np.ndarray:
         """(B,) eq. power_require summed over each episode's scheduled SAs, ``mask`` (B, M), in

@@ -40,6 +40,11 @@ class Schedule:
         return self._posterior
 
     @property
+    def has_posterior(self) -> bool:
+        """Whether the posterior is given, or can be computed (prior_cov and network known)."""
+        return self._posterior is not None or not (self._prior_cov is None or self._network is None)
+
+    @property
     def given_posterior(self) -> np.ndarray | None:
         """The posterior the scheduler gave, None where it is left to the EKF (the twin checks
         the scheduler's own)."""
