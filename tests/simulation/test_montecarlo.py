@@ -8,7 +8,9 @@ import pytest
 from reverb_twin.agents import EnergyPumpingController
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
+from reverb_twin.simulation import montecarlo
 from reverb_twin.simulation.montecarlo import (
+    CHUNK_RUNS,
     check_memory,
     chunk_tasks,
     in_run_order,
@@ -198,7 +200,10 @@ def test_chunk_tasks_cover_the_runs_and_hand_each_its_recorded_runs(config):
 def test_streaming_bounds_memory_by_the_chunk_not_the_runs(config):
     kept = check_memory(10**6, config)
     streamed = check_memory(10**6, config, keep_columns=False)
-    assert streamed == check_memory(10**9, config, keep_columns=False)
+    # Streamed, only the task list grows with the runs: one task per chunk.
+    grown = check_memory(10**9, config, keep_columns=False) - streamed
+    chunks = 10**9 // CHUNK_RUNS + 1 - (10**6 // CHUNK_RUNS + 1)  # neither divides evenly
+    assert grown == chunks * montecarlo._TASK_BYTES
     assert streamed * 10 < kept
     assert check_memory(10**6, config, keep_columns=False, workers=2) > streamed
 

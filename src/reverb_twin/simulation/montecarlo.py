@@ -159,6 +159,7 @@ plus the results, and give every worker a share of a large job."""
 
 _COLUMN_BYTES = 8 * 3  # per column and run: 8 bytes, and copies when merging
 _COLUMNS = 14  # 13 metric columns and the run ids, before any shadow's
+_TASK_BYTES = 1024  # a ChunkTask and its slot in the task list (a few hundred bytes), rounded up
 
 
 def _available_memory() -> int | None:
@@ -186,7 +187,7 @@ def check_memory(
     The largest arrays are one chunk's engine state per worker on this machine (per episode:
     belief, readings and the scheduler's (M, D) work arrays) and the results: a few columns per
     run (more with a ``shadow``) when they are kept in memory (``keep_columns``), one chunk's
-    when they are streamed.
+    when they are streamed; and the list of chunk tasks, one per chunk.
     """
     m, d, k = network_from_config(config).H.shape
     per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
@@ -194,7 +195,7 @@ def check_memory(
     engines = min(workers, -(-runs // chunk))
     kept = runs if keep_columns else chunk
     per_run = _COLUMN_BYTES * (_COLUMNS + len(shadow_columns(shadow)))
-    needed = kept * per_run + engines * chunk * per_episode
+    needed = kept * per_run + engines * chunk * per_episode + -(-runs // chunk) * _TASK_BYTES
     available = _available_memory()
     if available is not None and needed > 0.8 * available:
         raise out_of_range(
