@@ -126,6 +126,18 @@ def test_an_edited_calibration_manifest_is_refused_on_resume(copies, folders, ca
     assert "calibration-manifest.json" in line or str(out) in line, line
 
 
+def test_calibrate_and_evaluate_refuse_runs_that_cannot_fit_within_seconds(tmp_path, capsys):
+    # sweep and reproduce refused runs = 10**18 up front; these two hung building their tasks.
+    spec = tmp_path / "calibrate.toml"
+    spec.write_text(calibration_spec().replace("runs = 2", f"runs = {10**18}"), encoding="utf-8")
+    line = _refused(capsys, "calibrate", spec, "--out", tmp_path / "out", "--quiet")
+    assert f"{spec}: runs = {10**18} for the 1 evaluations of a trial" in line, line
+    assert not (tmp_path / "out").exists()
+    argv = ["evaluate", "--scheme", "error", "--policy", "heuristic", "--quiet"]
+    line = _refused(capsys, *argv, "--episodes", 10**18)
+    assert f"runs = {10**18} is out of range" in line and "more than this machine has" in line
+
+
 # --- invalid numbers into other public functions --------------------------------------------
 def _prior(b: int = 2) -> tuple[np.ndarray, np.ndarray]:
     return np.tile(np.diag([1e-2, 1e-4]), (b, 1, 1)), np.full((b, K), 1e-6)

@@ -257,7 +257,7 @@ def test_a_run_count_whose_points_cannot_fit_in_memory_is_refused_within_seconds
     monkeypatch.setattr(montecarlo, "_available_memory", lambda: 200 * 2**20)  # 200 MiB free
     spec = write(tmp_path, VALID + f'controller = "heuristic"\nruns = {10**6}\n')
     message = (
-        rf"^{spec}: runs = 1000000 for the 2 scheme and seed evaluations of point 0: "
+        rf"^{spec}: runs = 1000000 for the 2 evaluations of point 0: "
         r"runs = 2000000 is out of range: allowed up to about [\d,]+ runs .* more than this "
         r"machine has free"
     )

@@ -1,5 +1,6 @@
 """What the sweep's and the calibration's specs share: their error, reading the file, the base
-config files, tables of dotted config fields, and the one checker's errors named by the file.
+config files, tables of dotted config fields, the one checker's errors named by the file, and
+the memory their runs need.
 
 A spec's values are checked by :mod:`reverb_twin.core.config.checks`, as a config's fields are,
 so that a spec says ``runs = 0 is out of range: allowed [1, inf)`` as a config says
@@ -10,12 +11,15 @@ spec file in front.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import os
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from reverb_twin.core.config.checks import ConfigError, check_file
+from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import read_toml
+from reverb_twin.simulation.montecarlo import check_memory
 
 
 class SpecError(ConfigError):
@@ -72,3 +76,26 @@ def dotted_fields(name: str, table: Any) -> dict[str, Any]:
                 raise ConfigError(f"{name}.{field} is given twice")
             fields[field] = v
     return fields
+
+
+def check_spec_memory(
+    where: str,
+    runs: int,
+    evaluations: int,
+    configs: Iterable[tuple[str, Config]],
+    workers: int | None,
+    shadow: Sequence[str] = (),
+) -> None:
+    """Refuse, before any work, a study whose runs cannot be held in memory, by Monte Carlo's
+    own estimate (:func:`~reverb_twin.simulation.montecarlo.check_memory`, as ``reproduce``):
+    the columns of ``evaluations`` evaluations of ``runs`` runs each are held together (a sweep
+    point's schemes x seeds, a trial's schemes), under each of the ``configs`` (what, config),
+    whose networks size the engines of ``workers`` workers (None: one per core)."""
+    workers = workers or os.cpu_count() or 1
+    for what, config in configs:
+        try:
+            check_memory(runs * evaluations, config, workers=workers, shadow=shadow)
+        except ConfigError as err:
+            raise SpecError(
+                f"{where}: runs = {runs} for the {evaluations} evaluations of {what}: {err}"
+            ) from None

@@ -43,6 +43,7 @@ from reverb_twin.simulation.backends import Backend
 from reverb_twin.studies.calibration import journal, outputs, sensitivity, study
 from reverb_twin.studies.calibration.scoring import ConfigScore, config_or_error, score_configs
 from reverb_twin.studies.calibration.spec import CalibrationSpec, Parameter, load_calibration_spec
+from reverb_twin.studies.specs import check_spec_memory
 from reverb_twin.studies.study_run import StudyRun
 
 
@@ -62,6 +63,9 @@ def run_calibration(
     if trials is not None:
         spec = replace(spec, trials=trials)
     policy = spec.controller_bytes()
+    # A trial's schemes are held together; the base config's network stands for the trials'.
+    trial = [("a trial (base config)", spec.base_config)]
+    check_spec_memory(str(spec.path), spec.runs, len(spec.schemes), trial, run.workers)
     out = Path(out)
     started = time.perf_counter()
     record = outputs.make_manifest(spec, run.command)

@@ -26,7 +26,6 @@ whether the sweep ran in one go or was resumed.
 from __future__ import annotations
 
 import contextlib
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -37,19 +36,18 @@ from tqdm.auto import tqdm
 
 from reverb_twin.agents.resolver import PortableController, read_policy, resolve_controller
 from reverb_twin.agents.transport import PolicyBytes
-from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.results.formats import SWEEP
 from reverb_twin.results.lifecycle import open_results
 from reverb_twin.results.sweep_tables import check_point, point_identity
 from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import (
     ChunkTask,
-    check_memory,
     chunk_tasks,
     joined_columns,
     run_jobs,
 )
 from reverb_twin.studies.reproduce import check_disk
+from reverb_twin.studies.specs import check_spec_memory
 from reverb_twin.studies.study_run import StudyRun
 from reverb_twin.studies.sweep import cache, manifest, results
 from reverb_twin.studies.sweep.spec import (
@@ -83,7 +81,14 @@ def run_sweep(
     # episodes.parquet.
     tables = 2 * len(spec.points) * len(spec.schemes) * len(spec.train_seeds)
     check_disk(out, spec.runs, tables, "point, scheme and seed tables'")
-    _check_memory(spec, run.workers or os.cpu_count() or 1)
+    check_spec_memory(
+        str(spec.path),
+        spec.runs,
+        len(spec.schemes) * len(spec.train_seeds),  # held until the point's file is written
+        ((f"point {p.id}", p.config) for p in spec.points),
+        run.workers,
+        spec.shadow,
+    )
     shipped = _ready_controllers(spec)
     state = manifest.make_manifest(spec, run.command)
     with open_results(out, SWEEP, state, OUTPUTS, run.resume, run.force, run.command) as previous:
@@ -104,22 +109,6 @@ def run_sweep(
         manifest.write_manifest(out, state)
         results.combine(out, [p.id for p in spec.points], spec.fields, spec.schemes)
     return out
-
-
-def _check_memory(spec: SweepSpec, workers: int) -> None:
-    """Refuse, before any work, a sweep whose points cannot be held in memory, by Monte Carlo's
-    own estimate (:func:`~reverb_twin.simulation.montecarlo.check_memory`, as ``reproduce``):
-    a point's evaluations (schemes x training seeds, ``runs`` each) are kept until its point
-    file is written; each point's network sizes its engines."""
-    evaluations = len(spec.schemes) * len(spec.train_seeds)
-    for point in spec.points:
-        try:
-            check_memory(spec.runs * evaluations, point.config, workers=workers, shadow=spec.shadow)
-        except ConfigError as err:
-            raise SpecError(
-                f"{spec.path}: runs = {spec.runs} for the {evaluations} scheme and seed "
-                f"evaluations of point {point.id}: {err}"
-            ) from None
 
 
 def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], PolicyBytes | None]:
