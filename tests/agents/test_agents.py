@@ -141,7 +141,7 @@ def test_make_model_passes_the_ppo_block_through():
 
 
 def parameters(policy: TrainedPolicy) -> dict[str, torch.Tensor]:
-    return dict(policy.actor_critic.state_dict())
+    return {k: torch.from_numpy(v) for k, v in policy.weights.items()}
 
 
 @pytest.mark.slow

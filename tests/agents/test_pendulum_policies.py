@@ -51,7 +51,7 @@ def test_shipped_pendulum_policies_load_and_act(scheme, pendulum):
     engine = TwinEngine(pendulum, scheme, n_episodes=6)
     rngs = EpisodeStreams([np.random.default_rng(i) for i in range(6)])
     obs = engine.reset(np.arange(6), rngs)
-    assert policy.actor_critic.observation_space.shape == obs.shape[1:]
+    assert (policy.actor.obs_dim,) == obs.shape[1:]
     action = policy.act(obs)
     # One torque, plus eta per feature (theta, theta_dot) for REVERB.
     assert action.shape == (6, engine.action_dim) == (6, 3 if scheme == "reverb" else 1)

@@ -24,7 +24,7 @@ from reverb_twin.agents import (
     policy_file,
     shipped_policy_path,
 )
-from reverb_twin.agents.ppo import make_model
+from reverb_twin.agents.ppo import actor_critic_of, make_model, policy_from_model
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.core.schemes import PAPER_SCHEMES as SCHEMES
@@ -37,16 +37,9 @@ def make_policy(scheme: str, config: Config, seed: int = 0) -> TrainedPolicy:
     _, model = make_model(venv, config, seed)
     rng = np.random.default_rng(seed)
     dim = venv.observation_space.shape[0]
-    return TrainedPolicy(
-        scheme=scheme,
-        actor_critic=model.policy,
-        obs_mean=rng.normal(0.0, 0.3, dim),
-        obs_var=rng.uniform(0.05, 2.0, dim),
-        config=config,
-        meta={"seed": seed, "total_timesteps": 0},
-        clip_obs=7.5,
-        epsilon=1e-6,
-    )
+    mean, var = rng.normal(0.0, 0.3, dim), rng.uniform(0.05, 2.0, dim)
+    meta = {"seed": seed, "total_timesteps": 0}
+    return policy_from_model(model.policy, scheme, config, mean, var, meta, 7.5, 1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -76,9 +69,8 @@ def test_round_trip_gives_the_same_actions(saved, cfg):
     assert loaded.scheme == "reverb" and loaded.config == cfg
     assert loaded.meta["seed"] == 0
     assert (loaded.clip_obs, loaded.epsilon) == (7.5, 1e-6)
-    original, rebuilt = policy.actor_critic.state_dict(), loaded.actor_critic.state_dict()
-    assert original.keys() == rebuilt.keys()
-    assert all(torch.equal(original[k], rebuilt[k]) for k in original)
+    assert loaded.weights.keys() == policy.weights.keys()
+    assert all(np.array_equal(policy.weights[k], loaded.weights[k]) for k in policy.weights)
     assert not list(path.parent.glob(".*.tmp"))  # the atomic write cleaned up
 
 
@@ -416,18 +408,24 @@ def test_format_1_is_refused_with_its_version_and_a_hint_to_retrain(saved, cfg, 
     assert "Retrain it with `reverb-twin train --scheme reverb`" in str(err.value)
 
 
-def test_save_refuses_a_network_that_would_not_rebuild_the_same(cfg, tmp_path):
-    """A ReLU network has the same weights' shapes as a Tanh one: saving it would load wrong."""
+def test_a_network_that_would_not_rebuild_the_same_is_refused(cfg):
+    """A ReLU network has the same weights' shapes as a Tanh one: its file would act wrong."""
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     venv = TwinVecEnv(2, "cost", cfg)
     relu = ActorCriticPolicy(
         venv.observation_space, venv.action_space, lambda _: 1e-3, activation_fn=torch.nn.ReLU
     )
-    policy = dataclasses.replace(make_policy("cost", cfg), actor_critic=relu)
     with pytest.raises(ValueError, match="only Stable-Baselines3's MlpPolicy"):
-        policy.save(tmp_path / "relu.zip")
-    assert not (tmp_path / "relu.zip").exists()
+        policy_from_model(relu, "cost", cfg, np.zeros(4), np.ones(4), {}, 10.0, 1e-8)
+
+
+def test_save_refuses_weights_a_load_would_refuse(cfg, tmp_path):
+    policy = make_policy("cost", cfg)
+    weights = dict(policy.weights, action_net_bias=np.zeros(1, np.float32))
+    with pytest.raises(ValueError, match="holds an unexpected array 'action_net_bias'"):
+        dataclasses.replace(policy, weights=weights).save(tmp_path / "odd.zip")
+    assert not (tmp_path / "odd.zip").exists()
 
 
 def test_loading_leaves_the_callers_torch_random_stream_alone(saved):
@@ -453,16 +451,12 @@ def test_shipped_policies_load_under_the_default_config(scheme, cfg):
     assert np.all(np.abs(action) <= 1.0)
 
 
-def test_act_is_sb3_predict_on_normalized_observations_and_restores_torch_threads(saved):
-    import torch
-
+def test_act_is_sb3_predict_on_normalized_observations(saved):
+    """Within float32's rounding of SB3's forward pass (tests/agents/test_numpy_actor.py)."""
     policy, _ = saved
     obs = observations()
-    threads = torch.get_num_threads()
-    actions = policy.act(obs)
-    assert torch.get_num_threads() == threads
-    expected, _ = policy.actor_critic.predict(policy.normalize(obs), deterministic=True)
-    np.testing.assert_allclose(actions, np.clip(expected, -1, 1), rtol=1e-6, atol=1e-7)
+    expected, _ = actor_critic_of(policy).predict(policy.normalize(obs), deterministic=True)
+    np.testing.assert_allclose(policy.act(obs), np.clip(expected, -1, 1), rtol=0, atol=4e-6)
 
 
 def test_shipped_seeds_lists_the_seed_files_sorted_and_the_lowest_is_the_shipped_path(

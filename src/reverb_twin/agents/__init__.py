@@ -1,5 +1,6 @@
-"""Controllers of the DT: PPO through Stable-Baselines3, the heuristic, the shipped policies, and
-the resolver that builds any of them from its source (:mod:`reverb_twin.agents.resolver`)."""
+"""Controllers of the DT: PPO through Stable-Baselines3 (training), the heuristic, the policy
+files and the shipped policies (acting in numpy, :mod:`reverb_twin.agents.numpy_actor`), and the
+resolver that builds any of them from its source (:mod:`reverb_twin.agents.resolver`)."""
 
 from reverb_twin.agents.heuristic import EnergyPumpingController
 from reverb_twin.agents.policy_file import (

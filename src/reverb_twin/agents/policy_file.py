@@ -10,9 +10,11 @@ A policy file is a zip of exactly three members, none of which can hold code:
 
 Loading never unpickles. It reads each member with a bounded size, parses JSON, checks each
 ``.npy`` header (a float dtype, a data size that matches its shape) before
-``np.load(allow_pickle=False)``, rebuilds Stable-Baselines3's ``ActorCriticPolicy`` from the
-config and architecture, and loads the weights into it only if every key, shape and dtype
-matches and every value is finite. Anything else is a :class:`PolicyError` naming the file.
+``np.load(allow_pickle=False)``, and keeps the weights only if every key, shape and dtype is
+that of the state dict Stable-Baselines3's ``ActorCriticPolicy`` has under the config and
+architecture (:func:`~reverb_twin.agents.numpy_actor.state_dict_shapes`) and every value is
+finite. Anything else is a :class:`PolicyError` naming the file. A loaded policy acts in numpy
+(:class:`~reverb_twin.agents.numpy_actor.NumpyActor`): neither torch nor SB3 is imported here.
 """
 
 from __future__ import annotations
@@ -26,19 +28,17 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from reverb_twin.agents.numpy_actor import NumpyActor, hidden_widths, state_dict_shapes
 from reverb_twin.core.config.checks import ConfigError
 from reverb_twin.core.config.schema import Config, config_from_dict
 from reverb_twin.core.engine import TwinEngine
 from reverb_twin.core.schemes import is_scheme, scheme_names
 from reverb_twin.core.validation import validate
 from reverb_twin.results.atomic import atomic_write_bytes
-
-if TYPE_CHECKING:
-    from stable_baselines3.common.policies import ActorCriticPolicy
 
 COMPATIBLE_SECTIONS = ("plant", "network", "twin", "agent")
 """Config sections a policy depends on: the dynamics, what it observes, its action and reward.
@@ -62,38 +62,36 @@ class PolicyError(ValueError):
 
 @dataclass
 class TrainedPolicy:
-    """A PPO policy ready to act on raw env observations (it normalizes them itself)."""
+    """A PPO policy ready to act on raw env observations (it normalizes them itself): the
+    weights of SB3's ``ActorCriticPolicy`` (its state dict, one float32 array per key), the
+    ``architecture`` they were built with (net_arch, use_sde, log_std_init) and VecNormalize's
+    frozen statistics. It acts in numpy (:attr:`actor`); training builds one from its live
+    network (:func:`reverb_twin.agents.ppo.policy_from_model`)."""
 
     scheme: str
-    actor_critic: ActorCriticPolicy
+    weights: dict[str, np.ndarray]
+    architecture: dict[str, Any]
     obs_mean: np.ndarray
     obs_var: np.ndarray
     config: Config
     meta: dict[str, Any] = field(default_factory=dict)
     clip_obs: float = 10.0
     epsilon: float = 1e-8
+    actor: NumpyActor = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self.actor = NumpyActor.from_weights(
+            self.weights, self.obs_mean, self.obs_var, self.clip_obs, self.epsilon
+        )
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
         """VecNormalize's observation transform with the frozen training statistics."""
-        scaled = (observation - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon)
-        return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
+        return self.actor.normalize(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        """Deterministic actions (N, action_dim) for a batch of observations (N, obs_dim).
-
-        The network is tiny, so it runs on one torch thread (the caller's setting is restored):
-        a pool of threads only adds overhead, up to 100x on a busy machine.
-        """
-        import torch  # local: keeps `import reverb_twin` light
-
-        obs = self.normalize(np.atleast_2d(observation))
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            actions, _ = self.actor_critic.predict(obs, deterministic=True)
-        finally:
-            torch.set_num_threads(threads)
-        return np.clip(actions, -1.0, 1.0)
+        """Deterministic actions (N, action_dim) for a batch of observations (N, obs_dim), as
+        SB3's ``predict(deterministic=True)`` gives them (:mod:`.numpy_actor`)."""
+        return self.actor.act(observation)
 
     def describe(self) -> str:
         steps = self.meta.get("total_timesteps", "?")
@@ -102,8 +100,8 @@ class TrainedPolicy:
     def save(self, path: str | Path) -> Path:
         """Write the policy file atomically (a temp file in the same folder, then rename).
 
-        Refuses a network that :func:`load_policy` would not rebuild as it is: another class,
-        other spaces than the env's for this scheme and config, or other constructor settings.
+        Refuses weights that :func:`load_policy` would not take back: other keys, shapes or
+        dtypes than the network for this scheme, config and architecture has, or not finite.
         """
         path = Path(path)
         atomic_write_bytes(path, self.to_bytes())
@@ -112,22 +110,12 @@ class TrainedPolicy:
     def to_bytes(self) -> bytes:
         """The bytes of the policy file :meth:`save` writes, to move a policy between processes
         in its safe format (:func:`policy_from_bytes` reads them back)."""
-        architecture = {
-            "net_arch": self.actor_critic.net_arch,
-            "use_sde": self.actor_critic.use_sde,
-            "log_std_init": self.actor_critic.log_std_init,
-        }
-        rebuilt = build_actor_critic(self.scheme, self.config, architecture)
-        ours, theirs = (
-            {k: v for k, v in p._get_constructor_parameters().items() if k != "lr_schedule"}
-            for p in (self.actor_critic, rebuilt)
+        architecture = _architecture({"policy": self.architecture})
+        check_weights(
+            f"the {self.scheme} policy",
+            self.weights,
+            state_dict_shapes(*env_sizes(self.scheme, self.config), architecture),
         )
-        if type(self.actor_critic) is not type(rebuilt) or ours != theirs:
-            raise ValueError(
-                "only Stable-Baselines3's MlpPolicy for this scheme's env, with net_arch, use_sde "
-                "and log_std_init as its only settings, can be saved as a policy file"
-            )
-        weights = {k: v.detach().cpu().numpy() for k, v in self.actor_critic.state_dict().items()}
         meta = dict(
             self.meta,
             scheme=self.scheme,
@@ -140,7 +128,7 @@ class TrainedPolicy:
         archive_bytes = io.BytesIO()
         with zipfile.ZipFile(archive_bytes, "w", compression=zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("meta.json", json.dumps(meta, indent=2))
-            archive.writestr("weights.npz", _npz_bytes(weights))
+            archive.writestr("weights.npz", _npz_bytes(self.weights))
             archive.writestr(
                 "normalization.npz", _npz_bytes({"mean": self.obs_mean, "var": self.obs_var})
             )
@@ -153,31 +141,37 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buffer.getvalue()
 
 
-def build_actor_critic(
-    scheme: str, config: Config, architecture: dict[str, Any]
-) -> ActorCriticPolicy:
-    """A fresh ``ActorCriticPolicy``, as ``PPO("MlpPolicy")`` builds it, for ``scheme``'s env
-    under ``config`` (its observation and action spaces come from the env's engine).
+WEIGHT_DTYPE = np.dtype(np.float32)
+"""The dtype of every weight: torch's default, in which SB3 trains."""
 
-    Its random initial weights come from a forked torch generator, so that building one (as
-    every load does) leaves the caller's random stream alone.
-    """
-    import torch
-    from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from reverb_twin.envs.spaces import action_space, observation_space  # gymnasium only here
-
+def env_sizes(scheme: str, config: Config) -> tuple[int, int]:
+    """The observation and action sizes of ``scheme``'s env under ``config`` (from its engine)."""
     engine = TwinEngine(config, scheme, 1)
-    with torch.random.fork_rng(devices=[]):
-        policy = ActorCriticPolicy(
-            observation_space(engine),
-            action_space(engine),
-            lambda _: 0.0,  # the optimizer's learning rate: a loaded policy is never trained
-            net_arch=architecture["net_arch"],
-            use_sde=architecture["use_sde"],
-            log_std_init=architecture["log_std_init"],
-        )
-    return policy.to("cpu")
+    return engine.observation_dim, engine.action_dim
+
+
+def check_weights(
+    name: str,
+    weights: dict[str, np.ndarray],
+    expected: dict[str, tuple[int, ...]],
+    error: type[ValueError] = ValueError,
+) -> None:
+    """Refuse (an ``error`` naming ``name``) weights whose keys, shapes or dtypes are not
+    ``expected``'s (float32 each), or one not finite."""
+    if set(weights) != set(expected):
+        odd = sorted(set(weights) ^ set(expected))[0]
+        what = "lacks" if odd in expected else "holds an unexpected"
+        raise error(f"{name}: its weights {what} array {odd!r}")
+    for key, shape in expected.items():
+        array = weights[key]
+        if (array.shape, array.dtype) != (shape, WEIGHT_DTYPE):
+            raise error(
+                f"{name}: weight {key!r} is {array.dtype} {array.shape}, the "
+                f"network needs {WEIGHT_DTYPE} {shape}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise error(f"{name}: weight {key!r} is not finite")
 
 
 def config_differences(
@@ -276,7 +270,7 @@ def _architecture(meta: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(arch, dict) or set(arch) != {"net_arch", "use_sde", "log_std_init"}:
         raise ValueError("meta.json's 'policy' must hold net_arch, use_sde and log_std_init")
     net_arch = arch["net_arch"]
-    nets = net_arch if isinstance(net_arch, dict) else {"pi": net_arch, "vf": net_arch}
+    nets = hidden_widths(net_arch) if isinstance(net_arch, dict | list) else {}
     if set(nets) != {"pi", "vf"} or not all(
         isinstance(widths, list)
         and all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in widths)
@@ -404,8 +398,6 @@ def policy_from_bytes(
 ) -> TrainedPolicy:
     """:func:`load_policy` on the bytes of a policy file (:meth:`TrainedPolicy.to_bytes`), with
     the same checks; ``name`` says in errors where the bytes came from."""
-    import torch  # local: keeps `import reverb_twin` light
-
     try:
         if len(data) > MAX_FILE_BYTES:
             raise ValueError(f"it is larger than {MAX_FILE_BYTES} bytes")
@@ -448,12 +440,12 @@ def policy_from_bytes(
             if not (_finite_number(meta.get(key)) and meta[key] > 0):
                 raise ValueError(f"meta.json's {key} {meta.get(key)!r} is not a positive number")
         norm = _read_npz(members["normalization.npz"], {"mean", "var"}, "normalization.npz")
-        actor_critic = build_actor_critic(meta["scheme"], trained_config, architecture)
-        expected = actor_critic.state_dict()
+        obs_dim, action_dim = env_sizes(meta["scheme"], trained_config)
+        expected = state_dict_shapes(obs_dim, action_dim, architecture)
         weights = _read_npz(members["weights.npz"], set(expected), "weights.npz")
     except _ERRORS as err:
         raise _corrupted(name, err) from None
-    shape = actor_critic.observation_space.shape
+    shape = (obs_dim,)
     obs_mean, obs_var = norm["mean"], norm["var"]
     if obs_mean.shape != shape or obs_var.shape != shape:
         raise PolicyError(
@@ -465,19 +457,11 @@ def policy_from_bytes(
             f"{name} is corrupted: its normalization statistics are not "
             "finite, or a variance is negative"
         )
-    for key, tensor in expected.items():
-        array, want = weights[key], (tuple(tensor.shape), tensor.numpy().dtype)
-        if (array.shape, array.dtype) != want:
-            raise PolicyError(
-                f"{name} is corrupted: weight {key!r} is {array.dtype} {array.shape}, the "
-                f"network needs {want[1]} {want[0]}"
-            )
-        if not np.all(np.isfinite(array)):
-            raise PolicyError(f"{name} is corrupted: weight {key!r} is not finite")
-    actor_critic.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()}, strict=True)
+    check_weights(f"{name} is corrupted", weights, expected, PolicyError)
     return TrainedPolicy(
         scheme=meta["scheme"],
-        actor_critic=actor_critic,
+        weights=weights,
+        architecture=architecture,
         obs_mean=obs_mean,
         obs_var=obs_var,
         config=trained_config,

@@ -3,6 +3,11 @@
 PPO collects straight from the native batched env (``TwinVecEnv``) through
 VecNormalize, with generalized state-dependent exploration (gSDE). The hyperparameters live in
 the config's ``[ppo]`` section. Same scheme, config and seed give the same policy.
+
+This module and the training callbacks (:mod:`~reverb_twin.agents.curriculum`,
+:mod:`~reverb_twin.agents.selection`, :mod:`reverb_twin.envs.sb3`) are the only ones that import
+torch and SB3 (the ``train`` extra): a trained policy leaves here as plain arrays
+(:func:`policy_from_model`) and acts in numpy.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ import importlib.util
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,8 +32,85 @@ from reverb_twin.agents.policy_file import TrainedPolicy
 from reverb_twin.agents.selection import Attempt, SelectBest, attempt_seed, score
 from reverb_twin.core.config.checks import COUNT, LEGACY_SEED, check_integer
 from reverb_twin.core.config.schema import Config
-from reverb_twin.core.engine import check_scheme
+from reverb_twin.core.engine import TwinEngine, check_scheme
 from reverb_twin.envs import TwinVecEnv
+from reverb_twin.envs.spaces import action_space, observation_space
+
+
+def build_actor_critic(
+    scheme: str, config: Config, architecture: dict[str, Any]
+) -> ActorCriticPolicy:
+    """A fresh ``ActorCriticPolicy``, as ``PPO("MlpPolicy")`` builds it, for ``scheme``'s env
+    under ``config`` (its observation and action spaces come from the env's engine).
+
+    Its random initial weights come from a forked torch generator, so that building one leaves
+    the caller's random stream alone.
+    """
+    engine = TwinEngine(config, scheme, 1)
+    with torch.random.fork_rng(devices=[]):
+        policy = ActorCriticPolicy(
+            observation_space(engine),
+            action_space(engine),
+            lambda _: 0.0,  # the optimizer's learning rate: a rebuilt policy is not trained here
+            net_arch=architecture["net_arch"],
+            use_sde=architecture["use_sde"],
+            log_std_init=architecture["log_std_init"],
+        )
+    return policy.to("cpu")
+
+
+def policy_from_model(
+    actor_critic: ActorCriticPolicy,
+    scheme: str,
+    config: Config,
+    obs_mean: np.ndarray,
+    obs_var: np.ndarray,
+    meta: dict[str, Any],
+    clip_obs: float,
+    epsilon: float,
+) -> TrainedPolicy:
+    """A :class:`TrainedPolicy` holding a copy of ``actor_critic``'s weights (it may train on).
+
+    Refuses a network a policy file cannot describe, since the numpy actor would act otherwise
+    than it: another class, other spaces than the env's for this scheme and config, or other
+    constructor settings than net_arch, use_sde and log_std_init (another activation, say).
+    """
+    architecture = {
+        "net_arch": actor_critic.net_arch,
+        "use_sde": actor_critic.use_sde,
+        "log_std_init": actor_critic.log_std_init,
+    }
+    rebuilt = build_actor_critic(scheme, config, architecture)
+    ours, theirs = (
+        {k: v for k, v in p._get_constructor_parameters().items() if k != "lr_schedule"}
+        for p in (actor_critic, rebuilt)
+    )
+    if type(actor_critic) is not type(rebuilt) or ours != theirs:
+        raise ValueError(
+            "only Stable-Baselines3's MlpPolicy for this scheme's env, with net_arch, use_sde "
+            "and log_std_init as its only settings, can be saved as a policy file"
+        )
+    weights = {k: v.detach().cpu().numpy().copy() for k, v in actor_critic.state_dict().items()}
+    return TrainedPolicy(
+        scheme=scheme,
+        weights=weights,
+        architecture=architecture,
+        obs_mean=obs_mean,
+        obs_var=obs_var,
+        config=config,
+        meta=meta,
+        clip_obs=clip_obs,
+        epsilon=epsilon,
+    )
+
+
+def actor_critic_of(policy: TrainedPolicy) -> ActorCriticPolicy:
+    """SB3's ``ActorCriticPolicy`` with ``policy``'s weights (to train it on, or to check the
+    numpy actor against SB3's own ``predict``)."""
+    actor_critic = build_actor_critic(policy.scheme, policy.config, policy.architecture)
+    state = {k: torch.from_numpy(np.array(v)) for k, v in policy.weights.items()}
+    actor_critic.load_state_dict(state, strict=True)
+    return actor_critic
 
 
 class _ProgressBar(BaseCallback):
@@ -268,15 +351,8 @@ class _TrainingRun:
                     "train_seconds": round(time.perf_counter() - started, 2),
                     "config_fingerprint": config.fingerprint(),
                 }
-                return TrainedPolicy(
-                    scheme=scheme,
-                    actor_critic=model.policy,
-                    obs_mean=mean,
-                    obs_var=var,
-                    config=config,
-                    meta=meta,
-                    clip_obs=venv.clip_obs,
-                    epsilon=venv.epsilon,
+                return policy_from_model(
+                    model.policy, scheme, config, mean, var, meta, venv.clip_obs, venv.epsilon
                 )
 
             def diverged(at: int) -> TrainingDivergedError:

@@ -165,8 +165,8 @@ class PortableController:
 
 def portable(controller: Controller) -> Controller | PortableController:
     """What carries ``controller`` to a worker: a trained policy (its own, or acting for another
-    scheme) as its policy file's bytes, since a torch policy that has acted does not pickle;
-    any other controller as it is."""
+    scheme) as its policy file's bytes, checked again where they are loaded; any other
+    controller as it is."""
     if isinstance(controller, TrainedPolicy):
         return PortableController(ControllerSource("file"), PolicyBytes.of_policy(controller))
     if isinstance(controller, StateOnlyPolicy):

@@ -34,14 +34,13 @@ class StateOnlyPolicy:
         """Check that ``policy`` can steer ``scheme`` under ``config``: the same action space,
         and an observation that starts with the state as the policy saw it."""
         engine = TwinEngine(config, scheme, n_episodes=1)
-        own = policy.actor_critic
-        columns = own.observation_space.shape[0]
+        columns = policy.actor.obs_dim
         k = engine.k if engine.twin.belief.shows_uncertainty else 0
-        if (engine.action_dim,) != own.action_space.shape:
+        if engine.action_dim != policy.actor.action_dim:
             raise ValueError(
                 f"the {policy.scheme} policy cannot act for scheme {scheme!r}: its actions have "
                 f"shape {(engine.action_dim,)}, the {policy.scheme} policy's "
-                f"{own.action_space.shape} (REVERB's carry eta)"
+                f"{(policy.actor.action_dim,)} (REVERB's carry eta)"
             )
         if engine.observation_dim - k != columns:
             raise ValueError(

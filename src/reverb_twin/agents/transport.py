@@ -1,7 +1,7 @@
 """How a PPO policy travels to a worker: the bytes of its safe policy file, with their sha256.
 
-A torch policy that has acted does not pickle (its gSDE noise holds tensors that require grad),
-and the policy file is the format it is checked in (:mod:`reverb_twin.agents.policy_file`). A
+The policy file is the format a policy is checked in (:mod:`reverb_twin.agents.policy_file`),
+so it is also the one it travels in: the worker checks what it receives as any load does. A
 task carries :class:`PolicyBytes`; the worker loads them once per process and reuses the policy
 for its later tasks (the cache is keyed by the digest). The digest is checked at every load, so
 bytes damaged on their way are refused, never acted with.
