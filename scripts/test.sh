@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Install reverb-twin with its test extras into .venv (CPU torch pinned by constraints.txt),
-# lint, check the import layers, then run the fast tier of the tests: every test not marked
-# `slow`, on all cores. Arguments go to pytest (`bash scripts/test.sh tests/core -n 0`); the slow
+# Install reverb-twin with its test extra (which holds the train extra: SB3, and CPU torch
+# pinned by constraints.txt) into .venv, lint, check the import layers, then run the fast tier
+# of the tests: every test not marked `slow`, on all cores. Arguments go to pytest (`bash scripts/test.sh tests/core -n 0`); the slow
 # tier is `.venv/bin/python -m pytest -m slow -n 2`, which .ci/run adds.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,5 +1,6 @@
 """Packaging: the version, ``python -m reverb_twin``, py.typed, and a wheel whose dependencies
-leave the choice of torch build to the user (the CPU pin lives only in constraints.txt)."""
+hold torch only in the train extra, leaving the choice of its build to the user (the CPU pin
+lives only in constraints.txt)."""
 
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ def test_the_package_is_typed():
 
 
 @pytest.mark.slow
-def test_the_wheel_does_not_pin_torch(tmp_path):
+def test_the_wheel_needs_torch_only_to_train_and_does_not_pin_it(tmp_path):
     # Built from a copy: setuptools writes build/ and an egg-info beside the sources it builds.
     source = tmp_path / "source"
     ignore = shutil.ignore_patterns("__pycache__", "*.egg-info")
@@ -59,6 +60,10 @@ def test_the_wheel_does_not_pin_torch(tmp_path):
         (name,) = [n for n in archive.namelist() if n.endswith(".dist-info/METADATA")]
         metadata = archive.read(name).decode()
         assert any(n.endswith("reverb_twin/py.typed") for n in archive.namelist())
-    requires = [line for line in metadata.splitlines() if line.startswith("Requires-Dist: torch")]
-    assert requires == ["Requires-Dist: torch>=2.4"], requires
+    heavy = ("Requires-Dist: torch", "Requires-Dist: stable-baselines3")
+    requires = [line for line in metadata.splitlines() if line.startswith(heavy)]
+    assert requires == [
+        'Requires-Dist: stable-baselines3>=2.4; extra == "train"',
+        'Requires-Dist: torch>=2.4; extra == "train"',
+    ], requires
     assert f"Version: {reverb_twin.__version__}" in metadata

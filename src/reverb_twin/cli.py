@@ -296,6 +296,9 @@ def _plot_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from reverb_twin.agents.training_extra import require_training
+
+    require_training("reverb-twin train")
     config = _load(args)
     with folder_lock(args.out, args.command_line):
         return _train_into(args, config)

@@ -2,17 +2,19 @@
 
 A driver hands a backend a function and a list of tasks and reads the results back as they
 finish (:meth:`Backend.run_unordered`). Workers only compute and return; the driver alone writes
-files, so a killed worker loses only its tasks in flight. Every worker runs torch on one thread
-and imports the user's plugin modules first, so that fresh processes know their schemes and
-plants. A task's result depends on the task alone, never on the worker that ran it: results are
-the same whatever the backend and the number of workers.
+files, so a killed worker loses only its tasks in flight. Every worker runs its numerical
+libraries on one thread and imports the user's plugin modules first, so that fresh processes
+know their schemes and plants. A task's result depends on the task alone, never on the worker
+that ran it: results are the same whatever the backend and the number of workers.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
+import sys
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, Protocol
@@ -44,18 +46,38 @@ class Backend(Protocol):
 _PREPARED: set[tuple[str, ...]] = set()
 
 
+def _imported_torch() -> Any:
+    """torch if this process has imported it already, else None. Policies act in numpy, so a
+    process that only evaluates never imports it (seconds, and the train extra); one that
+    trains imports it there and runs it on one thread (:mod:`reverb_twin.agents.ppo`)."""
+    return sys.modules.get("torch")
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """torch on one thread inside, the caller's setting restored after (if torch is imported)."""
+    torch = _imported_torch()
+    if torch is None:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 def prepare_worker(imports: Sequence[str] = ()) -> None:
-    """Once per process: torch on one thread, then the installed plugins and the modules named
-    by ``imports`` (``--import``) loaded, as the command line does."""
+    """Once per process: one OpenMP thread (torch, imported later by a training task, reads
+    it), torch on one thread if it is imported already, then the installed plugins and the
+    modules named by ``imports`` (``--import``) loaded, as the command line does."""
     key = tuple(imports)
     if key in _PREPARED:
         return
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-    except ImportError:  # pragma: no cover - torch is a dependency; heuristics need none
-        pass
-    else:
+    torch = _imported_torch()
+    if torch is not None:
         torch.set_num_threads(1)
     load_plugins(imports, SCHEME_REGISTRY)  # as the driver's CLI did: its schedulers guarded
     _PREPARED.add(key)
@@ -69,8 +91,9 @@ def _call(fn: Callable[[Any], Any], imports: tuple[str, ...], task: Any) -> Any:
 class SerialBackend:
     """Every task in this process, one after another, in order (``--workers 1``).
 
-    Each task runs on one torch thread, as on a worker; the caller's setting is restored after
-    it, so work the driver does itself (training, say) is not slowed down."""
+    Each task runs on one torch thread (where torch is imported), as on a worker; the caller's
+    setting is restored after it, so work the driver does itself (training, say) is not slowed
+    down."""
 
     name = "local"
     workers = 1
@@ -81,16 +104,10 @@ class SerialBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
-        import torch
-
         for i, task in enumerate(tasks):
-            threads = torch.get_num_threads()
-            try:
+            with _one_torch_thread():
                 prepare_worker(self.imports)
-                torch.set_num_threads(1)
                 result = fn(task)
-            finally:
-                torch.set_num_threads(threads)
             yield i, result
 
     def close(self) -> None:

@@ -39,6 +39,7 @@ from reverb_twin.agents import load_policy, shipped_seeds
 from reverb_twin.agents.base import Controller
 from reverb_twin.agents.policy_file import PolicyError, shipped_seed_path
 from reverb_twin.agents.resolver import ControllerSource, resolve_controller, source_named
+from reverb_twin.agents.training_extra import require_training
 from reverb_twin.core.config.checks import LEGACY_SEED, ConfigError, check_integer
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import check_scheme
@@ -416,6 +417,8 @@ def reproduce(
         schemes = default_schemes(config.plant.name, controller, log)
     schemes = [check_scheme(s) for s in dict.fromkeys(schemes)]
     how = source_named(controller, allowed=CONTROLLERS)
+    if how.kind == "train":
+        require_training("reproduce --train")
     policy_files = {check_scheme(s): Path(p) for s, p in (policy_files or {}).items()}
     unused = [s for s in policy_files if s not in schemes]
     if unused:

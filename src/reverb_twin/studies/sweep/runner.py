@@ -35,6 +35,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from reverb_twin.agents.resolver import PortableController, read_policy, resolve_controller
+from reverb_twin.agents.training_extra import require_training
 from reverb_twin.agents.transport import PolicyBytes
 from reverb_twin.results.formats import SWEEP
 from reverb_twin.results.lifecycle import open_results
@@ -100,9 +101,11 @@ def run_sweep(
 def _ready_controllers(spec: SweepSpec) -> dict[tuple[str, str], PolicyBytes | None]:
     """Every controller that needs no training, built for every point before any work (a
     policy is loaded once, and checked against each point's config): the policies' bytes by
-    (scheme, plant), None for the heuristic."""
+    (scheme, plant), None for the heuristic. A sweep that trains has none, and needs the train
+    extra installed."""
     policies: dict[tuple[str, str], PolicyBytes | None] = {}
     if spec.controller == "train":
+        require_training("a sweep with controller = 'train'")
         return policies
     for point in spec.points:
         for scheme in spec.schemes:
