@@ -6,13 +6,13 @@ with ``metrics.aggregate_iqm``, method ``percentile``, without task bootstrap).
 Scores are an array (S, T): one row per training seed (rliable's "runs"), one column per task;
 ``reproduce`` has one task, a scheme's per-seed mean of a metric. With ``x`` all S*T scores,
 
-    IQM = scipy.stats.trim_mean(x, 0.25),
+    IQM = mean(x_(k+1), ..., x_(n-k)),   k = floor(n / 4)   (scipy.stats.trim_mean(x, 0.25)),
 
-the mean of the middle half (a quarter, rounded down, cut from each end). The stratified
-bootstrap draws ``reps`` resamples, each resampling the seeds with replacement within each task
-independently (score[i_st, t] with i_st uniform on 0..S-1), takes the IQM of each, and gives
-the percentile interval: the (1 - c)/2 and (1 + c)/2 quantiles of those IQMs (numpy's linear
-interpolation). With one seed the interval is the point itself.
+the mean of the middle half of the sorted scores (a quarter, rounded down, cut from each end).
+The stratified bootstrap draws ``reps`` resamples, each resampling the seeds with replacement
+within each task independently (score[i_st, t] with i_st uniform on 0..S-1), takes the IQM of
+each, and gives the percentile interval: the (1 - c)/2 and (1 + c)/2 quantiles of those IQMs
+(numpy's linear interpolation). With one seed the interval is the point itself.
 
 Randomness comes from an explicit Generator; the default is seeded with :data:`DEFAULT_SEED`,
 so the same scores give the same interval (the report is reproducible).
@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 DEFAULT_SEED = 20211206
 """The default bootstrap Generator's seed (rliable's paper date): a fixed report."""
@@ -62,8 +61,16 @@ def _scores(scores: np.ndarray) -> np.ndarray:
 
 
 def iqm(scores: np.ndarray, axis: int | None = None) -> np.ndarray | float:
-    """The interquartile mean of ``scores`` (all of them, or along ``axis``): trim_mean(., 0.25)."""
-    return stats.trim_mean(np.asarray(scores, dtype=np.float64), TRIM, axis=axis)
+    """The interquartile mean of ``scores`` (all of them, or along ``axis``), computed as
+    ``scipy.stats.trim_mean(., 0.25)`` does (partition, then the mean of the middle), which
+    costs a scipy.stats import (a second on a busy machine) that a report need not pay."""
+    x = np.asarray(scores, dtype=np.float64)
+    if axis is None:
+        x, axis = x.ravel(), 0
+    n = x.shape[axis]
+    cut = int(TRIM * n)
+    middle = np.partition(x, (cut, n - cut - 1), axis)  # entries cut..n-cut-1 in sorted place
+    return np.mean(np.take(middle, np.arange(cut, n - cut), axis=axis), axis=axis)
 
 
 def stratified_resample_indices(

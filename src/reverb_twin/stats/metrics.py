@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy import special  # not scipy.stats: the same quantiles, without its import time
 
 from reverb_twin.core.schemes import scheme_names
 
@@ -107,7 +107,7 @@ def _t_interval(mean: float, m2: float, n: int, confidence: float) -> tuple[floa
     sem = math.sqrt(m2 / (n - 1)) / math.sqrt(n)
     if sem == 0.0:
         return mean, mean, mean
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, df=n - 1)) * sem
+    half = float(special.stdtrit(n - 1, 0.5 + confidence / 2.0)) * sem  # Student t quantile
     return mean, mean - half, mean + half
 
 
@@ -124,7 +124,7 @@ def proportion_ci(
         raise ValueError(f"successes = {successes!r} is out of range: allowed [0, n = {n}]")
     _check_confidence(confidence)
     p = successes / n
-    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
+    z = float(special.ndtri(0.5 + confidence / 2.0))  # the standard normal quantile
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom

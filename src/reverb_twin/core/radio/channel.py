@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from scipy import stats
+from scipy import special  # not scipy.stats: the same functions, without its import time
 
 from reverb_twin.core.config.checks import (
     COUNT,
@@ -52,6 +52,10 @@ def snr_threshold(channel: ChannelConfig) -> float:
 def marcum_q1(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
     """Marcum Q1(a, b) = ncx2.sf(b^2, 2, a^2), exact (docs/design.md, 'Reading the paper'), for
     finite a, b >= 0 (a ValueError names the other)."""
+    # Lazy: scipy.stats takes longer to import than a small run takes, and only this helper
+    # (no run calls it) needs it; scipy.special has no upper tail of the non-central chi-square.
+    from scipy import stats
+
     a, b = _non_negative("a", a), _non_negative("b", b)
     return stats.ncx2.sf(np.square(b), 2, np.square(a))
 
@@ -61,7 +65,7 @@ def y_q_exact(rician_factor: float, eps: float) -> float:
     for G in [0, inf) and eps in (0, 1) (a ValueError names the other)."""
     rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
     eps = check_number("eps", eps, PROBABILITY)
-    return float(np.sqrt(stats.ncx2.ppf(eps, 2, 2.0 * rician_factor)))
+    return float(np.sqrt(special.chndtrix(eps, 2, 2.0 * rician_factor)))  # = ncx2.ppf
 
 
 def y_q_azari(rician_factor: float, eps: float) -> float:
@@ -72,7 +76,7 @@ def y_q_azari(rician_factor: float, eps: float) -> float:
     It holds for a strong line of sight, sqrt(2G) > q > 0; outside that it raises ValueError.
     """
     x = np.sqrt(2.0 * rician_factor)
-    q = float(stats.norm.isf(eps))
+    q = float(-special.ndtri(eps))  # = norm.isf(eps)
     if not (q > 0 and x > q):
         raise ValueError(
             f"Azari's approximation needs a strong line of sight, sqrt(2G) > Q^-1(eps) > 0; "
