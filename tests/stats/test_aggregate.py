@@ -120,6 +120,5 @@ def test_bad_input_is_a_one_line_error(scores, kwargs, message):
 
 @pytest.mark.parametrize("shape, axis", [((5, 1), None), ((7, 3), 0), ((4, 9), 1), ((13,), None)])
 def test_iqm_is_scipys_trim_mean_to_the_bit(shape, axis):
-
     x = np.random.default_rng(len(shape) + (axis or 0)).normal(size=shape)
     np.testing.assert_array_equal(iqm(x, axis), stats.trim_mean(x, 0.25, axis=axis))
