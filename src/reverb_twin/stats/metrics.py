@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import special  # not scipy.stats: the same quantiles, without its import time
+from scipy import special  # not scipy.stats: the same quantiles, in a third of its import time
 
 from reverb_twin.core.schemes import scheme_names
 

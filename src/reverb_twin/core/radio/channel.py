@@ -17,7 +17,6 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from scipy import special  # not scipy.stats: the same functions, without its import time
 
 from reverb_twin.core.config.checks import (
     COUNT,
@@ -65,6 +64,10 @@ def y_q_exact(rician_factor: float, eps: float) -> float:
     for G in [0, inf) and eps in (0, 1) (a ValueError names the other)."""
     rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
     eps = check_number("eps", eps, PROBABILITY)
+    # Lazy, as in marcum_q1: scipy.special (scipy.stats' own ppf here) takes longer to import
+    # than `reverb-twin --help` has, and every command imports this module through the schemes.
+    from scipy import special
+
     return float(np.sqrt(special.chndtrix(eps, 2, 2.0 * rician_factor)))  # = ncx2.ppf
 
 
@@ -75,6 +78,8 @@ def y_q_azari(rician_factor: float, eps: float) -> float:
 
     It holds for a strong line of sight, sqrt(2G) > q > 0; outside that it raises ValueError.
     """
+    from scipy import special  # lazy, as in y_q_exact
+
     x = np.sqrt(2.0 * rician_factor)
     q = float(-special.ndtri(eps))  # = norm.isf(eps)
     if not (q > 0 and x > q):
