@@ -46,3 +46,14 @@ def test_the_cli_refuses_with_exit_2_before_writing(without_training, tmp_path, 
     assert err.count("\n") == 0 and err.startswith(f"reverb-twin: error: {what} trains PPO")
     assert "pip install 'reverb-twin[train]' -c constraints.txt" in err
     assert not out.exists()
+
+
+def test_a_sweep_that_trains_is_refused_before_writing(without_training, tmp_path, capsys):
+    spec = tmp_path / "sweep.toml"
+    spec.write_text('schemes = ["reverb"]\nseeds = [0]\nruns = 2\n', encoding="utf-8")  # trains
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("reverb-twin: error: a sweep with controller = 'train' trains PPO")
+    assert "pip install 'reverb-twin[train]' -c constraints.txt" in err
+    assert not out.exists()
