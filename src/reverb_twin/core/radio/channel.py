@@ -17,7 +17,6 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from scipy import stats
 
 from reverb_twin.core.config.checks import (
     COUNT,
@@ -52,6 +51,10 @@ def snr_threshold(channel: ChannelConfig) -> float:
 def marcum_q1(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
     """Marcum Q1(a, b) = ncx2.sf(b^2, 2, a^2), exact (docs/design.md, 'Reading the paper'), for
     finite a, b >= 0 (a ValueError names the other)."""
+    # Lazy: scipy.stats takes longer to import than a small run takes, and only this helper
+    # (no run calls it) needs it; scipy.special has no upper tail of the non-central chi-square.
+    from scipy import stats
+
     a, b = _non_negative("a", a), _non_negative("b", b)
     return stats.ncx2.sf(np.square(b), 2, np.square(a))
 
@@ -61,7 +64,11 @@ def y_q_exact(rician_factor: float, eps: float) -> float:
     for G in [0, inf) and eps in (0, 1) (a ValueError names the other)."""
     rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
     eps = check_number("eps", eps, PROBABILITY)
-    return float(np.sqrt(stats.ncx2.ppf(eps, 2, 2.0 * rician_factor)))
+    # Lazy, as in marcum_q1: scipy.special (scipy.stats' own ppf here) takes longer to import
+    # than `reverb-twin --help` has, and every command imports this module through the schemes.
+    from scipy import special
+
+    return float(np.sqrt(special.chndtrix(eps, 2, 2.0 * rician_factor)))  # = ncx2.ppf
 
 
 def y_q_azari(rician_factor: float, eps: float) -> float:
@@ -72,10 +79,12 @@ def y_q_azari(rician_factor: float, eps: float) -> float:
     It holds for a strong line of sight, sqrt(2G) > q > 0; outside that, and for G outside
     [0, inf) or eps outside (0, 1), it raises ValueError.
     """
+    from scipy import special  # lazy, as in y_q_exact
+
     rician_factor = check_number("rician_factor", rician_factor, NON_NEGATIVE)
     eps = check_number("eps", eps, PROBABILITY)
     x = np.sqrt(2.0 * rician_factor)
-    q = float(stats.norm.isf(eps))
+    q = float(-special.ndtri(eps))  # = norm.isf(eps)
     if not (q > 0 and x > q):
         raise ValueError(
             f"Azari's approximation needs a strong line of sight, sqrt(2G) > Q^-1(eps) > 0; "
