@@ -19,6 +19,7 @@ with the built-in schemes on the same Monte Carlo runs.
 # xi_bar^2 (B, K) and C, and returns a :class:`~reverb_twin.core.scheduling.base.Schedule`; it
 # never sees a reading.
 
+import sys
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -92,7 +93,8 @@ assert SCHEME_REGISTRY["nearest"].scheduler is nearest_first_schedule
 # A few thousand timesteps take seconds; such a policy does not yet reach the goal (the shipped
 # ones train for 20k-60k), but it is a policy file like any other (``policy.save(path)``).
 
-config = load_config(Path(__file__).with_name("own_network.toml"))
+here = Path(sys.argv[0]).resolve().parent  # examples/, run alone or by sphinx-gallery
+config = load_config(here / "own_network.toml")
 policy = train("nearest", config, seed=0, total_timesteps=2048, progress=False)
 print(policy.describe())
 trained = evaluate_controller("nearest", policy, config, episodes=4, progress=False)
