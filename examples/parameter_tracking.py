@@ -1,7 +1,10 @@
-"""Parameter tracking against the robust belief, on Mountain Car under the default mismatch.
+"""
+Parameter tracking against the robust belief
+============================================
 
-The true car's drag is drawn per episode, c ~ U[0, 0.02]; the twin's model assumes c = 0.01.
-Two ways for the twin to live with that (docs/tracking.md):
+On Mountain Car under the default mismatch, the true car's drag is drawn per episode,
+c ~ U[0, 0.02]; the twin's model assumes c = 0.01. Two ways for the twin to live with that
+(docs/tracking.md):
 
 - ``robust``: the default config. Nominal c = 0.01 and an inflated Q = C_u + twin.model_error_cov.
 - ``tracking``: an augmented-state EKF on [position, velocity, c] (twin.tracked_parameters =
@@ -11,12 +14,17 @@ Two ways for the twin to live with that (docs/tracking.md):
 Both run the same episodes (same seed, same runs) of the Error-based scheme, driven by the
 energy-pumping heuristic, so that no trained policy is needed. Per QI the script tallies the
 position and velocity RMSE of the belief and its NEES, e^T Psi^-1 e (about K = 2 for a consistent
-filter), and it draws the drag estimate of a few episodes against their true drag:
+filter), and it draws the drag estimate of a few episodes against their true drag. The gallery
+runs 100 episodes; docs/tracking.md's figure is from::
 
     python examples/parameter_tracking.py --runs 200 --seed 1000 --figure docs/figures/tracking.png
 """
 
-from __future__ import annotations
+# %%
+# The two beliefs, and how one episode batch is run
+# -------------------------------------------------
+# ``run_episodes`` steps a :class:`~reverb_twin.core.engine.TwinEngine` of R episodes side by
+# side and keeps, per run and QI, the estimation error, the NEES and the drag estimate.
 
 import argparse
 from pathlib import Path
@@ -124,7 +132,7 @@ def summary(result: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
-def draw(results: dict[str, dict[str, np.ndarray]], shown: int, path: Path) -> None:
+def draw(results: dict[str, dict[str, np.ndarray]], shown: int) -> plt.Figure:
     """(a) the drag estimate of ``shown`` episodes against their true drag; (b), (c) the
     position and velocity RMSE per QI; (d) the NEES per QI, against K = 2."""
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), constrained_layout=True)
@@ -156,28 +164,47 @@ def draw(results: dict[str, dict[str, np.ndarray]], shown: int, path: Path) -> N
         ax.set(xlabel="QI", title=title)
         ax.legend()
     fig.suptitle(f"energy-pumping heuristic; per QI while >= {min_runs} runs go on")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    return fig
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=1000)
-    parser.add_argument("--scheme", default="error")
-    parser.add_argument("--shown", type=int, default=5, help="episodes drawn in panel (a)")
-    parser.add_argument("--figure", type=Path, default=Path("docs/figures/tracking.png"))
-    args = parser.parse_args()
-    results = {
-        name: run_episodes(load_config(overrides=overrides), args.scheme, args.runs, args.seed)
-        for name, overrides in OPTIONS.items()
-    }
-    print(f"{args.scheme}, {args.runs} runs, seed {args.seed}")
-    for name, result in results.items():
-        print(name, {key: round(value, 6) for key, value in summary(result).items()})
-    draw(results, args.shown, args.figure)
+# %%
+# Run both
+# --------
+
+parser = argparse.ArgumentParser(description="Parameter tracking against the robust belief.")
+parser.add_argument("--runs", type=int, default=100)
+parser.add_argument("--seed", type=int, default=1000)
+parser.add_argument("--scheme", default="error")
+parser.add_argument("--shown", type=int, default=5, help="episodes drawn in panel (a)")
+parser.add_argument("--figure", type=Path, default=None, help="also save the figure here")
+args = parser.parse_args()
+results = {
+    name: run_episodes(load_config(overrides=overrides), args.scheme, args.runs, args.seed)
+    for name, overrides in OPTIONS.items()
+}
+print(f"{args.scheme}, {args.runs} runs, seed {args.seed}")
+summaries = {name: summary(result) for name, result in results.items()}
+for name, figures in summaries.items():
+    print(name, {key: round(value, 6) for key, value in figures.items()})
+
+# %%
+# The figure
+# ----------
+# (a) tracking's drag estimate converges on each episode's own drag within a few dozen QIs;
+# (b)-(d) with it the position and velocity errors shrink, and the NEES stays near K = 2 until
+# the car hits the left wall (about QI 73), where v' = 0 is a jump no EKF predicts.
+
+fig = draw(results, args.shown)
+if args.figure is not None:
+    args.figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=120)
     print(f"figure: {args.figure}")
+plt.show()
 
+# %%
+# The key result: tracking ends with a drag estimate four times closer to the true drag than
+# the robust belief's fixed 0.01, and a smaller position error.
 
-if __name__ == "__main__":
-    main()
+robust, tracking = summaries["robust"], summaries["tracking"]
+assert tracking["final_drag_abs_error"] < robust["final_drag_abs_error"] / 2
+assert tracking["mrmse_position"] < robust["mrmse_position"]
