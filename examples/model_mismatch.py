@@ -73,6 +73,8 @@ plt.show()
 # The shipped REVERB policy (training seed 0) drives one episode of the Gymnasium env; its
 # action is the push and one eta per feature, on a log scale between eta_min = 1 and
 # eta_max = 1e6. Dotted: 1 / xi^2, above which the agent asks for more than the DT requires.
+# It asks in the first QIs, while the reset's prior is wide, then keeps eta at eta_min as the car
+# swings, and asks again, up to eta_max, on the last climb to the goal.
 
 policy = load_policy(shipped_policy_path("reverb"), config, "reverb")
 env = gymnasium.make("reverb_twin.envs:reverb_twin/MountainCarTwin-v0", scheme="reverb")

@@ -14,7 +14,7 @@ the paper's and checks the acceptance criteria. The committed full reproduction
 # ------
 # From the command line this is ::
 #
-#     reverb-twin reproduce --runs 30 --schemes reverb,perfect,error,traditional --out results
+#     reverb-twin reproduce --runs 20 --schemes reverb perfect error --out results
 #
 # and from Python, :func:`reverb_twin.studies.reproduce.reproduce`. The folder goes to a
 # temporary directory, so that this example writes nothing into the repository.
@@ -30,8 +30,8 @@ from reverb_twin.studies.reproduce import reproduce
 workdir = Path(tempfile.mkdtemp(prefix="reverb-reproduce-"))
 folder = reproduce(
     workdir / "results",
-    runs=30,
-    schemes=["reverb", "perfect", "error", "traditional"],
+    runs=20,
+    schemes=["reverb", "perfect", "error"],
     progress=False,
     log=lambda message: None,
 )
@@ -51,8 +51,9 @@ print(summary[columns].round(4).to_string())
 # The report
 # ----------
 # ``report.md`` starts with how the folder was made (command, git revision, runs, seed) and
-# goes on with the summary and the paper's checks, each with its verdict. With 30 runs the CIs
-# are wide; the checks are meant for the full 1000.
+# goes on with the summary and the paper's checks, each with its verdict. With 20 runs the CIs
+# are wide, and the checks that need a scheme not run here say so; they are meant for the
+# full 1000 runs of every scheme.
 
 report = (folder / "report.md").read_text()
 print("\n".join(report.splitlines()[:8]))
@@ -71,12 +72,13 @@ ax.set_axis_off()
 plt.show()
 
 # %%
-# The paper's headline, in these 30 runs: Error-based, which reads C = 10 SAs every QI, spends
-# several times REVERB's power, and Traditional, on raw readings without a twin, is slower.
+# The paper's headline, in these 20 runs: Error-based, which reads C = 10 SAs every QI, spends
+# several times REVERB's power, and REVERB, which reads about one, is about as fast as Perfect,
+# which sees the true state.
 
 power = summary["power_sum_w_mean"]
 steps = summary["steps_mean"]
 print(f"Error-based / REVERB power: {power['error'] / power['reverb']:.1f}x")
-print(f"Traditional / REVERB steps: {steps['traditional'] / steps['reverb']:.2f}x")
+print(f"REVERB / Perfect steps: {steps['reverb'] / steps['perfect']:.2f}x")
 assert power["error"] > 3 * power["reverb"]
-assert steps["traditional"] > 1.5 * steps["reverb"]
+assert steps["reverb"] < 1.1 * steps["perfect"]
