@@ -512,17 +512,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("train", help="train the PPO agent of one scheme")
-    p.add_argument("--scheme", type=_scheme("--scheme"), required=True)
+    p.add_argument(
+        "--scheme", type=_scheme("--scheme"), required=True, help="the scheme whose agent trains"
+    )
     p.add_argument(
         "--timesteps",
         type=_integer("--timesteps"),
         default=None,
         help="training timesteps (default: ppo.total_timesteps of the config)",
     )
-    p.add_argument("--seed", type=_integer("--seed", LEGACY_SEED), default=0)
+    p.add_argument(
+        "--seed", type=_integer("--seed", LEGACY_SEED), default=0, help="training seed (default: 0)"
+    )
     p.add_argument("--out", type=Path, default=Path("policies"), help="folder for the policy")
     p.add_argument(
-        "--checkpoint-every", type=_integer("--checkpoint-every"), default=None, metavar="STEPS"
+        "--checkpoint-every",
+        type=_integer("--checkpoint-every"),
+        default=None,
+        metavar="STEPS",
+        help="write a checkpoint policy file every STEPS timesteps (default: none)",
     )
     p.add_argument("--tensorboard", action="store_true", help="TensorBoard logs in OUT/logs")
     p.add_argument("--csv", action="store_true", help="CSV training logs in OUT/logs")
@@ -532,8 +540,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=200,
         help="evaluation episodes after training (0: none)",
     )
-    p.add_argument("--eval-seed", type=_integer("--eval-seed", RUN_SEED), default=1000)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--eval-seed",
+        type=_integer("--eval-seed", RUN_SEED),
+        default=1000,
+        help="base seed of the evaluation episodes (default: 1000)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _config_arguments(p)
     p.set_defaults(func=cmd_train)
 
@@ -542,23 +555,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="evaluate a controller (a policy file, the shipped policy or the heuristic) over "
         "Monte Carlo episodes",
     )
-    p.add_argument("--scheme", type=_scheme("--scheme"), required=True)
-    p.add_argument("--episodes", type=_integer("--episodes"), default=200)
+    p.add_argument(
+        "--scheme", type=_scheme("--scheme"), required=True, help="the scheme to evaluate"
+    )
+    p.add_argument(
+        "--episodes",
+        type=_integer("--episodes"),
+        default=200,
+        help="Monte Carlo episodes (default: 200)",
+    )
     p.add_argument(
         "--policy",
         type=_argument(_policy_path),
         default=None,
         help="policy file, or 'heuristic' (default: the shipped policy)",
     )
-    p.add_argument("--seed", type=_integer("--seed", RUN_SEED), default=1000)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--seed",
+        type=_integer("--seed", RUN_SEED),
+        default=1000,
+        help="base seed; episode r uses (seed, r) (default: 1000)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _config_arguments(p)
     _backend_arguments(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("power", help="print Lemma 1's transmit power, exact and Azari")
     p.add_argument(
-        "--distances", type=_number("--distances", DISTANCE), nargs="+", default=[1.0, 10.0, 20.0]
+        "--distances",
+        type=_number("--distances", DISTANCE),
+        nargs="+",
+        default=[1.0, 10.0, 20.0],
+        metavar="METRES",
+        help="SA-to-AP distances [m] to print the power for (default: 1 10 20)",
     )
     _config_arguments(p)
     p.set_defaults(func=cmd_power)
