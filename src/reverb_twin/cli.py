@@ -196,6 +196,7 @@ def _scheme_policy(text: str) -> tuple[str, Path]:
 
 # --- commands ---------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``reverb-twin reproduce``: the paper's Section V into ``--out``; returns the exit code."""
     from reverb_twin.studies.reproduce import reproduce
 
     controller = "train" if args.train else ("heuristic" if args.heuristic else "shipped")
@@ -235,6 +236,7 @@ def _study_run(args: argparse.Namespace) -> StudyRun:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    """``reverb-twin sweep``: run a sweep spec into ``--out``; returns the exit code."""
     from reverb_twin.studies.sweep import run_sweep
     from reverb_twin.studies.sweep.results import EPISODES_FILE, SUMMARY_FILE
 
@@ -246,6 +248,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``reverb-twin calibrate``: an Optuna fit of config fields; returns the exit code."""
     if importlib.util.find_spec("optuna") is None:
         raise ValueError(
             "reverb-twin calibrate needs Optuna: pip install 'reverb-twin[optuna]' "
@@ -296,6 +299,7 @@ def _plot_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """``reverb-twin train``: train one scheme's PPO agent into ``--out``; returns the exit code."""
     config = _load(args)
     with folder_lock(args.out, args.command_line):
         return _train_into(args, config)
@@ -329,6 +333,7 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``reverb-twin evaluate``: one controller over Monte Carlo episodes; returns the exit code."""
     from reverb_twin.agents.resolver import resolve_controller, source_named
 
     config = _load(args)
@@ -361,6 +366,7 @@ def _print_evaluation(
 
 
 def cmd_power(args: argparse.Namespace) -> int:
+    """``reverb-twin power``: Lemma 1's power (eq. power_require), exact and Azari, per distance."""
     from reverb_twin.core.radio.channel import required_power
 
     channel = _load(args).channel
@@ -380,12 +386,14 @@ def cmd_power(args: argparse.Namespace) -> int:
 
 
 def cmd_config(args: argparse.Namespace) -> int:
+    """``reverb-twin config``: print the resolved configuration as JSON."""
     print(json.dumps(_load(args).to_dict(), indent=2))
     return 0
 
 
 # --- parser -----------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    """The ``reverb-twin`` argument parser: every subcommand and option, with its help."""
     parser = argparse.ArgumentParser(
         prog="reverb-twin",
         description="REVERB: a digital twin that controls a plant with PPO and schedules "
@@ -612,6 +620,9 @@ def _import_plugins(argv: Sequence[str]) -> tuple[list[str], list[str]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code (2 for a
+    user error, printed as one line on stderr).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         rest, modules = _import_plugins(argv)

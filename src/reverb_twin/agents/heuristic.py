@@ -47,6 +47,11 @@ class EnergyPumpingController:
         self.uses_eta = get_scheme(scheme).requests_accuracy
 
     def act(self, observation: np.ndarray) -> np.ndarray:
+        """Push along the velocity's sign (and ask for eta near the goal).
+
+        :param observation: env observations (B, obs_dim) or (obs_dim,), features scaled to [-1, 1].
+        :returns: actions (B, action_dim), float32.
+        """
         obs = np.atleast_2d(np.asarray(observation, dtype=np.float64))
         state = (obs[:, : self.k] + 1.0) / 2.0 * (self._high - self._low) + self._low
         force = np.where(state[:, 1] >= 0.0, 1.0, -1.0)
@@ -56,4 +61,5 @@ class EnergyPumpingController:
         return np.column_stack([force, np.repeat(u[:, None], self.k, axis=1)]).astype(np.float32)
 
     def describe(self) -> str:
+        """A one-line description of the controller, for reports and manifests."""
         return f"energy-pumping heuristic (near_goal={self.near_goal})"

@@ -96,6 +96,7 @@ class TrainedPolicy:
         return np.clip(actions, -1.0, 1.0)
 
     def describe(self) -> str:
+        """A one-line description: PPO, its timesteps and training seed."""
         steps = self.meta.get("total_timesteps", "?")
         return f"PPO, {steps} timesteps, seed {self.meta.get('seed', '?')}"
 

@@ -160,6 +160,7 @@ class PortableController:
     policy: PolicyBytes | None = None
 
     def build(self, scheme: str, config: Config) -> Controller:
+        """The controller for ``scheme`` under ``config``, rebuilt in this (worker) process."""
         return resolve_controller(self.source, scheme, config, self.policy, check=False)
 
 

@@ -73,9 +73,11 @@ class Attempt:
 
     @property
     def passed(self) -> bool:
+        """Whether the attempt's best score reaches the success share asked for."""
         return self.best_score[0] >= self.min_success
 
     def record(self) -> dict[str, object]:
+        """The attempt as JSON-ready data (seed, scores, best success, steps) for the meta."""
         success, steps = self.best_score
         return {
             "seed": self.seed,

@@ -52,10 +52,12 @@ class StateOnlyPolicy:
         return cls(scheme, policy, columns)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
+        """Act on the state columns of ``observation`` (B, obs_dim) alone: (B, action_dim)."""
         state = np.atleast_2d(observation)[:, : self.state_columns]
         return self.policy.act(state)
 
     def describe(self) -> str:
+        """A one-line description: the policy and the scheme whose state it acts on."""
         return (
             f"the {self.policy.scheme} policy ({self.policy.describe()}) on {self.scheme}'s state"
         )

@@ -79,9 +79,11 @@ class KalmanBelief:
         self.wrapped = angle_readings(network, angles) if angles.any() else None
 
     def check(self, network: SensorNetwork) -> None:
+        """Any network suits the EKF; nothing to refuse."""
         return None
 
     def update(self, evidence: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        """The EKF update (eq. pos_update, pos_variance): (mean (B, K), covariance (B, K, K))."""
         net, cov = self.network, evidence.schedule.posterior
         mean = ekf.update_mean(
             evidence.prior_mean,
@@ -139,9 +141,11 @@ class OracleBelief:
         del network, angles  # the exact state needs neither
 
     def check(self, network: SensorNetwork) -> None:
+        """Any network suits the oracle; nothing to refuse."""
         return None
 
     def update(self, evidence: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        """The true state with zero covariance: (mean (B, K), covariance (B, K, K))."""
         exact = np.array(evidence.exact_state, dtype=np.float64)
         return exact, np.zeros_like(evidence.prior_cov)
 
@@ -158,10 +162,14 @@ class LeastSquaresBelief:
         self.weight = np.linalg.solve(network.noise_cov, network.H).swapaxes(1, 2)  # H^T R^-1
 
     def check(self, network: SensorNetwork) -> None:
+        """Refuse a network in which some feature is measured by no SA."""
         if not network.measures.any(axis=0).all():
             raise ValueError("a least-squares belief needs every feature measured by some SA")
 
     def update(self, evidence: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        """The weighted least-squares estimate of the readings alone, no prior: (mean (B, K),
+        covariance (B, K, K)).
+        """
         mask = evidence.schedule.mask.astype(float)
         info = np.einsum("bm,mkl->bkl", mask, self.network.information)
         readings = np.nan_to_num(evidence.readings)

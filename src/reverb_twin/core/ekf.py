@@ -1,12 +1,16 @@
 """The batched extended Kalman filter of the twin (paper Sec. IV-B). Arrays carry a batch axis B.
 
-Prediction (eq. prior_error, mu_prior):
+Prediction (eq. prior_error, mu_prior)::
+
     s_pr = f(s_{t-1}) + B a_{t-1},        Psi_pr = P Psi_{t-1} P^T + C_u,   P = J_f(s_{t-1}).
-Update with the scheduled set Q (eq. H_compute, Cw_compute, pos_variance, pos_update):
+
+Update with the scheduled set Q (eq. H_compute, Cw_compute, pos_variance, pos_update)::
+
     H_t = [H_m; m in Q],  C_w = blkdiag(C_w_m; m in Q),
     K_t = Psi_pr H_t^T (C_w + H_t Psi_pr H_t^T)^{-1},
     s_pos = s_pr + K_t (o_t - H_t s_pr),
     Psi_pos = (I - K_t H_t) Psi_pr (I - K_t H_t)^T + K_t C_w K_t^T    (Joseph form).
+
 The Joseph form equals eq. pos_variance in exact arithmetic and stays symmetric PSD in floating
 point. An episode with nobody scheduled keeps its prior. Since C_w is block-diagonal, the SAs of
 Q are folded in one at a time, which is the same update (the sequential form of the Kalman filter).

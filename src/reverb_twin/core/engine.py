@@ -1,6 +1,7 @@
 """The batched engine behind every env: N episodes of the physical world and its digital twin.
 
-One step of the engine, for every episode at once (docs/design.md, 'The query-interval cycle'):
+One step of the engine, for every episode at once (docs/design.md, 'The query-interval cycle')::
+
     physical world  s_{t+1} = clip(f(s_t) + B a_t + u_t)      (the true plant with process noise)
     digital twin    one QI: predict, require, schedule, observe, update, power
     agent's view    the belief for the twin schemes, the true state for Perfect, raw readings for

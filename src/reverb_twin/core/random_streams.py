@@ -56,11 +56,11 @@ class EpisodeStreams:
         return view
 
     def standard_normal(self, shape: tuple[int, ...]) -> np.ndarray:
-        """Standard normal draws (len(self), *shape), each row from its episode's stream."""
+        """Standard normal draws ``(len(self), *shape)``, each row from its episode's stream."""
         return self._normal.take(self.generators, self.index, shape)
 
     def random(self, shape: tuple[int, ...]) -> np.ndarray:
-        """Uniform draws on [0, 1) (len(self), *shape), each row from its episode's stream."""
+        """Uniform draws on [0, 1) ``(len(self), *shape)``, each row from its episode's stream."""
         return self._uniform.take(self.generators, self.index, shape)
 
 
@@ -108,7 +108,7 @@ RandomSource = np.random.Generator | EpisodeStreams
 
 
 def standard_normal(rng: RandomSource, batch: int, shape: tuple[int, ...]) -> np.ndarray:
-    """Standard normal draws of shape (batch, *shape)."""
+    """Standard normal draws of shape ``(batch, *shape)``."""
     if isinstance(rng, np.random.Generator):
         return rng.standard_normal((batch, *shape))
     _check_streams(rng, batch)
@@ -118,7 +118,7 @@ def standard_normal(rng: RandomSource, batch: int, shape: tuple[int, ...]) -> np
 def uniform(
     rng: RandomSource, batch: int, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0
 ) -> np.ndarray:
-    """Uniform draws on [low, high) of shape (batch, *shape)."""
+    """Uniform draws on [low, high) of shape ``(batch, *shape)``."""
     if isinstance(rng, np.random.Generator):
         return rng.uniform(low, high, (batch, *shape))
     _check_streams(rng, batch)

@@ -2,14 +2,18 @@
 parameters from the readings (the paper's contribution (i), a DT "tracking dynamic changes of
 the system parameters"). Arrays carry a batch axis B; P is the number of tracked parameters.
 
-The state is augmented with the parameters, z = [s, theta] (K + P). Prediction:
+The state is augmented with the parameters, z = [s, theta] (K + P). Prediction::
+
     s_pr = f(s, a; theta),   theta_pr = theta,
     Sigma_pr = F Sigma F^T + blkdiag(Q, W),   F = [[F_s, F_theta], [0, I]],
+
 with F_s = d f / d s (``plant.jacobian``), F_theta = d f / d theta (``plant.parameter_jacobian``),
 both at (s, theta), Q the twin's process noise (C_u + model error) and W = diag(w) the
 parameters' random walk per QI (0: constant parameters). The readings see the state only,
-H = [H_m, 0], so the update is the EKF's (:mod:`reverb_twin.core.ekf`) on z:
+H = [H_m, 0], so the update is the EKF's (:mod:`reverb_twin.core.ekf`) on z::
+
     Sigma_pos = Joseph fold of Sigma_pr,   z_pos = z_pr + Sigma_pos H^T C_w^-1 (o - H s_pr),
+
 after which theta_pos is projected onto the parameters' physical limits (a model outside them
 is no plant). The state marginal, s and Sigma[:K, :K], is what the schedulers plan with and
 what the twin shows; a parameter is learned through its covariance with the state.

@@ -103,6 +103,15 @@ class TwinEnv(gym.Env):
         return obs[0], {"true_state": self.engine.true_state[0].copy()}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One QI of the episode (Gymnasium's ``Env.step``).
+
+        :param action: the agent's action (action_dim,): the plant's action, then for a scheme
+            that asks for accuracy one entry per feature that maps to eta (eq. glob_qos).
+        :returns: (observation, shaped reward (eq. reward_shaping), terminated, truncated,
+            info); info holds the QI's ``mask`` (M,) of scheduled SAs, its ``power`` [W],
+            ``belief_mean`` and ``belief_variance`` (K,), ``true_state`` and ``env_reward``, the
+            plant's own reward.
+        """
         action = check_shape(action, "action", self.action_space.shape, "(action_dim,)")
         out = self.engine.step(action[None], self._streams())
         info = {key: value[0] for key, value in out.info.items()}

@@ -81,6 +81,7 @@ class Point:
     metrics: Mapping[str, Any]  # metric -> {"mean", "low", "high"}, and "n_runs"
 
     def at(self, metric: str) -> float:
+        """The mean of ``metric`` at this point."""
         return float(self.metrics[metric]["mean"])
 
 

@@ -92,6 +92,7 @@ class FieldAxis:
 
     @classmethod
     def of(cls, name: str, column: np.ndarray) -> FieldAxis:
+        """The axis of field ``name`` from its column: numeric if every value is a finite number."""
         numeric = column.dtype.kind in "iu" or (
             column.dtype.kind == "f" and bool(np.all(np.isfinite(column)))
         )
@@ -101,6 +102,7 @@ class FieldAxis:
 
     @property
     def log(self) -> bool:
+        """Whether the axis is drawn on a log scale (numeric values spanning decades)."""
         return self.numeric and _spans_decades(np.array(self.values))
 
     def indices(self, column: np.ndarray) -> np.ndarray:
@@ -116,6 +118,7 @@ class FieldAxis:
 
     @property
     def labels(self) -> list[str]:
+        """The tick labels of the axis' values."""
         return [f"{v:g}" if self.numeric else str(v) for v in self.values]
 
     def apply(self, ax: Axes) -> None:
@@ -145,6 +148,7 @@ class SweepSummary:
 
     @property
     def metrics(self) -> list[str]:
+        """The metric names of the summary, in first-seen order."""
         return list(dict.fromkeys(self.columns["metric"].tolist()))
 
     @property

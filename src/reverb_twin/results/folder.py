@@ -41,6 +41,7 @@ class ResultsFolder:
 
     @property
     def has_manifest(self) -> bool:
+        """Whether the folder holds a manifest file."""
         return (self.path / MANIFEST).is_file()
 
     @cached_property

@@ -25,6 +25,7 @@ class SeedPart:
     policy_sha256: str | None = None
 
     def to_json(self) -> dict[str, Any]:
+        """The part as JSON-ready data for the manifest."""
         return {
             "seed": self.seed,
             "run_range": list(self.run_range),
@@ -34,6 +35,9 @@ class SeedPart:
 
     @classmethod
     def from_json(cls, where: str, data: Any) -> SeedPart:
+        """A part read back from the manifest's ``data``; a ResultsDamagedError names ``where``
+        if it is malformed.
+        """
         if not isinstance(data, Mapping):
             raise ResultsDamagedError(f"{where} is not an object")
         try:
@@ -70,6 +74,7 @@ class SchemeRecord:
         return [p.seed for p in self.parts if p.seed is not None]
 
     def to_json(self) -> dict[str, Any]:
+        """The record as JSON-ready data for the manifest."""
         return {
             "rows": self.rows,
             "run_range": list(self.run_range),

@@ -36,9 +36,13 @@ class Backend(Protocol):
 
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
-    ) -> Iterator[tuple[int, Any]]: ...
+    ) -> Iterator[tuple[int, Any]]:
+        """Run ``fn`` on every task; yield ``(index into tasks, result)`` in finishing order."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the workers."""
+        ...
 
 
 _PREPARED: set[tuple[str, ...]] = set()
@@ -81,6 +85,7 @@ class SerialBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        """Run the tasks one after the other in this process; yields (index, result)."""
         import torch
 
         for i, task in enumerate(tasks):
@@ -94,6 +99,7 @@ class SerialBackend:
             yield i, result
 
     def close(self) -> None:
+        """Nothing to release."""
         pass
 
 
@@ -115,6 +121,7 @@ class ProcessBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        """Run the tasks on the pool; yields (index, result) as each finishes."""
         futures = {self._pool.submit(_call, fn, self.imports, t): i for i, t in enumerate(tasks)}
         try:
             for future in cf.as_completed(futures):
@@ -131,6 +138,7 @@ class ProcessBackend:
                 future.cancel()
 
     def close(self) -> None:
+        """Shut the pool down, cancelling what has not started."""
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -172,6 +180,7 @@ class DaskBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        """Submit the tasks to the Dask cluster; yields (index, result) as each finishes."""
         from dask.distributed import as_completed
 
         # Keys unique to this call: a key reused from an earlier call would name that call's
@@ -191,6 +200,7 @@ class DaskBackend:
             self._client.cancel(futures)
 
     def close(self) -> None:
+        """Close the client, and the cluster if this backend started it."""
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()

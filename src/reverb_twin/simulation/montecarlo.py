@@ -102,6 +102,7 @@ class MonteCarloResult:
 
     @property
     def rows(self) -> list[dict]:
+        """The episode table as a list of dicts, one per run."""
         names = list(self.columns)
         lists = [self.columns[n].tolist() for n in names]
         return [dict(zip(names, values, strict=True)) for values in zip(*lists, strict=True)]

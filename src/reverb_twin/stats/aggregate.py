@@ -43,9 +43,11 @@ class Interval:
     high: float
 
     def contains(self, value: float) -> bool:
+        """Whether ``value`` lies within [low, high]."""
         return self.low <= value <= self.high
 
     def to_json(self) -> dict[str, float]:
+        """The interval as ``{mean, low, high}``."""
         return {"mean": self.point, "low": self.low, "high": self.high}
 
 

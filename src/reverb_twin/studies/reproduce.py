@@ -133,6 +133,7 @@ class SeedPlan:
     sha256: str | None
 
     def part(self) -> SeedPart:
+        """The manifest's record of this seed's share of the runs."""
         assert self.controller is not None
         return SeedPart(self.seed, self.runs, self.controller.describe(), self.sha256)
 

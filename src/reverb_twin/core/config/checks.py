@@ -91,6 +91,7 @@ def show(value: Any) -> str:
 
 
 def out_of_range(name: str, value: Any, allowed: Range | str) -> ConfigError:
+    """The ConfigError for ``name = value`` outside ``allowed``, naming both."""
     return ConfigError(f"{name} = {show(value)} is out of range: allowed {allowed}")
 
 
@@ -101,6 +102,7 @@ def wrong_type(name: str, kind: str, value: Any, allowed: Range = REAL) -> Confi
 
 
 def check_number(name: str, value: Any, allowed: Range = REAL) -> float:
+    """``value`` as a float in ``allowed``, else a ConfigError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise wrong_type(name, "a number", value, allowed)
     try:
@@ -115,6 +117,7 @@ def check_number(name: str, value: Any, allowed: Range = REAL) -> float:
 
 
 def check_integer(name: str, value: Any, allowed: Range) -> int:
+    """``value`` as an int in ``allowed`` (not a bool), else a ConfigError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise wrong_type(name, "an integer", value, allowed)
     if value not in allowed:
@@ -123,6 +126,7 @@ def check_integer(name: str, value: Any, allowed: Range) -> int:
 
 
 def check_boolean(name: str, value: Any) -> bool:
+    """``value`` if it is a bool, else a ConfigError naming ``name``."""
     if not isinstance(value, bool):
         raise ConfigError(f"{name} must be a boolean (true or false), got {show(value)}")
     return value
@@ -165,6 +169,7 @@ def check_file(path: Path, what: str, name: str = "") -> Path:
 
 
 def check_table(name: str, value: Any, example: str) -> Mapping:
+    """``value`` if it is a mapping (a TOML table), else a ConfigError citing ``example``."""
     if not isinstance(value, Mapping):
         raise ConfigError(f"{name} must be a table such as {example}, got {show(value)}")
     return value
@@ -180,6 +185,7 @@ def check_list(name: str, value: Any, of: str, empty: bool = True) -> Sequence:
 
 
 def check_integers(name: str, value: Any, allowed: Range, empty: bool = True) -> tuple[int, ...]:
+    """A list of ints, each in ``allowed`` (empty only if ``empty``), as a tuple."""
     items = check_list(name, value, "integers", empty)
     return tuple(check_integer(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
 
@@ -187,6 +193,7 @@ def check_integers(name: str, value: Any, allowed: Range, empty: bool = True) ->
 def check_vector(
     name: str, value: Any, length: int | None = None, allowed: Range = REAL
 ) -> tuple[float, ...]:
+    """A list of numbers in ``allowed``, of ``length`` if given, as a tuple."""
     items = check_list(name, value, "numbers")
     out = tuple(check_number(f"{name}[{i}]", v, allowed) for i, v in enumerate(items))
     if length is not None and len(out) != length:
@@ -197,6 +204,7 @@ def check_vector(
 
 
 def check_matrix(name: str, value: Any, allowed: Range = REAL) -> Matrix:
+    """A non-empty rectangular list of rows of numbers in ``allowed``, as a tuple of tuples."""
     if not check_list(name, value, "rows"):
         raise ConfigError(f"{name} must be a non-empty list of rows, got {show(value)}")
     rows = tuple(check_vector(f"{name}[{i}]", row, allowed=allowed) for i, row in enumerate(value))
@@ -277,7 +285,7 @@ def check_all_finite(name: str, array: np.ndarray) -> np.ndarray:
 
 
 def check_batch(name: str, value: object, tail: tuple[int, ...], symbols: str) -> np.ndarray:
-    """A non-empty, finite float64 batch (B, *tail), B >= 1; ``symbols`` names the shape."""
+    """A non-empty, finite float64 batch ``(B, *tail)``, B >= 1; ``symbols`` names the shape."""
     array = check_shape(value, name, (np.shape(value)[:1] or (0,))[:1] + tail, symbols)
     if not len(array):
         raise ValueError(f"{name} must have shape {symbols} with B >= 1, got an empty batch")

@@ -166,6 +166,7 @@ class PlantConfig:
 
     @property
     def state_dim(self) -> int:
+        """K, the number of the plant's state features."""
         return base.state_dim(PLANTS[self.name])
 
 

@@ -123,6 +123,7 @@ def action_dim(plant: Plant | type) -> int:
 
 
 def feature_names(plant: Plant | type) -> tuple[str, ...]:
+    """The names of a plant's K features, in state order."""
     return tuple(f.name for f in plant.features)
 
 

@@ -70,10 +70,12 @@ class MountainCar:
 
     @property
     def low(self) -> np.ndarray:
+        """The state's lower bounds (2,): [min position [m], -max speed [m/QI]]."""
         return np.array([self.min_position, -self.max_speed])
 
     @property
     def high(self) -> np.ndarray:
+        """The state's upper bounds (2,): [max position [m], max speed [m/QI]]."""
         return np.array([self.max_position, self.max_speed])
 
     def _velocity_and_position(self, state: np.ndarray, action: np.ndarray):
@@ -129,9 +131,11 @@ class MountainCar:
         return jac
 
     def clip(self, state: np.ndarray) -> np.ndarray:
+        """States (B, 2) clipped to the bounds, as Gymnasium's env clips them."""
         return np.clip(state, self.low, self.high)
 
     def at_goal(self, state: np.ndarray) -> np.ndarray:
+        """Whether each state (B, 2) reached the goal position and velocity: (B,) bools."""
         return (state[:, 0] >= self.goal_position) & (state[:, 1] >= self.goal_velocity)
 
     def initial_state(self, n: int, rng: RandomSource) -> np.ndarray:

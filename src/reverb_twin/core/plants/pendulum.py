@@ -76,10 +76,12 @@ class Pendulum:
 
     @property
     def low(self) -> np.ndarray:
+        """The state's lower bounds (2,): [-pi rad, -max speed [rad/s]]."""
         return np.array([-np.pi, -self.max_speed])
 
     @property
     def high(self) -> np.ndarray:
+        """The state's upper bounds (2,): [pi rad, max speed [rad/s]]."""
         return np.array([np.pi, self.max_speed])
 
     def _raw_speed(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
@@ -148,7 +150,7 @@ class Pendulum:
         return np.stack([wrap_angle(state[:, 0]), speed], axis=1)
 
     def at_goal(self, state: np.ndarray) -> np.ndarray:
-        """Upright: |theta| < 0.3 rad (theta wrapped first, so a belief mean may be unwrapped)."""
+        """Upright: ``|theta| < 0.3`` rad (theta wrapped first: a belief mean may be unwrapped)."""
         return np.abs(wrap_angle(state[:, 0])) < self.upright_angle
 
     def initial_state(self, n: int, rng: RandomSource) -> np.ndarray:

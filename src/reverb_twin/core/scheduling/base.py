@@ -32,6 +32,7 @@ class Schedule:
 
     @property
     def posterior(self) -> np.ndarray:
+        """The posterior covariance (B, K, K) of the scheduled SAs (eq. pos_variance), cached."""
         if self._posterior is None:
             net = self._network
             self._posterior = ekf.update_covariance(

@@ -30,7 +30,7 @@ def cost_schedule(
     max_sensors: int,
     rng: np.random.Generator | None = None,
 ) -> Schedule:
-    """Cost-based greedy: the C SAs nearest the AP, every QI (|Q| = C)."""
+    """Cost-based greedy: the C SAs nearest the AP, every QI (``|Q| = C``)."""
     check_inputs(prior_cov, network, xi2_bar, max_sensors)
     score = np.broadcast_to(network.distance, (len(prior_cov), network.n_sensors))
     return _ranked_schedule(prior_cov, network, score, max_sensors)
@@ -44,7 +44,7 @@ def error_schedule(
     rng: np.random.Generator | None = None,
 ) -> Schedule:
     """Error-based greedy (ref. [10092861]): the C SAs of least error variance relative to the
-    requirement of the feature they measure, min_k var_mk / xi_bar_k^2, every QI (|Q| = C).
+    requirement of the feature they measure, min_k var_mk / xi_bar_k^2, every QI (``|Q| = C``).
     """
     check_inputs(prior_cov, network, xi2_bar, max_sensors)
     variance = network.feature_variance

@@ -15,8 +15,8 @@ config's ``twin.energy_weight`` (not the path-loss exponent). How it reads the e
   order one, and it keeps its meaning when the path loss scales every power alike.
 - The problem is a knapsack (the paper says so); it is solved greedily. Each step adds the
   available SA that lowers f most (ties to the lower index), and it stops when no SA lowers f or
-  |Q| = C. f therefore falls at every step. alpha = 0 adds SAs while the excess falls, i.e. until
-  the requirement is met or nothing helps; alpha = 1 schedules nobody.
+  ``|Q| = C``. f therefore falls at every step. alpha = 0 adds SAs while the excess falls, i.e.
+  until the requirement is met or nothing helps; alpha = 1 schedules nobody.
 """
 
 from __future__ import annotations

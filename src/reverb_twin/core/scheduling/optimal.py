@@ -2,7 +2,7 @@
 
 Algorithm 1 meets the requirement with the least-noisy SAs, whatever their power. This scheduler
 reads the paper's problem (eq. scheduling_problem) with eq. glob_qos as a hard constraint and the
-power of eq. power_require (Lemma 1) as the objective, and solves it exactly, per episode:
+power of eq. power_require (Lemma 1) as the objective, and solves it exactly, per episode::
 
     minimize_Q  sum_{m in Q} p_m    subject to  |Q| <= C,  [Psi(Q)]_kk <= xi_bar_k^2 for every k,
 

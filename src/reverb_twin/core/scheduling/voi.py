@@ -41,7 +41,7 @@ def voi_schedule(
     among the features that some available SA measures, take k* = argmax_k [Psi]_kk / xi_bar_k^2
     over the current posterior (eq. finding_state); among the available SAs measuring k*, take the
     one with the least error variance for k* (ties to the lower index); add it to Q, remove it
-    from P (eq. update_set) and recompute the posterior (eq. pos_variance). Stop when |Q| = C,
+    from P (eq. update_set) and recompute the posterior (eq. pos_variance). Stop when ``|Q| = C``,
     every feature is satisfied, or no available SA measures any feature (eq. checking3_conditions).
     ``rng`` is unused: the algorithm is deterministic.
     """

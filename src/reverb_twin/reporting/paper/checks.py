@@ -100,6 +100,7 @@ class Check:
     note: str = ""
 
     def line(self) -> str:
+        """The check as one Markdown bullet: status, criterion, measured value, note."""
         text = f"- **{self.status}**: {self.criterion}. Measured: {self.measured}."
         return f"{text} Note: {self.note}" if self.note else text
 
@@ -435,6 +436,7 @@ DIFFERENCES_NOTE = (
 
 
 def episode_lengths(folder: Path) -> str:
+    """A sentence giving each scheme's steps in the recorded trajectories of ``folder``."""
     parts = []
     for scheme in PAPER_STEPS:
         try:

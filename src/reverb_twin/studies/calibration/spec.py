@@ -226,6 +226,7 @@ class CalibrationSpec:
 
     @property
     def plant(self) -> str:
+        """The plant of the spec's base config."""
         return self.base_config.plant.name
 
     @property

@@ -52,6 +52,7 @@ def quiet_optuna() -> Iterator[None]:
 
 
 def journal_path(folder: Path) -> Path:
+    """The Optuna journal file of a calibration folder (``--resume`` reads it)."""
     return folder / JOURNAL
 
 
