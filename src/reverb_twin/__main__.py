@@ -2,4 +2,6 @@
 
 from reverb_twin.cli import main
 
-raise SystemExit(main())
+# Guarded, so that importing the module (Sphinx's autosummary imports every module) runs nothing.
+if __name__ == "__main__":
+    raise SystemExit(main())

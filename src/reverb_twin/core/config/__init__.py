@@ -1,5 +1,5 @@
 """The configuration schema (:mod:`.schema`: one frozen dataclass per section) and the one
-range/type checker that every input goes through (:mod:`.checks`).
+range/type checker that every input goes through (:mod:`reverb_twin.core.config.checks`).
 
 Loading files and the checks across domains are one layer up, in :mod:`reverb_twin.core.loading`
 and :mod:`reverb_twin.core.validation`.

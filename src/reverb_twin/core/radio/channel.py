@@ -118,7 +118,7 @@ def required_power(
 def sample_rician_gain(
     rician_factor: float, size: int | tuple[int, ...], rng: np.random.Generator
 ) -> np.ndarray:
-    """Normalized Rician power gains G_m = |h|^2, E[G_m] = 1: a line-of-sight part of power
+    """Normalized Rician power gains ``G_m = |h|^2``, E[G_m] = 1: a line-of-sight part of power
     G / (G + 1) plus circular Gaussian scatter of power 1 / (G + 1).
     """
     los = np.sqrt(rician_factor / (rician_factor + 1.0))

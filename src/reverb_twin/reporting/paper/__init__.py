@@ -1,5 +1,6 @@
 """What belongs to the paper rather than to REVERB in general: its reported numbers, its
-acceptance checks and its parameter table (:mod:`.checks`, :mod:`.parameters`).
+acceptance checks and its parameter table (:mod:`reverb_twin.reporting.paper.checks`,
+:mod:`.parameters`).
 
 Importing this package registers them with the generic report
 (:func:`reverb_twin.reporting.report.register_scenario_sections`) for results of the paper's

@@ -7,8 +7,9 @@
   (``<scheme>.<metric>``), the CPU seconds of its tasks, and the error of a failed one;
 - ``sensitivity.parquet``: a row per probe and target (parameter, value, kind, target, figure,
   loss); ``elasticities.parquet``: a row per parameter and target;
-- ``history.png``, ``sensitivity.png``, ``residuals.png`` (:mod:`.figures`) and ``report.md``
-  (:mod:`.report`);
+- ``history.png``, ``sensitivity.png``, ``residuals.png``
+  (:mod:`reverb_twin.studies.calibration.figures`) and ``report.md``
+  (:mod:`reverb_twin.studies.calibration.report`);
 - ``calibration-manifest.json`` (:func:`make_manifest`), written when the study opens, and
   ``study.journal`` (:mod:`.study`).
 
