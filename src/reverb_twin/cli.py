@@ -190,6 +190,7 @@ def _scheme_policy(text: str) -> tuple[str, Path]:
 
 # --- commands ---------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``reverb-twin reproduce``: the paper's Section V into ``--out``; returns the exit code."""
     from reverb_twin.studies.reproduce import reproduce
 
     controller = "train" if args.train else ("heuristic" if args.heuristic else "shipped")
@@ -229,6 +230,7 @@ def _study_run(args: argparse.Namespace) -> StudyRun:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    """``reverb-twin sweep``: run a sweep spec into ``--out``; returns the exit code."""
     from reverb_twin.studies.sweep import run_sweep
     from reverb_twin.studies.sweep.results import EPISODES_FILE, SUMMARY_FILE
 
@@ -240,6 +242,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``reverb-twin calibrate``: an Optuna fit of config fields; returns the exit code."""
     if importlib.util.find_spec("optuna") is None:
         raise ValueError(
             "reverb-twin calibrate needs Optuna: pip install 'reverb-twin[optuna]' "
@@ -290,6 +293,7 @@ def _plot_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """``reverb-twin train``: train one scheme's PPO agent into ``--out``; returns the exit code."""
     from reverb_twin.agents.training_extra import require_training
 
     require_training("reverb-twin train")
@@ -326,6 +330,7 @@ def _train_into(args: argparse.Namespace, config: Config) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``reverb-twin evaluate``: one controller over Monte Carlo episodes; returns the exit code."""
     from reverb_twin.agents.resolver import resolve_controller, source_named
 
     config = _load(args)
@@ -358,6 +363,7 @@ def _print_evaluation(
 
 
 def cmd_power(args: argparse.Namespace) -> int:
+    """``reverb-twin power``: Lemma 1's power (eq. power_require), exact and Azari, per distance."""
     from reverb_twin.core.radio.channel import required_power
 
     channel = _load(args).channel
@@ -377,12 +383,14 @@ def cmd_power(args: argparse.Namespace) -> int:
 
 
 def cmd_config(args: argparse.Namespace) -> int:
+    """``reverb-twin config``: print the resolved configuration as JSON."""
     print(json.dumps(_load(args).to_dict(), indent=2))
     return 0
 
 
 # --- parser -----------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    """The ``reverb-twin`` argument parser: every subcommand and option, with its help."""
     parser = argparse.ArgumentParser(
         prog="reverb-twin",
         description="REVERB: a digital twin that controls a plant with PPO and schedules "
@@ -509,17 +517,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("train", help="train the PPO agent of one scheme")
-    p.add_argument("--scheme", type=_scheme("--scheme"), required=True)
+    p.add_argument(
+        "--scheme", type=_scheme("--scheme"), required=True, help="the scheme whose agent trains"
+    )
     p.add_argument(
         "--timesteps",
         type=_integer("--timesteps"),
         default=None,
         help="training timesteps (default: ppo.total_timesteps of the config)",
     )
-    p.add_argument("--seed", type=_integer("--seed", LEGACY_SEED), default=0)
+    p.add_argument(
+        "--seed", type=_integer("--seed", LEGACY_SEED), default=0, help="training seed (default: 0)"
+    )
     p.add_argument("--out", type=Path, default=Path("policies"), help="folder for the policy")
     p.add_argument(
-        "--checkpoint-every", type=_integer("--checkpoint-every"), default=None, metavar="STEPS"
+        "--checkpoint-every",
+        type=_integer("--checkpoint-every"),
+        default=None,
+        metavar="STEPS",
+        help="write a checkpoint policy file every STEPS timesteps (default: none)",
     )
     p.add_argument("--tensorboard", action="store_true", help="TensorBoard logs in OUT/logs")
     p.add_argument("--csv", action="store_true", help="CSV training logs in OUT/logs")
@@ -529,8 +545,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=200,
         help="evaluation episodes after training (0: none)",
     )
-    p.add_argument("--eval-seed", type=_integer("--eval-seed", SEED), default=1000)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--eval-seed",
+        type=_integer("--eval-seed", SEED),
+        default=1000,
+        help="base seed of the evaluation episodes (default: 1000)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _config_arguments(p)
     p.set_defaults(func=cmd_train)
 
@@ -539,23 +560,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="evaluate a controller (a policy file, the shipped policy or the heuristic) over "
         "Monte Carlo episodes",
     )
-    p.add_argument("--scheme", type=_scheme("--scheme"), required=True)
-    p.add_argument("--episodes", type=_integer("--episodes"), default=200)
+    p.add_argument(
+        "--scheme", type=_scheme("--scheme"), required=True, help="the scheme to evaluate"
+    )
+    p.add_argument(
+        "--episodes",
+        type=_integer("--episodes"),
+        default=200,
+        help="Monte Carlo episodes (default: 200)",
+    )
     p.add_argument(
         "--policy",
         type=_argument(_policy_path),
         default=None,
         help="policy file, or 'heuristic' (default: the shipped policy)",
     )
-    p.add_argument("--seed", type=_integer("--seed", SEED), default=1000)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--seed",
+        type=_integer("--seed", SEED),
+        default=1000,
+        help="base seed; episode r uses (seed, r) (default: 1000)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _config_arguments(p)
     _backend_arguments(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("power", help="print Lemma 1's transmit power, exact and Azari")
     p.add_argument(
-        "--distances", type=_number("--distances", DISTANCE), nargs="+", default=[1.0, 10.0, 20.0]
+        "--distances",
+        type=_number("--distances", DISTANCE),
+        nargs="+",
+        default=[1.0, 10.0, 20.0],
+        metavar="METRES",
+        help="SA-to-AP distances [m] to print the power for (default: 1 10 20)",
     )
     _config_arguments(p)
     p.set_defaults(func=cmd_power)
@@ -579,6 +617,9 @@ def _import_plugins(argv: Sequence[str]) -> tuple[list[str], list[str]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code (2 for a
+    user error, printed as one line on stderr).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         rest, modules = _import_plugins(argv)

@@ -94,6 +94,7 @@ class TrainedPolicy:
         return self.actor.act(observation)
 
     def describe(self) -> str:
+        """A one-line description: PPO, its timesteps and training seed."""
         steps = self.meta.get("total_timesteps", "?")
         return f"PPO, {steps} timesteps, seed {self.meta.get('seed', '?')}"
 

@@ -38,9 +38,13 @@ class Backend(Protocol):
 
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
-    ) -> Iterator[tuple[int, Any]]: ...
+    ) -> Iterator[tuple[int, Any]]:
+        """Run ``fn`` on every task; yield ``(index into tasks, result)`` in finishing order."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the workers."""
+        ...
 
 
 _PREPARED: set[tuple[str, ...]] = set()
@@ -104,6 +108,7 @@ class SerialBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        """Run the tasks one after the other in this process; yields (index, result)."""
         for i, task in enumerate(tasks):
             with _one_torch_thread():
                 prepare_worker(self.imports)
@@ -111,6 +116,7 @@ class SerialBackend:
             yield i, result
 
     def close(self) -> None:
+        """Nothing to release."""
         pass
 
 
@@ -132,6 +138,7 @@ class ProcessBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        """Run the tasks on the pool; yields (index, result) as each finishes."""
         futures = {self._pool.submit(_call, fn, self.imports, t): i for i, t in enumerate(tasks)}
         try:
             for future in cf.as_completed(futures):
@@ -148,6 +155,7 @@ class ProcessBackend:
                 future.cancel()
 
     def close(self) -> None:
+        """Shut the pool down, cancelling what has not started."""
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -189,6 +197,7 @@ class DaskBackend:
     def run_unordered(
         self, fn: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
+        """Submit the tasks to the Dask cluster; yields (index, result) as each finishes."""
         from dask.distributed import as_completed
 
         # Keys unique to this call: a key reused from an earlier call would name that call's
@@ -208,6 +217,7 @@ class DaskBackend:
             self._client.cancel(futures)
 
     def close(self) -> None:
+        """Close the client, and the cluster if this backend started it."""
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()

@@ -130,7 +130,7 @@ def required_power(
 def sample_rician_gain(
     rician_factor: float, size: int | tuple[int, ...], rng: np.random.Generator
 ) -> np.ndarray:
-    """Normalized Rician power gains G_m = |h|^2, E[G_m] = 1: a line-of-sight part of power
+    """Normalized Rician power gains ``G_m = |h|^2``, E[G_m] = 1: a line-of-sight part of power
     G / (G + 1) plus circular Gaussian scatter of power 1 / (G + 1), for G in [0, inf), of
     shape ``size`` (non-negative integers; a ValueError names the other).
     """
