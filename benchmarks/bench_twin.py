@@ -1,12 +1,13 @@
-"""Benchmark: one QI of DigitalTwin.step for B = 1000 episodes (M = 20, C = 10, default config),
-against the way a user would do it without this package: a Python loop over the episodes with
-one filterpy KalmanFilter each and a plain per-episode Algorithm 1.
+"""Benchmark: one QI of DigitalTwin.step for B = 1000 episodes of the default config (its M SAs,
+C and twin model, printed), against the way a user would do it without this package: a Python
+loop over the episodes with one filterpy KalmanFilter each and a plain per-episode Algorithm 1.
 
-    python benchmarks/bench_twin.py [--qis 10] [--repeats 15] [--loop-repeats 3]
+    python benchmarks/bench_twin.py [--qis 10] [--repeats 15] [--loop-repeats 3] [--quick]
 
 Both sides run the same workload: REVERB with eta log-uniform in [1, 1e6] per episode and QI,
-true states from the real plant (with process noise), the same readings, from the same belief.
-Each side is warmed up, then timed over ``--qis`` QIs, ``--repeats`` times; the median counts.
+true states from the twin's model plant (with process noise), the same readings, from the same
+belief. Each side is warmed up, then timed over ``--qis`` QIs, ``--repeats`` times; the median
+counts. ``--quick``: B = 100, 3 QIs, 3 repeats, one loop run: does it still run and agree.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from reverb_twin.core.plants import noisy_step
 from reverb_twin.core.twin import DigitalTwin
 from reverb_twin.core.world import World
 
-B = 1000
+B = 1000  # episodes per batch; --quick makes it 100
 
 
 # --------------------------------------------------------------------------------------------
@@ -37,16 +38,18 @@ def qi(twin: DigitalTwin, state, force, eta, rng):
     return twin.step(force, eta, World(twin.plant, twin.network).observer(state, rng), rng)
 
 
-def make_workload(cfg: Config, qis: int, eta: float | None, seed: int = 0):
-    """Run the real plant and a REVERB twin for 50 warm-up QIs (a bang-bang controller pumps
-    energy), then record ``qis`` QIs of true states, forces, eta and reading seeds."""
+def make_workload(cfg: Config, qis: int, eta: float | None, batch: int = B, seed: int = 0):
+    """Run the twin's model plant and a REVERB twin for ``batch`` episodes and 50 warm-up QIs (a
+    bang-bang controller pumps energy), then record ``qis`` QIs of true states, forces, eta and
+    reading seeds."""
     rng = np.random.default_rng(seed)
-    twin = DigitalTwin(cfg, "reverb", batch_size=B)
-    state, force = twin.plant.initial_state(B, rng), np.zeros(B)
+    twin = DigitalTwin(cfg, "reverb", batch_size=batch)
+    state, force = twin.plant.initial_state(batch, rng), np.zeros(batch)
     lo, hi = math.log(cfg.agent.eta_min), math.log(cfg.agent.eta_max)
+    k = len(cfg.twin.dt_requirement)
 
     def draw_eta():
-        return np.full((B, 2), eta) if eta else np.exp(rng.uniform(lo, hi, (B, 2)))
+        return np.full((batch, k), eta) if eta else np.exp(rng.uniform(lo, hi, (batch, k)))
 
     for _ in range(50):
         state = noisy_step(twin.plant, state, force, rng)
@@ -65,7 +68,7 @@ def make_workload(cfg: Config, qis: int, eta: float | None, seed: int = 0):
 # Ours
 # --------------------------------------------------------------------------------------------
 def run_ours(cfg: Config, scheme: str, belief, steps):
-    twin = DigitalTwin(cfg, scheme, batch_size=B)
+    twin = DigitalTwin(cfg, scheme, batch_size=len(belief[0]))
     twin.mean, twin.cov = belief[0].copy(), belief[1].copy()
     outs = []
     for state, force, eta, seed in steps:
@@ -76,16 +79,18 @@ def run_ours(cfg: Config, scheme: str, belief, steps):
 # --------------------------------------------------------------------------------------------
 # The loop a user would write: plain Python per episode, filterpy for the filter
 # --------------------------------------------------------------------------------------------
-def car_step(x: float, v: float, a: float) -> tuple[float, float, np.ndarray]:
-    """MountainCarContinuous-v0 in Python floats, with its Jacobian (clipped rows zero)."""
+def car_step(plant, x: float, v: float, a: float) -> tuple[float, float, np.ndarray]:
+    """MountainCarContinuous-v0 with the twin's drag c (v' = v + a p - g cos 3x - c v), in
+    Python floats, with its Jacobian (clipped rows zero)."""
+    power, gravity, drag = float(plant.power), float(plant.gravity), float(plant.drag)
     a = min(max(a, -1.0), 1.0)
-    raw_v = v + a * 0.0015 - 0.0025 * math.cos(3 * x)
+    raw_v = v + a * power - gravity * math.cos(3 * x) - drag * v
     v2 = min(max(raw_v, -0.07), 0.07)
     raw_x = x + v2
     x2 = min(max(raw_x, -1.2), 0.6)
     wall = x2 == -1.2 and v2 < 0
-    dv_dx = 3 * 0.0025 * math.sin(3 * x) if abs(raw_v) < 0.07 else 0.0
-    dv_dv = 1.0 if abs(raw_v) < 0.07 else 0.0
+    dv_dx = 3 * gravity * math.sin(3 * x) if abs(raw_v) < 0.07 else 0.0
+    dv_dv = 1.0 - drag if abs(raw_v) < 0.07 else 0.0
     free = -1.2 < raw_x < 0.6
     jac = np.array(
         [
@@ -127,7 +132,7 @@ def algorithm_1(prior, network, xi2_bar, c, measures, variance):
 
 def make_loop(cfg: Config, belief):
     filters = []
-    for b in range(B):
+    for b in range(len(belief[0])):
         kf = KalmanFilter(dim_x=2, dim_z=1)
         kf.x, kf.P = belief[0][b][:, None].copy(), belief[1][b].copy()
         filters.append(kf)
@@ -136,18 +141,20 @@ def make_loop(cfg: Config, belief):
 
 def run_loop(cfg: Config, filters, steps, readings):
     twin = DigitalTwin(cfg, "reverb", batch_size=1)  # for the network, C_u and the SA powers
+    # The twin's model: its drag and its Q (C_u plus the model error's covariance).
     network, c_u, power = twin.network, twin.plant.process_noise_cov, twin.sensor_power
     measures, variance = network.measures.tolist(), network.feature_variance.tolist()
     xi2 = cfg.twin.dt_requirement
     out = []
     for t, (_, force, eta, _) in enumerate(steps):
-        masks, total_power = np.zeros((B, network.n_sensors), dtype=bool), np.zeros(B)
+        masks = np.zeros((len(filters), network.n_sensors), dtype=bool)
+        total_power = np.zeros(len(filters))
         for b, kf in enumerate(filters):
-            x2, v2, jac = car_step(kf.x[0, 0], kf.x[1, 0], force[b])
+            x2, v2, jac = car_step(twin.plant, kf.x[0, 0], kf.x[1, 0], force[b])
             kf.F, kf.Q = jac, c_u
             kf.predict()
             kf.x = np.array([[x2], [v2]])
-            xi2_bar = [min(xi2[k], 1.0 / eta[b, k]) for k in range(2)]
+            xi2_bar = [min(xi2[k], 1.0 / eta[b, k]) for k in range(len(xi2))]
             chosen = algorithm_1(kf.P, network, xi2_bar, cfg.twin.max_sensors, measures, variance)
             if chosen:
                 H, R = stacked(network, chosen)
@@ -173,18 +180,23 @@ def main() -> None:
     parser.add_argument("--qis", type=int, default=10, help="QIs per timed run")
     parser.add_argument("--repeats", type=int, default=15, help="timed runs of ours")
     parser.add_argument("--loop-repeats", type=int, default=3, help="timed runs of the loop")
+    parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     args = parser.parse_args()
+    batch = B
+    if args.quick:
+        batch, args.qis, args.repeats, args.loop_repeats = 100, 3, 3, 1
     cfg = load_config()
-    work = args.qis * B
-    print(f"B = {B} episodes, M = 20 SAs, C = {cfg.twin.max_sensors}, {args.qis} QIs per run")
+    work = args.qis * batch
+    m = DigitalTwin(cfg, "reverb").network.n_sensors
+    print(f"B = {batch} episodes, M = {m} SAs, C = {cfg.twin.max_sensors}, {args.qis} QIs per run")
 
-    belief, steps = make_workload(cfg, args.qis, eta=None)
+    belief, steps = make_workload(cfg, args.qis, eta=None, batch=batch)
     run_ours(cfg, "reverb", belief, steps)  # warm-up
     ours_s, ours = timed(lambda: run_ours(cfg, "reverb", belief, steps), args.repeats)
 
-    twin = DigitalTwin(cfg, "reverb", batch_size=B)
+    twin = DigitalTwin(cfg, "reverb", batch_size=batch)
     readings = [
-        twin.network.observe(s, np.ones((B, 20), dtype=bool), np.random.default_rng(seed))
+        twin.network.observe(s, np.ones((batch, m), dtype=bool), np.random.default_rng(seed))
         for s, _, _, seed in steps
     ]
     run_loop(cfg, make_loop(cfg, belief), steps[:1], readings)  # warm-up
@@ -208,7 +220,7 @@ def main() -> None:
     print(f"  loop (filterpy + Python): {work / loop_s:12,.0f} episode-QIs/s")
     print(f"  ratio                   : {loop_s / ours_s:12,.1f} x   (results agree)")
 
-    belief_w, steps_w = make_workload(cfg, args.qis, eta=cfg.agent.eta_max)
+    belief_w, steps_w = make_workload(cfg, args.qis, eta=cfg.agent.eta_max, batch=batch)
     run_ours(cfg, "reverb", belief_w, steps_w)
     worst_s, worst = timed(lambda: run_ours(cfg, "reverb", belief_w, steps_w), args.repeats)
     sensors = np.mean([o.mask.sum(axis=1).mean() for o in worst])
