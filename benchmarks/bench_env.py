@@ -13,7 +13,9 @@ Each measurement is warmed up, repeated, and the median is reported; the two sid
 so a busy machine slows both alike. Before timing, the native SB3 adapter is checked against
 the reference on the benchmark's own actions (the same observations), so both do the same work.
 
-    .venv/bin/python benchmarks/bench_env.py [--envs 64] [--steps 100] [--repeats 5]
+    .venv/bin/python benchmarks/bench_env.py [--envs 64] [--steps 100] [--repeats 5] [--quick]
+
+``--quick``: 8 envs x 20 steps once, one training of the config's n_envs x n_steps per side.
 """
 
 from __future__ import annotations
@@ -145,9 +147,13 @@ def main() -> None:
     parser.add_argument("--train-timesteps", type=int, default=8192)
     parser.add_argument("--train-repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = load_config()
+    if args.quick:
+        args.envs, args.steps, args.repeats, args.train_repeats = 8, 20, 1, 1
+        args.train_timesteps = config.ppo.n_envs * config.ppo.n_steps
     print(
         f"reverb-twin env benchmark: Python {platform.python_version()}, NumPy {np.__version__}, "
         f"torch {torch.__version__}, SB3 {stable_baselines3.__version__}, "

@@ -13,7 +13,11 @@ pages split between the processes that share them) of the process and all its de
 kernel's own peaks (getrusage) of the driver and of its largest worker are printed beside it.
 
     .venv/bin/python benchmarks/bench_montecarlo.py [--sizes 10000 100000 1000000]
-        [--workers 2] [--backend local|dask] [--scheme reverb] [--chunk-runs 4096]
+        [--workers 2] [--backend local|dask] [--scheme reverb] [--chunk-runs 4096] [--quick]
+
+On one worker in this process it also prints the CPU seconds of the Monte Carlo and their
+ratio, which other processes on a shared machine disturb far less than the wall time.
+``--quick``: sizes 256 and 1024 in chunks of 128 runs: that it runs and prints its ratios.
 """
 
 from __future__ import annotations
@@ -112,7 +116,7 @@ def measure(runs: int, backend_name: str, workers: int, scheme: str, chunk_runs:
                     writer.write(columns)
                     summary.add(columns)
 
-                started = time.perf_counter()
+                started, cpu_started = time.perf_counter(), time.process_time()
                 run_monte_carlo(
                     scheme,
                     policy,
@@ -124,6 +128,7 @@ def measure(runs: int, backend_name: str, workers: int, scheme: str, chunk_runs:
                     on_chunk=take,
                 )
                 seconds = time.perf_counter() - started
+                cpu_seconds = time.process_time() - cpu_started
             parquet_bytes = (Path(folder) / "episodes.parquet").stat().st_size
         if backend is not None:
             backend.close()
@@ -131,6 +136,7 @@ def measure(runs: int, backend_name: str, workers: int, scheme: str, chunk_runs:
     return {
         "runs": runs,
         "seconds": seconds,
+        "cpu_seconds": cpu_seconds if in_process else float("nan"),
         "peak_bytes": memory.peak,
         "driver_maxrss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "worker_maxrss": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024,
@@ -147,8 +153,11 @@ def main() -> None:
     parser.add_argument("--backend", choices=("local", "dask"), default="local")
     parser.add_argument("--scheme", default="reverb")
     parser.add_argument("--chunk-runs", type=int, default=4096)
+    parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)  # a child's run
     args = parser.parse_args()
+    if args.quick:
+        args.sizes, args.chunk_runs = [256, 1024], 128
     if args.one:
         figures = measure(args.sizes[0], args.backend, args.workers, args.scheme, args.chunk_runs)
         print(json.dumps(figures))
@@ -158,10 +167,11 @@ def main() -> None:
         f"chunks of {args.chunk_runs} runs"
     )
     print(
-        f"{'runs':>9} {'MC [s]':>8} {'runs/s':>8} {'ratio':>6} {'wall [s]':>9} "
-        f"{'peak [MiB]':>10} {'driver':>7} {'worker':>7} {'success':>7}"
+        f"{'runs':>9} {'MC [s]':>8} {'runs/s':>8} {'ratio':>6} {'CPU [s]':>8} {'ratio':>6} "
+        f"{'wall [s]':>9} {'peak [MiB]':>10} {'driver':>7} {'worker':>7} {'success':>7}"
     )
-    first = None
+    first = first_cpu = None
+    costs = []
     for size in args.sizes:
         command = [sys.executable, __file__, "--one", "--sizes", str(size)]
         command += ["--workers", str(args.workers), "--backend", args.backend]
@@ -172,17 +182,24 @@ def main() -> None:
         figures = json.loads(done.stdout.strip().splitlines()[-1])
         if figures["n_runs"] != size:
             raise SystemExit(f"{size} runs asked, {figures['n_runs']} summarized")
-        rate = size / figures["seconds"]
-        first = first or rate
+        rate, cpu_rate = size / figures["seconds"], size / figures["cpu_seconds"]
+        first, first_cpu = first or rate, first_cpu or cpu_rate
+        costs.append((size, figures["seconds"] / size, figures["cpu_seconds"] / size))
         mib = 2**20
         print(
             f"{size:>9} {figures['seconds']:>8.1f} {rate:>8.0f} {rate / first:>6.2f} "
+            f"{figures['cpu_seconds']:>8.1f} {cpu_rate / first_cpu:>6.2f} "
             f"{wall:>9.1f} {figures['peak_bytes'] / mib:>10.0f} "
             f"{figures['driver_maxrss'] / mib:>7.0f} {figures['worker_maxrss'] / mib:>7.0f} "
             f"{figures['success_rate']:>7.3f}"
         )
     print("ratio: runs/s against the smallest size (target 0.8-1.2); peak: PSS of driver and")
     print("workers together; driver, worker: the kernel's max RSS of the driver, largest worker")
+    (small, wall_small, cpu_small), (large, wall_large, cpu_large) = costs[0], costs[-1]
+    print(
+        f"cost per run at {small:,} runs / at {large:,}: {wall_small / wall_large:.2f}x wall, "
+        f"{cpu_small / cpu_large:.2f}x CPU (target 0.8-1.2x)"
+    )
 
 
 if __name__ == "__main__":

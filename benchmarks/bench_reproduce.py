@@ -5,6 +5,9 @@ through `run_monte_carlo`, the reference through a single `TwinEnv` per episode,
 stepped in a Python loop (the way a user would without the batched runner). Target: >= 30x.
 
     .venv/bin/python benchmarks/bench_reproduce.py [--runs 200] [--scheme reverb] [--heuristic]
+        [--quick]
+
+``--quick`` runs 8 episodes: does it still run and agree.
 """
 
 from __future__ import annotations
@@ -40,7 +43,10 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--scheme", default="reverb")
     parser.add_argument("--heuristic", action="store_true", help="heuristic, not the policy")
+    parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     args = parser.parse_args()
+    if args.quick:
+        args.runs = 8
     torch.set_num_threads(1)
     config = load_config()
     controller = (

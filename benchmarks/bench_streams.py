@@ -7,7 +7,9 @@ QI and stacked them (`np.stack([g.standard_normal(shape) for g in generators])`)
 every run its own Generator, so the job's statistics agree; the numbers differ because the
 reference consumes each Generator in another order.
 
-    .venv/bin/python benchmarks/bench_streams.py [--runs 20000] [--scheme reverb]
+    .venv/bin/python benchmarks/bench_streams.py [--runs 20000] [--scheme reverb] [--quick]
+
+``--quick`` runs 200 runs: does it still run.
 """
 
 from __future__ import annotations
@@ -56,7 +58,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=20000)
     parser.add_argument("--scheme", default="reverb")
+    parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     args = parser.parse_args()
+    if args.quick:
+        args.runs = 200
     torch.set_num_threads(1)
     config = load_config()
     controller = load_policy(shipped_policy_path(args.scheme), config, args.scheme)

@@ -7,7 +7,7 @@ processes. Their summary.parquet must be byte-identical. Target: >= 1.7x.
 
     .venv/bin/python benchmarks/bench_sweep.py [--timesteps 30000] [--runs 1000] [--max-steps N]
 
-A quick check that it works: ``--timesteps 512 --runs 50 --max-steps 30``.
+``--quick`` is a check that it works: ``--timesteps 512 --runs 50 --max-steps 30``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,10 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=30_000, help="PPO steps per policy")
     parser.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per point")
     parser.add_argument("--max-steps", type=int, default=None, help="plant.max_episode_steps")
+    parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     args = parser.parse_args()
+    if args.quick:
+        args.timesteps, args.runs, args.max_steps = 512, 50, 30
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         spec = folder / "sweep.toml"

@@ -10,8 +10,8 @@ and, at the end, the verdict per scheme. Evaluation uses seed 1000, never a trai
         [--config FILE] [--set section.field=value] [--save DIR] [--quick]
 
 ``--save DIR`` keeps every policy as ``DIR/<scheme>-seed<k>.zip`` (the shipped policies are
-those of seeds 0-4). ``--quick`` trains 2,048 timesteps on one seed and evaluates 4 episodes,
-only to show that the benchmark still runs.
+those of seeds 0-4). ``--quick`` trains the first scheme only, 2,048 timesteps on one seed, and
+evaluates 4 episodes, only to show that the benchmark still runs.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ def main() -> None:
     timesteps = None
     if args.quick:
         timesteps, args.seeds, args.episodes = 2048, args.seeds[:1], 4
+        args.schemes = args.schemes[:1]
     config = load_config(args.config, dict(parse_override(o) for o in args.overrides))
     if args.save is not None:
         args.save.mkdir(parents=True, exist_ok=True)
@@ -52,6 +53,7 @@ def main() -> None:
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     passed: dict[str, list[bool]] = {}
+    slowest: dict[str, float] = {}
     kept: list[tuple[str, int, dict]] = []
     for scheme in args.schemes:
         for seed in args.seeds:
@@ -67,6 +69,7 @@ def main() -> None:
             attempts = len(policy.meta.get("selection", {}).get("attempts", [None]))
             ok = success >= MIN_SUCCESS and seconds <= MAX_TRAIN_SECONDS
             passed.setdefault(scheme, []).append(ok)
+            slowest[scheme] = max(slowest.get(scheme, 0.0), seconds)
             kept.append((scheme, seed, policy.meta))
             shown = f"{success:.1%}" if ok else f"**{success:.1%}**"
             print(
@@ -84,7 +87,8 @@ def main() -> None:
         verdict = "met" if good >= needed else "NOT met"
         print(
             f"{scheme}: {good} of {n} seeds reach >= {MIN_SUCCESS:.0%} success within "
-            f"{MAX_TRAIN_SECONDS:.0f} s (needed {needed}): {verdict}"
+            f"{MAX_TRAIN_SECONDS:.0f} s (needed {needed}): {verdict}; the slowest training "
+            f"took {slowest[scheme] / MAX_TRAIN_SECONDS:.2f}x the budget"
         )
 
 
