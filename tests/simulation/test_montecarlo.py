@@ -10,6 +10,7 @@ from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation.montecarlo import (
     check_memory,
+    chunk_sizes,
     chunk_tasks,
     in_run_order,
     joined_columns,
@@ -163,7 +164,7 @@ def test_streamed_chunks_come_in_run_order_and_equal_the_kept_columns(config):
     streamed = []
     result = _run(config, runs=10, seed=6, chunk_runs=3, on_chunk=streamed.append)
     assert result.columns == {}  # streamed, not kept
-    assert [c["run"].tolist() for c in streamed] == [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9]]
+    assert [c["run"].tolist() for c in streamed] == [[0, 1, 2, 3], [4, 5, 6], [7, 8, 9]]
     for name, column in whole.columns.items():
         assert np.array_equal(np.concatenate([c[name] for c in streamed]), column), name
     np.testing.assert_array_equal(result.state_space.count, whole.state_space.count)
@@ -191,14 +192,40 @@ def test_chunk_tasks_cover_the_runs_and_hand_each_its_recorded_runs(config):
         chunk_runs=4,
         state_space=None,
     )
-    assert [(t.first, t.runs) for t in tasks] == [(2, 4), (6, 4), (10, 2)]
-    assert [t.record for t in tasks] == [(4,), (9,), ()]
+    # 10 / 4 = 2.5 chunks: 3, as even as possible, in run order
+    assert [(t.first, t.runs) for t in tasks] == [(2, 4), (6, 3), (9, 3)]
+    assert [t.record for t in tasks] == [(4,), (), (9,)]
+
+
+@pytest.mark.parametrize(
+    ("runs", "chunk_runs", "sizes"),
+    [
+        (10**4, 4096, [5000, 5000]),  # 2.44 chunks: 2, not 4096 + 4096 + 1808
+        (6143, 4096, [6143]),  # 1.4998: one chunk, under 1.5 chunk_runs
+        (6144, 4096, [3072, 3072]),  # 1.5: two
+        (100, 4096, [100]),
+        (10, 4, [4, 3, 3]),
+        (1, 4, [1]),
+    ],
+)
+def test_chunks_are_as_many_as_nearest_runs_over_chunk_runs_and_even(runs, chunk_runs, sizes):
+    assert chunk_sizes(runs, chunk_runs) == sizes
+
+
+def test_every_chunking_holds_each_run_once_and_under_one_and_a_half_chunk_runs():
+    for runs in [*range(1, 60), 10**4, 10**5, 10**6 + 1]:
+        for chunk_runs in (1, 3, 7, 4096):
+            sizes = chunk_sizes(runs, chunk_runs)
+            assert sum(sizes) == runs and max(sizes) - min(sizes) <= 1
+            assert max(sizes) < 1.5 * chunk_runs
+            assert abs(len(sizes) - runs / chunk_runs) <= 0.5 or len(sizes) == 1
 
 
 def test_streaming_bounds_memory_by_the_chunk_not_the_runs(config):
     kept = check_memory(10**6, config)
     streamed = check_memory(10**6, config, keep_columns=False)
-    assert streamed == check_memory(10**9, config, keep_columns=False)
+    # one chunk's, of about CHUNK_RUNS runs (4099 here, 4096 at 10^9)
+    assert streamed == pytest.approx(check_memory(10**9, config, keep_columns=False), rel=1e-3)
     assert streamed * 10 < kept
     assert check_memory(10**6, config, keep_columns=False, workers=2) > streamed
 
@@ -232,7 +259,7 @@ def test_run_jobs_gives_each_job_its_chunks_in_run_order(config):
     assert [j for j, _ in finished] == [1, 0]  # error's last chunk arrived first
     for j, results in finished:
         scheme = ("cost", "error")[j]
-        assert [(r.first, r.runs) for r in results] == [(0, 3), (3, 3), (6, 1)]
+        assert [(r.first, r.runs) for r in results] == [(0, 4), (4, 3)]  # 7 / 3: 2 chunks
         alone = _run(short, scheme, runs=7, seed=3, record=(), chunk_runs=3)
         joined = joined_columns(results)
         for name, column in alone.columns.items():

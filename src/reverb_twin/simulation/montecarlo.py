@@ -1,6 +1,6 @@
 """Monte Carlo runs of one scheme and controller, in chunks of runs (paper Sec. V).
 
-R episodes run through the batched engine in chunks of at most ``chunk_runs`` side by side. Run
+R episodes run through the batched engine in chunks of about ``chunk_runs`` side by side. Run
 r of base seed S draws from its own Generator, ``SeedSequence(S, spawn_key=(r,))``, so a run is
 reproducible by its index and every scheme starts run r from the same initial state. A run of a
 plant whose episodes end at the goal stops there (and stops being stepped); the others run to
@@ -14,7 +14,7 @@ solved again by other schedulers (``optimal``, ``energy``) whose choice is never
 run is also scored against them under its own policy: the optimality gap of its scheduler
 (:func:`reverb_twin.stats.columns.shadow_columns`).
 
-A chunk of at most :data:`CHUNK_RUNS` runs is the one task of all Monte Carlo work
+A chunk of about :data:`CHUNK_RUNS` runs is the one task of all Monte Carlo work
 (:class:`ChunkTask` -> :func:`run_chunk`): ``evaluate`` and ``reproduce`` hand one scheme's
 chunks to a backend (:func:`run_monte_carlo`), a sweep and a calibration the chunks of many
 schemes and configs at once (:func:`run_jobs`), so any backend runs them
@@ -31,6 +31,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -153,9 +154,27 @@ class ChunkResult:
 
 
 CHUNK_RUNS = 4096
-"""Runs stepped side by side at most, in every Monte Carlo job. Larger batches gain little speed
-and cost memory in proportion; chunks keep the peak memory of any ``runs`` at that of one chunk
-plus the results, and give every worker a share of a large job."""
+"""Runs stepped side by side, about (:func:`chunk_sizes`), in every Monte Carlo job. Chunks keep
+the peak memory of any ``runs`` at that of one chunk plus the results, and give every worker a
+share of a large job."""
+
+
+def chunk_sizes(runs: int, chunk_runs: int = CHUNK_RUNS) -> list[int]:
+    """The sizes of the chunks ``runs`` runs go in, in run order: as even as possible, as many
+    as the whole number nearest ``runs / chunk_runs`` (at least one), so each holds fewer than
+    1.5 ``chunk_runs`` runs.
+
+    A chunk pays a fixed cost whatever its size: its slowest episodes step almost alone to its
+    end (under the default config about one in a few thousand runs to the 999-step limit; a
+    chunk of 512 runs costs half the CPU of one of 4096). The nearest count keeps that cost per
+    run the same at every job size (10^4 runs: 2 chunks of 5000, not 4096 + 4096 + 1808), and
+    splits 10^4 runs evenly over 2 workers. The chunks never depend on the workers, so neither
+    does any sum over them.
+    """
+    count = max(1, int(runs / chunk_runs + 0.5))
+    size, larger = divmod(runs, count)
+    return [size + 1] * larger + [size] * (count - larger)
+
 
 _COLUMN_BYTES = 8 * 3  # per column and run: 8 bytes, and copies when merging
 _COLUMNS = 14  # 13 metric columns and the run ids, before any shadow's
@@ -190,8 +209,9 @@ def check_memory(
     """
     m, d, k = network_from_config(config).H.shape
     per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
-    chunk = min(runs, chunk_runs)
-    engines = min(workers, -(-runs // chunk))
+    sizes = chunk_sizes(runs, chunk_runs)
+    chunk = sizes[0]  # the largest
+    engines = min(workers, len(sizes))
     kept = runs if keep_columns else chunk
     per_run = _COLUMN_BYTES * (_COLUMNS + len(shadow_columns(shadow)))
     needed = kept * per_run + engines * chunk * per_episode
@@ -220,14 +240,15 @@ def chunk_tasks(
     state_space: tuple[int, int] | None = (0, 1),
     shadow: Sequence[str] = (),
 ) -> list[ChunkTask]:
-    """The chunks of runs run_offset .. run_offset + runs - 1, in run order, ``chunk_runs``
-    runs each at most (default :data:`CHUNK_RUNS`). A run's numbers depend on its index alone,
-    so the chunking never changes them."""
+    """The chunks of runs run_offset .. run_offset + runs - 1, in run order, of about
+    ``chunk_runs`` runs each (default :data:`CHUNK_RUNS`; :func:`chunk_sizes`). A run's numbers
+    depend on its index alone, so the chunking never changes them."""
     check_runs(runs)
     shadow = check_shadow(scheme, shadow)
     chunk_runs = check_runs(CHUNK_RUNS if chunk_runs is None else chunk_runs)
     record = sorted(set(record))
-    stop = run_offset + runs
+    sizes = chunk_sizes(runs, chunk_runs)
+    firsts = accumulate(sizes[:-1], initial=run_offset)
     return [
         ChunkTask(
             scheme,
@@ -235,12 +256,12 @@ def chunk_tasks(
             config,
             seed,
             first,
-            min(chunk_runs, stop - first),
-            tuple(r for r in record if first <= r < min(first + chunk_runs, stop)),
+            size,
+            tuple(r for r in record if first <= r < first + size),
             state_space,
             shadow,
         )
-        for first in range(run_offset, stop, chunk_runs)
+        for first, size in zip(firsts, sizes, strict=True)
     ]
 
 
@@ -368,7 +389,7 @@ def run_monte_carlo(
 ) -> MonteCarloResult:
     """Run ``runs`` episodes (indices run_offset .. run_offset + runs - 1) of ``scheme``.
 
-    The runs go in chunks of at most ``chunk_runs`` (default :data:`CHUNK_RUNS`), on
+    The runs go in chunks of about ``chunk_runs`` (default :data:`CHUNK_RUNS`), on
     ``backend`` (None: in this process); a
     run's numbers depend only on its index, so the result equals one batch of all runs, and the
     chunks are merged in run order, so it is the same on every backend (a PPO policy travels
