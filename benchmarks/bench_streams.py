@@ -9,7 +9,7 @@ reference consumes each Generator in another order.
 
     .venv/bin/python benchmarks/bench_streams.py [--runs 20000] [--scheme reverb] [--quick]
 
-``--quick`` runs 200 runs: does it still run.
+``--quick`` runs 64 runs: does it still run.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a small run: does it still work")
     args = parser.parse_args()
     if args.quick:
-        args.runs = 200
+        args.runs = 64
     torch.set_num_threads(1)
     config = load_config()
     controller = load_policy(shipped_policy_path(args.scheme), config, args.scheme)
