@@ -6,18 +6,26 @@ pass (an MLP of the shipped REVERB policy's shape, its weights read from the pol
 arrays, no torch), eta -> xi_bar^2 (eq. glob_qos), the EKF prediction with the twin's model
 (eq. prior_error, mu_prior), Algorithm 1 (its posterior in Joseph form, eq. pos_variance) and the
 mean's update (eq. pos_update). Ours: ``TwinEngine.observation``, the MLP in numpy and
-``DigitalTwin.step`` (input checks included, as a user runs it). The kernel: one compiled loop
-over the episodes, one thread, for the default plant (Mountain Car) and a network of D = 1
-readings per SA. The sizes (M, K, C, the network, the model, the requirement) come from the
-config. Both sides start from the same belief, read the same readings and must agree (masks
-equal, means and covariances to 1e-9), or the ratio means nothing.
+``DigitalTwin.step`` (input checks included, as a user runs it). The kernel: compiled loops over
+the episodes (the actor's layers one BLAS call each), one thread, for the default plant
+(Mountain Car) and a network of D = 1 readings per SA. The sizes (M, K, C, the network, the
+model, the requirement) come from the config. Both sides start from the same belief, read the
+same readings and must agree (masks equal, means and covariances to 1e-9), or the ratio means
+nothing.
 
     python benchmarks/bench_kernel.py [--qis 10] [--repeats 7] [--quick]
 
 ``--quick``: B = 100, 3 QIs, 2 repeats: that it compiles, agrees and prints its ratio.
 """
 
+# ruff: noqa: E402 (BLAS's threads are set before numpy is imported)
 from __future__ import annotations
+
+import os
+
+# One thread on both sides: the kernel is one loop, and BLAS's threads spin on a busy machine.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
 import argparse
 import io
@@ -92,47 +100,31 @@ def qi_numpy(engine: TwinEngine, w, readings: np.ndarray) -> np.ndarray:
 # The kernel
 # --------------------------------------------------------------------------------------------
 @numba.njit
-def dense(weight, bias, x, out):
-    """out = weight @ x + bias, as a loop (np.dot on a short vector calls BLAS, ~1 us)."""
-    for i in range(out.size):
-        total = bias[i]
-        for j in range(x.size):
-            total += weight[i, j] * x[j]
-        out[i] = total
-
-
-@numba.njit
-def qi_kernel(mean, cov, z, mask, w0, b0, w1, b1, wa, ba, obs_mean, obs_scale, clip_obs, c):
-    """One QI of every episode in place: mean (B, 2), cov (B, 2, 2), z (B, M), mask (B, M).
-    ``c`` packs the constants (see :func:`constants`)."""
+def qi_kernel(mean, cov, z, mask, w0t, b0, w1t, b1, wat, ba, obs_mean, obs_scale, clip_obs, c):
+    """One QI of every episode in place: mean (B, 2), cov (B, 2, 2), z (B, M), mask (B, M);
+    the layers' weights transposed (in, out). ``c`` packs the constants (:func:`constants`)."""
     n, m = z.shape
     low, high, xi2, q = c[0:2], c[2:4], c[4:6], c[6:10]
     power, gravity, drag, max_speed = c[10], c[11], c[12], c[13]
     log_eta_lo, log_eta_hi, max_sensors = c[14], c[15], int(c[16])
     floor, bound = c[17], c[18]
     h_row, r_var, fvar = c[19 : 19 + 2 * m], c[19 + 2 * m : 19 + 3 * m], c[19 + 3 * m :]
-    x = np.empty(4)
-    h0, h1 = np.empty(w0.shape[0]), np.empty(w1.shape[0])
-    act = np.empty(wa.shape[0])
+    x = np.empty((n, 4))
     p = np.empty((2, 2))
-    for b in range(n):
-        # observation (TwinEngine.observation, float32) and the actor
+    for b in range(n):  # the observation (TwinEngine.observation, float32), normalized
         for k in range(2):
             s = 2.0 * (mean[b, k] - low[k]) / (high[k] - low[k]) - 1.0
             std = max(np.sqrt(max(cov[b, k, k], 0.0)), floor) / np.sqrt(xi2[k])
             u = (np.log10(std) + 1.5) / 1.5
-            x[k] = np.float64(np.float32(min(max(s, -bound), bound)))
-            x[2 + k] = np.float64(np.float32(min(max(u, -bound), bound)))
+            x[b, k] = np.float64(np.float32(min(max(s, -bound), bound)))
+            x[b, 2 + k] = np.float64(np.float32(min(max(u, -bound), bound)))
         for i in range(4):
-            v = (x[i] - obs_mean[i]) / obs_scale[i]
-            x[i] = min(max(v, -clip_obs), clip_obs)
-        dense(w0, b0, x, h0)
-        np.tanh(h0, h0)
-        dense(w1, b1, h0, h1)
-        np.tanh(h1, h1)
-        dense(wa, ba, h1, act)
-        for i in range(act.size):
-            act[i] = min(max(act[i], -1.0), 1.0)
+            v = (x[b, i] - obs_mean[i]) / obs_scale[i]
+            x[b, i] = min(max(v, -clip_obs), clip_obs)
+    # The actor for the whole batch at once: BLAS beats a per-episode loop (no SIMD there).
+    actions = np.minimum(np.maximum(np.tanh(np.tanh(x @ w0t + b0) @ w1t + b1) @ wat + ba, -1), 1)
+    for b in range(n):
+        act = actions[b]
         # eta -> xi_bar^2
         span = log_eta_hi - log_eta_lo
         xb0 = min(xi2[0], 1.0 / np.exp(log_eta_lo + (act[1] + 1.0) / 2.0 * span))
@@ -269,7 +261,10 @@ def run_numpy(engine, w, belief, readings):
 def run_kernel(c, w, belief, readings):
     mean, cov = belief[0].copy(), belief[1].copy()
     mask = np.zeros(readings[0].shape[:2], dtype=np.bool_)
-    args = [w[k] for k in ("w0", "b0", "w1", "b1", "wa", "ba", "obs_mean", "obs_scale")]
+    args = [
+        np.ascontiguousarray(w[k].T) if k.startswith("w") else w[k]
+        for k in ("w0", "b0", "w1", "b1", "wa", "ba", "obs_mean", "obs_scale")
+    ]
     states = []
     for z in readings:
         qi_kernel(mean, cov, z[..., 0], mask, *args, w["clip_obs"], c)
