@@ -17,7 +17,7 @@ kernel's own peaks (getrusage) of the driver and of its largest worker are print
 
 On one worker in this process it also prints the CPU seconds of the Monte Carlo and their
 ratio, which other processes on a shared machine disturb far less than the wall time.
-``--quick``: sizes 256 and 1024 in chunks of 128 runs: that it runs and prints its ratios.
+``--quick``: sizes 64 and 256 in chunks of 64 runs: that it runs and prints its ratios.
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def main() -> None:
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)  # a child's run
     args = parser.parse_args()
     if args.quick:
-        args.sizes, args.chunk_runs = [256, 1024], 128
+        args.sizes, args.chunk_runs = [64, 256], 64
     if args.one:
         figures = measure(args.sizes[0], args.backend, args.workers, args.scheme, args.chunk_runs)
         print(json.dumps(figures))
