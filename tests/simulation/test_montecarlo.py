@@ -10,6 +10,7 @@ from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation.montecarlo import (
     check_memory,
+    chunk_count,
     chunk_sizes,
     chunk_tasks,
     in_run_order,
@@ -210,6 +211,11 @@ def test_chunk_tasks_cover_the_runs_and_hand_each_its_recorded_runs(config):
 )
 def test_chunks_are_as_many_as_nearest_runs_over_chunk_runs_and_even(runs, chunk_runs, sizes):
     assert chunk_sizes(runs, chunk_runs) == sizes
+
+
+def test_the_chunk_count_of_a_huge_job_comes_without_building_its_chunks():
+    assert chunk_count(10**18, 4096) == 244_140_625_000_000  # 10^18 / 4096, exactly
+    assert chunk_count(6143, 4096) == 1 and chunk_count(6144, 4096) == 2
 
 
 def test_every_chunking_holds_each_run_once_and_under_one_and_a_half_chunk_runs():

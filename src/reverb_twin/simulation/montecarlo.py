@@ -159,10 +159,15 @@ the peak memory of any ``runs`` at that of one chunk plus the results, and give 
 share of a large job."""
 
 
+def chunk_count(runs: int, chunk_runs: int = CHUNK_RUNS) -> int:
+    """How many chunks ``runs`` runs go in: the whole number nearest ``runs / chunk_runs`` (half
+    up), at least one; each then holds fewer than 1.5 ``chunk_runs`` runs (:func:`chunk_sizes`)."""
+    return max(1, (2 * runs + chunk_runs) // (2 * chunk_runs))
+
+
 def chunk_sizes(runs: int, chunk_runs: int = CHUNK_RUNS) -> list[int]:
-    """The sizes of the chunks ``runs`` runs go in, in run order: as even as possible, as many
-    as the whole number nearest ``runs / chunk_runs`` (at least one), so each holds fewer than
-    1.5 ``chunk_runs`` runs.
+    """The sizes of the :func:`chunk_count` chunks ``runs`` runs go in, in run order, as even as
+    possible (the larger first).
 
     A chunk pays a fixed cost whatever its size: its slowest episodes step almost alone to its
     end (under the default config about one in a few thousand runs to the 999-step limit; a
@@ -171,7 +176,7 @@ def chunk_sizes(runs: int, chunk_runs: int = CHUNK_RUNS) -> list[int]:
     splits 10^4 runs evenly over 2 workers. The chunks never depend on the workers, so neither
     does any sum over them.
     """
-    count = max(1, int(runs / chunk_runs + 0.5))
+    count = chunk_count(runs, chunk_runs)
     size, larger = divmod(runs, count)
     return [size + 1] * larger + [size] * (count - larger)
 
@@ -209,9 +214,9 @@ def check_memory(
     """
     m, d, k = network_from_config(config).H.shape
     per_episode = 8 * (24 * m * d + 24 * k**2 + 64)
-    sizes = chunk_sizes(runs, chunk_runs)
-    chunk = sizes[0]  # the largest
-    engines = min(workers, len(sizes))
+    count = chunk_count(runs, chunk_runs)
+    chunk = -(-runs // count)  # the largest
+    engines = min(workers, count)
     kept = runs if keep_columns else chunk
     per_run = _COLUMN_BYTES * (_COLUMNS + len(shadow_columns(shadow)))
     needed = kept * per_run + engines * chunk * per_episode
