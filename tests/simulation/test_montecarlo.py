@@ -10,7 +10,6 @@ from reverb_twin.core.config.schema import Config
 from reverb_twin.core.loading import load_config
 from reverb_twin.simulation import montecarlo
 from reverb_twin.simulation.montecarlo import (
-    CHUNK_RUNS,
     check_memory,
     chunk_count,
     chunk_sizes,
