@@ -98,10 +98,12 @@ class NumpyActor:
 
     @property
     def obs_dim(self) -> int:
+        """The observation's length, obs_dim."""
         return self.obs_mean.shape[0]
 
     @property
     def action_dim(self) -> int:
+        """The action's length, action_dim (the plant's actions, and eta for REVERB)."""
         return self.head[1].shape[0]
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:

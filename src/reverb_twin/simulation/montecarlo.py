@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from itertools import accumulate
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from reverb_twin.agents.base import Controller
@@ -275,7 +276,17 @@ def chunk_tasks(
 def run_chunk(task: ChunkTask) -> ChunkResult:
     """Run one chunk to the end of its episodes, as one batch (a worker's task). A ValueError
     of its runs comes back as the result's ``error``: a calibration records it and goes on, the
-    others raise it (:meth:`ChunkResult.checked`)."""
+    others raise it (:meth:`ChunkResult.checked`).
+
+    The chunk runs on one BLAS thread: the policy's batched matrix products are too small for
+    OpenBLAS's pool, whose threads spin against the engine and the other workers (a 10^4-run
+    REVERB job took 2.2x the CPU with the default pool on 2 cores).
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _timed_chunk(task)
+
+
+def _timed_chunk(task: ChunkTask) -> ChunkResult:
     started = time.perf_counter()
     controller = task.controller
     if isinstance(controller, PortableController):
