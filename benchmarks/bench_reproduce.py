@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import torch
-
 from reverb_twin.agents import EnergyPumpingController, load_policy, shipped_policy_path
 from reverb_twin.core.loading import load_config
 from reverb_twin.envs import TwinEnv
@@ -47,7 +45,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.runs = 8
-    torch.set_num_threads(1)
     config = load_config()
     controller = (
         EnergyPumpingController(args.scheme, config)

@@ -18,7 +18,6 @@ import argparse
 import time
 
 import numpy as np
-import torch
 
 from reverb_twin.agents import load_policy, shipped_policy_path
 from reverb_twin.core.loading import load_config
@@ -62,7 +61,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.runs = 64
-    torch.set_num_threads(1)
     config = load_config()
     controller = load_policy(shipped_policy_path(args.scheme), config, args.scheme)
     ours, mine = timed(EpisodeStreams, args.scheme, controller, config, args.runs)
