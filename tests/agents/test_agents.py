@@ -213,21 +213,18 @@ TINY_PPO = {"ppo.n_envs": 2, "ppo.n_steps": 64, "ppo.batch_size": 64, "ppo.n_epo
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["cost", "reverb"])
-@pytest.mark.parametrize("override", [{"ppo.learning_rate": 1e10}, {"ppo.log_std_init": 700.0}])
-def test_a_diverged_training_is_named_in_one_line(override, scheme):
-    config = load_config(overrides=TINY_PPO | override)
+def test_a_diverged_training_is_named_in_one_line(scheme):
+    # A huge step diverges after an update. (A huge initial std, ppo.log_std_init = 700, once
+    # caught before the first rollout, is now refused by the config: tests/core/test_config.py.)
+    config = load_config(overrides=TINY_PPO | {"ppo.learning_rate": 1e10})
     with pytest.raises(TrainingDivergedError) as err:
         train(scheme, config, seed=3, total_timesteps=512, progress=False)
     message = str(err.value)
     assert "\n" not in message and len(message) < 300
     found = re.search(rf"scheme '{scheme}' \(seed 3\) diverged at timestep (\d+): ", message)
     assert found, message
-    # A huge initial std is caught before the first rollout; a huge step after an update.
     at = int(found[1])
-    if "ppo.log_std_init" in override:
-        assert at == 0
-    else:
-        assert 0 < at <= 512 and at % 128 == 0
+    assert 0 < at <= 512 and at % 128 == 0
     assert "smaller ppo.learning_rate" in message and "ppo.log_std_init" in message
     assert isinstance(err.value, ValueError)
 
