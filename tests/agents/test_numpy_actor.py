@@ -51,12 +51,14 @@ def test_matches_sb3_deterministic_predict(path):
     assert ours.shape == theirs.shape == (SAMPLES, policy.actor.action_dim)
     assert np.ptp(ours, axis=0).min() > 0.5  # the actions vary, so the comparison can fail
     np.testing.assert_allclose(ours, np.clip(theirs, -1.0, 1.0), rtol=0, atol=FLOAT32_ROUNDING)
-    # The very same modules in float64: the same function, to 1e-6 (in fact to ~1e-12).
+    # The very same modules in float64, the exact function: within float32's rounding too.
     net = actor_critic.double()
     with torch.no_grad():
         x = torch.from_numpy(policy.normalize(obs).astype(np.float64))
         mean = net.action_net(net.mlp_extractor.forward_actor(x))  # Flatten: identity
-    np.testing.assert_allclose(ours, np.clip(mean.numpy(), -1.0, 1.0), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(
+        ours, np.clip(mean.numpy(), -1.0, 1.0), rtol=0, atol=FLOAT32_ROUNDING
+    )
 
 
 def _literal_action(policy, o: list[float]) -> list[float]:
@@ -92,7 +94,8 @@ def test_matches_a_literal_per_sample_loop(name):
     policy = load_policy(SHIPPED_POLICIES / name)
     obs = _observations(policy, 12, seed=5)
     expected = np.array([_literal_action(policy, list(o)) for o in obs])
-    np.testing.assert_allclose(policy.act(obs), expected, rtol=0, atol=1e-12)
+    # The loop sums in float64, the actor in float32 as SB3 does: within float32's rounding.
+    np.testing.assert_allclose(policy.act(obs), expected, rtol=0, atol=FLOAT32_ROUNDING)
 
 
 def test_state_dict_shapes_are_those_sb3_builds():

@@ -17,10 +17,12 @@ The mean ``mu`` is the deterministic action of both of SB3's distributions here:
 Gaussian and gSDE's state-dependent noise (whose ``log_std`` only shapes the exploration noise).
 The critic (``value_net``) and ``log_std`` are read, checked and kept for the file, not used.
 
-``x`` is cast to float32, as SB3's ``obs_to_tensor`` does; the layers then run in float64 on the
-float32 weights. Torch runs them in float32, whose rounding moves its actions by up to about
-2e-6 from the exact ones (measured on the shipped policies): this actor is the closer of the two
-to the network's function, and within that rounding of SB3's ``predict``.
+``x`` is cast to float32, as SB3's ``obs_to_tensor`` does, and the layers run in float32 on the
+float32 weights, as torch runs them. Float32 rounding moves either's actions by up to about
+2e-6 from the exact ones (measured on the shipped policies), and the two round differently (their
+products sum in another order), so this actor agrees with SB3's ``predict`` within that rounding.
+Float64 layers would be no closer to SB3 and cost 5x the time (2.2 against 0.4 us per
+observation at B = 1000, one BLAS thread), a third of a REVERB Monte Carlo's per-QI cost.
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ def state_dict_shapes(
 @dataclass(frozen=True)
 class NumpyActor:
     """The deterministic actor of a policy file (module doc): its hidden layers ``(W_l, b_l)``,
-    the action head ``(W_a, b_a)`` (both as float64) and VecNormalize's frozen statistics."""
+    the action head ``(W_a, b_a)`` (both as float32) and VecNormalize's frozen statistics."""
 
     hidden: tuple[tuple[np.ndarray, np.ndarray], ...]
     head: tuple[np.ndarray, np.ndarray]
@@ -92,8 +94,8 @@ class NumpyActor:
             key = f"mlp_extractor.policy_net.{i}"
             if f"{key}.weight" not in weights:
                 break
-            hidden.append((_f64(weights[f"{key}.weight"]), _f64(weights[f"{key}.bias"])))
-        head = (_f64(weights["action_net.weight"]), _f64(weights["action_net.bias"]))
+            hidden.append((_f32(weights[f"{key}.weight"]), _f32(weights[f"{key}.bias"])))
+        head = (_f32(weights["action_net.weight"]), _f32(weights["action_net.bias"]))
         return cls(tuple(hidden), head, obs_mean, obs_var, float(clip_obs), float(epsilon))
 
     @property
@@ -113,12 +115,13 @@ class NumpyActor:
         return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def mean_action(self, observation: np.ndarray) -> np.ndarray:
-        """The unclipped ``mu`` (B, action_dim) of raw observations (B, obs_dim), in float64."""
-        h = self.normalize(observation).astype(np.float64)
+        """The unclipped ``mu`` (B, action_dim) of raw observations (B, obs_dim), computed in
+        float32 and returned as float64."""
+        h = self.normalize(observation)
         for weight, bias in self.hidden:
             h = np.tanh(h @ weight.T + bias)
         weight, bias = self.head
-        return h @ weight.T + bias
+        return (h @ weight.T + bias).astype(np.float64)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         """Deterministic actions ``a = clip(mu, -1, 1)`` (B, action_dim) for raw observations
@@ -126,5 +129,5 @@ class NumpyActor:
         return np.clip(self.mean_action(np.atleast_2d(observation)), -ACTION_BOUND, ACTION_BOUND)
 
 
-def _f64(array: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(array, dtype=np.float64)
+def _f32(array: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype=np.float32)
