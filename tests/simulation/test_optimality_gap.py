@@ -242,7 +242,7 @@ def folder(tmp_path_factory):
     # The shipped policies: under the default network the heuristic's eta is met by the prior
     # on every QI, so its REVERB schedules nobody and the gap and Fig. 5 would be empty. 50 runs:
     # the shipped REVERB transmits on a both-met QI where Optimal transmits too on about 0.3%
-    # of its QIs (274 of 109112 in docs/results), none of them in its first 8 runs.
+    # of its QIs (278 of 109112 in docs/results), none of them in its first 8 runs.
     return reproduce.reproduce(
         tmp_path_factory.mktemp("gap"),
         runs=50,
