@@ -91,14 +91,21 @@ def _backend(args: argparse.Namespace):  # -> Backend, imported lazily (Dask is 
     return make_backend(args.backend, args.workers, args.scheduler, args.modules)
 
 
-@contextlib.contextmanager
-def _monte_carlo_backend(args: argparse.Namespace, runs: int) -> Iterator[Backend | None]:
-    """The backend of a Monte Carlo job of ``runs`` runs per scheme, closed at the end; None
-    (this process, torch settings untouched) for a local job of one worker or of one chunk, where
-    a pool would only add its start-up. The results are the same on every backend."""
-    from reverb_twin.simulation import montecarlo
+POOL_RUNS = 1000
+"""Runs in all from which a local job starts a pool of workers: below, their start-up (about a
+second) costs more than it saves."""
 
-    if args.backend == "local" and (args.workers == 1 or runs <= montecarlo.CHUNK_RUNS):
+
+@contextlib.contextmanager
+def _monte_carlo_backend(
+    args: argparse.Namespace, runs: int, chunks: int
+) -> Iterator[Backend | None]:
+    """The backend of a Monte Carlo job of ``runs`` runs in all, in ``chunks`` chunks, closed at
+    the end; None (this process, torch settings untouched) for a local job of one worker or of
+    one chunk, or one under :data:`POOL_RUNS` runs whose workers were not asked for, where a
+    pool would only add its start-up. The results are the same on every backend."""
+    small = args.workers is None and runs < POOL_RUNS
+    if args.backend == "local" and (args.workers == 1 or chunks == 1 or small):
         yield None
         return
     backend = _backend(args)
@@ -195,7 +202,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     controller = "train" if args.train else ("heuristic" if args.heuristic else "shipped")
     config = _load(args)
-    with _monte_carlo_backend(args, args.runs) as backend:
+    # A chunk per scheme and seed at least, all run at once: the schemes asked for, or the
+    # paper's five, optimal and energy at least.
+    schemes = len(args.schemes or REPRODUCE_SCHEMES)
+    with _monte_carlo_backend(args, args.runs * schemes, schemes) as backend:
         reproduce(
             out=args.out,
             runs=args.runs,
@@ -341,7 +351,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         source = source_named("file", args.policy)
     controller = resolve_controller(source, args.scheme, config)
-    with _monte_carlo_backend(args, args.episodes) as backend:
+    from reverb_twin.simulation.montecarlo import chunk_count
+
+    chunks = chunk_count(args.episodes)
+    with _monte_carlo_backend(args, args.episodes, chunks) as backend:
         _print_evaluation(args, controller, config, args.episodes, args.seed, backend)
     return 0
 

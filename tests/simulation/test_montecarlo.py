@@ -14,12 +14,13 @@ from reverb_twin.simulation.montecarlo import (
     chunk_count,
     chunk_sizes,
     chunk_tasks,
-    in_run_order,
+    in_job_order,
     joined_columns,
     run_chunk,
     run_generator,
     run_jobs,
     run_monte_carlo,
+    stream_jobs,
 )
 from reverb_twin.stats.columns import SHADOW_SCHEMES
 
@@ -173,13 +174,27 @@ def test_streamed_chunks_come_in_run_order_and_equal_the_kept_columns(config):
     np.testing.assert_array_equal(result.state_space.sum_std_x, whole.state_space.sum_std_x)
 
 
-def test_in_run_order_reorders_any_arrival_order():
+def _fed(arrivals, consumed):
+    """``arrivals`` one by one, each noted in ``consumed`` as it is taken."""
+    for arrival in arrivals:
+        consumed.append(arrival[:2])
+        yield arrival
+
+
+def test_in_job_order_gives_each_chunk_once_its_job_s_earlier_ones_arrived():
     rng = np.random.default_rng(0)
+    chunks = [(j, i) for j, size in enumerate((7, 1, 4)) for i in range(size)]
     for _ in range(20):
-        order = rng.permutation(7)
-        assert list(in_run_order((int(i), f"chunk {i}") for i in order)) == [
-            f"chunk {i}" for i in range(7)
-        ]
+        arrivals = [(int(j), int(i), f"job {j} chunk {i}") for j, i in rng.permutation(chunks)]
+        consumed: list[tuple[int, int]] = []
+        for j, i, label in in_job_order(_fed(arrivals, consumed)):
+            assert label == f"job {j} chunk {i}"
+            # out once every chunk of its job up to it has arrived, and no later
+            assert all((j, k) in consumed for k in range(i + 1))
+            assert consumed[-1][0] == j
+        assert len(consumed) == len(chunks)
+    every = list(in_job_order((j, i, None) for j, i in reversed(chunks)))
+    assert [(j, i) for j, i, _ in every] == sorted(chunks, key=lambda c: (-c[0], c[1]))
 
 
 def test_chunk_tasks_cover_the_runs_and_hand_each_its_recorded_runs(config):
@@ -272,6 +287,23 @@ def test_run_jobs_gives_each_job_its_chunks_in_run_order(config):
         assert [(r.first, r.runs) for r in results] == [(0, 4), (4, 3)]  # 7 / 3: 2 chunks
         alone = _run(short, scheme, runs=7, seed=3, record=(), chunk_runs=3)
         joined = joined_columns(results)
+        for name, column in alone.columns.items():
+            assert np.array_equal(joined[name], column), name
+
+
+def test_stream_jobs_gives_each_job_its_chunks_in_run_order_as_they_come(config):
+    """Chunks of two jobs, arriving last first: each job's in run order, equal to its runs
+    alone, the later job's first, since its chunks arrived first."""
+    short = config.with_overrides({"plant.max_episode_steps": 40})
+    jobs = [
+        chunk_tasks(s, EnergyPumpingController(s, short), short, 7, 3, (), chunk_runs=3)
+        for s in ("cost", "error")
+    ]
+    streamed = list(stream_jobs(jobs, _Reversed(), progress=False))
+    assert [(j, r.first) for j, r in streamed] == [(1, 0), (1, 4), (0, 0), (0, 4)]
+    for j, scheme in enumerate(("cost", "error")):
+        alone = _run(short, scheme, runs=7, seed=3, record=(), chunk_runs=3)
+        joined = joined_columns([r for k, r in streamed if k == j])
         for name, column in alone.columns.items():
             assert np.array_equal(joined[name], column), name
 

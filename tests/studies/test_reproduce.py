@@ -128,27 +128,58 @@ def test_same_seed_gives_identical_files(results, tmp_path):
         assert _same_npz(results / name, again / name), name
 
 
+class _LastFirst:
+    """A two-worker backend in this process that records the schemes of each call's tasks and
+    hands the results back last first."""
+
+    name, workers = "local", 2
+
+    def __init__(self) -> None:
+        self.calls: list[list[str]] = []
+
+    def run_unordered(self, fn, tasks):
+        self.calls.append([t.scheme for t in tasks])
+        return reversed([(i, fn(t)) for i, t in enumerate(tasks)])
+
+    def close(self) -> None:
+        pass
+
+
+def test_all_schemes_share_the_workers_and_are_recorded_in_their_order(results, tmp_path):
+    """Every scheme's chunks go to the backend at once (no worker idles while one scheme's last
+    chunk runs); the last scheme's chunks arrive first, yet the manifest and the tables list the
+    schemes in order, and every file is the one a run in this process writes."""
+    backend = _LastFirst()
+    out = _reproduce(tmp_path / "last first", backend=backend)
+    assert len(backend.calls) == 1 and set(backend.calls[0]) == set(SCHEMES)
+    assert list(read_manifest(out)["completed"]) == list(SCHEMES)
+    for name in (*[f"episodes/{s}.parquet" for s in SCHEMES], "summary.csv", "summary.json"):
+        assert (out / name).read_bytes() == (results / name).read_bytes(), name
+    for name in ("state_space.npz", *[f"trajectories/{s}.npz" for s in SCHEMES]):
+        assert _same_npz(out / name, results / name), name
+
+
 @pytest.mark.slow
 def test_resume_after_an_interruption_matches_an_uninterrupted_run(results, tmp_path, monkeypatch):
-    real = montecarlo.run_monte_carlo
-    calls = []
+    real = montecarlo.run_chunk
+    schemes = []
 
-    def interrupted(scheme, *args, **kwargs):
-        calls.append(scheme)
-        if len(calls) == 3:
+    def interrupted(task):  # in this process, the chunks run scheme by scheme
+        if task.scheme not in schemes:
+            schemes.append(task.scheme)
+        if len(schemes) == 3:
             raise KeyboardInterrupt
-        return real(scheme, *args, **kwargs)
+        return real(task)
 
     out = tmp_path / "interrupted"
-    monkeypatch.setattr(reproduce, "run_monte_carlo", interrupted)
+    monkeypatch.setattr(montecarlo, "run_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
         _reproduce(out)
     done = list(read_manifest(out)["completed"])
     assert done == list(SCHEMES[:2])
     kept = {s: (out / "episodes" / f"{s}.parquet").read_bytes() for s in done}
 
-    monkeypatch.setattr(reproduce, "run_monte_carlo", real)
-    calls.clear()
+    monkeypatch.setattr(montecarlo, "run_chunk", real)
     _reproduce(out, resume=True)
     for scheme, data in kept.items():  # verified and kept, not rerun
         assert (out / "episodes" / f"{scheme}.parquet").read_bytes() == data

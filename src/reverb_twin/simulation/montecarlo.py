@@ -15,9 +15,10 @@ run is also scored against them under its own policy: the optimality gap of its 
 (:func:`reverb_twin.stats.columns.shadow_columns`).
 
 A chunk of about :data:`CHUNK_RUNS` runs is the one task of all Monte Carlo work
-(:class:`ChunkTask` -> :func:`run_chunk`): ``evaluate`` and ``reproduce`` hand one scheme's
-chunks to a backend (:func:`run_monte_carlo`), a sweep and a calibration the chunks of many
-schemes and configs at once (:func:`run_jobs`), so any backend runs them
+(:class:`ChunkTask` -> :func:`run_chunk`): ``evaluate`` hands one scheme's chunks to a backend
+(:func:`run_monte_carlo`); ``reproduce`` the chunks of all its schemes at once, each streamed in
+run order (:func:`stream_jobs`); a sweep and a calibration those of many schemes and configs,
+each job whole (:func:`run_jobs`); so any backend runs them
 (:mod:`reverb_twin.simulation.backends`). A task's controller travels as it is, or built on the
 worker from its source (a PPO policy as the bytes of its safe policy file,
 :class:`~reverb_twin.agents.resolver.PortableController`). The driver takes the chunks as they
@@ -43,6 +44,7 @@ from reverb_twin.core.beliefs import KalmanBelief
 from reverb_twin.core.config.checks import COUNT, check_integer, out_of_range
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.engine import TwinEngine
+from reverb_twin.core.plants import Plant
 from reverb_twin.core.plants.base import state_dim
 from reverb_twin.core.radio.sensors import network_from_config
 from reverb_twin.core.random_streams import EpisodeStreams
@@ -101,6 +103,13 @@ class MonteCarloResult:
     columns: dict[str, np.ndarray]
     trajectories: dict[int, dict[str, np.ndarray]]
     state_space: StateSpaceGrid | None
+
+    def add(self, chunk: ChunkResult) -> None:
+        """Keep a chunk's trajectories and add its runs to the state-space grid (the chunks in
+        run order, so that the grid's sums are the same on every backend)."""
+        self.trajectories |= chunk.trajectories
+        if self.state_space is not None and chunk.state_space is not None:
+            self.state_space.merge(chunk.state_space)
 
     @property
     def rows(self) -> list[dict]:
@@ -313,59 +322,76 @@ def joined_columns(results: Sequence[ChunkResult]) -> dict[str, np.ndarray]:
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]} if parts else {}
 
 
+def _arrivals(
+    jobs: Sequence[Sequence[ChunkTask]], backend: Backend | None
+) -> Iterator[tuple[int, int, ChunkResult]]:
+    """The chunks of many jobs on ``backend`` at once (None: one after another in this
+    process), as ``(job index, chunk index in the job, result)`` in finishing order."""
+    tasks = [task for job in jobs for task in job]
+    owner = [(j, i) for j, job in enumerate(jobs) for i in range(len(job))]
+    if backend is None:
+        results: Iterable[tuple[int, ChunkResult]] = (
+            (n, run_chunk(t)) for n, t in enumerate(tasks)
+        )
+    else:
+        results = backend.run_unordered(run_chunk, tasks)
+    for n, result in results:
+        j, i = owner[n]
+        yield j, i, result
+
+
 def run_jobs(
-    jobs: Sequence[Sequence[ChunkTask]], backend: Backend
+    jobs: Sequence[Sequence[ChunkTask]], backend: Backend | None
 ) -> Iterator[tuple[int, list[ChunkResult]]]:
     """The chunks of many jobs (each a list of :func:`chunk_tasks`) on ``backend`` at once, so
     that every worker stays busy; yields ``(job index, its results in run order)`` as each
     job's last chunk arrives."""
-    tasks = [task for job in jobs for task in job]
-    owner = [j for j, job in enumerate(jobs) for _ in job]
-    arrived: dict[int, dict[int, ChunkResult]] = {j: {} for j in set(owner)}
-    for i, result in backend.run_unordered(run_chunk, tasks):
-        j = owner[i]
+    arrived: dict[int, dict[int, ChunkResult]] = {j: {} for j, job in enumerate(jobs) if job}
+    for j, i, result in _arrivals(jobs, backend):
         arrived[j][i] = result
         if len(arrived[j]) == len(jobs[j]):
             done = arrived.pop(j)
-            yield j, [done[k] for k in sorted(done)]
+            yield j, [done[k] for k in range(len(done))]
 
 
-def in_run_order(results: Iterable[tuple[int, ChunkResult]]) -> Iterator[ChunkResult]:
-    """``(task index, result)`` pairs in any order -> the results in task order.
+def in_job_order(
+    arrivals: Iterable[tuple[int, int, ChunkResult]],
+) -> Iterator[tuple[int, int, ChunkResult]]:
+    """``(job, chunk index, result)`` triples in any order -> the same, each job's chunks in
+    their order: a chunk that arrives before an earlier one of its job waits for it."""
+    waiting: dict[int, dict[int, ChunkResult]] = {}
+    following: dict[int, int] = {}
+    for j, i, result in arrivals:
+        mine = waiting.setdefault(j, {})
+        mine[i] = result
+        while following.get(j, 0) in mine:
+            k = following.get(j, 0)
+            yield j, k, mine.pop(k)
+            following[j] = k + 1
 
-    A result that arrives before an earlier one waits until that one has arrived.
-    """
-    waiting: dict[int, ChunkResult] = {}
-    following = 0
-    for index, result in results:
-        waiting[index] = result
-        while following in waiting:
-            yield waiting.pop(following)
-            following += 1
 
-
-def monte_carlo_chunks(
-    tasks: Sequence[ChunkTask],
+def stream_jobs(
+    jobs: Sequence[Sequence[ChunkTask]],
     backend: Backend | None = None,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
-) -> Iterator[ChunkResult]:
-    """Run ``tasks`` on ``backend`` (None: one after another in this process) and yield their
-    results in run order, with a progress bar over runs as the chunks finish.
+    desc: str | None = None,
+) -> Iterator[tuple[int, ChunkResult]]:
+    """Run the chunks of many jobs on ``backend`` at once (None: one after another in this
+    process) and yield ``(job index, result)``, each job's chunks in run order as soon as its
+    earlier ones have arrived, with one progress bar over all the runs (``desc``: its label,
+    by default the first job's scheme). A chunk's error is raised as it arrives.
 
-    With ``log``, a job expected to take over a minute says how long, after its first chunk.
+    All jobs share the workers, so a job of a few chunks never leaves one idle. With ``log``, a
+    run of jobs expected to take over a minute says how long, after its first chunk.
     """
-    runs = sum(t.runs for t in tasks)
-    if backend is None:
-        results = ((i, run_chunk(t)) for i, t in enumerate(tasks))
-        workers = 1
-    else:
-        results = backend.run_unordered(run_chunk, tasks)
-        workers = backend.workers
+    runs = sum(t.runs for job in jobs for t in job)
+    workers = 1 if backend is None else backend.workers
+    first = next(t for job in jobs for t in job)
     # At most one refresh a second: in a log file (no terminal) every refresh is a new line.
     bar = tqdm(
         total=runs,
-        desc=f"{tasks[0].scheme:>11}",
+        desc=f"{desc or first.scheme:>11}",
         unit="run",
         disable=not progress,
         dynamic_ncols=True,
@@ -373,20 +399,32 @@ def monte_carlo_chunks(
     )
     started = time.perf_counter()
 
-    def arrived(pairs: Iterable[tuple[int, ChunkResult]]) -> Iterator[tuple[int, ChunkResult]]:
-        for index, result in pairs:
+    def arrived(
+        triples: Iterable[tuple[int, int, ChunkResult]],
+    ) -> Iterator[tuple[int, int, ChunkResult]]:
+        for j, i, result in triples:
             if log is not None and bar.n == 0 and result.runs < runs:
                 # Every worker has about one chunk done by now.
                 done = min(runs, workers * result.runs)
                 left = (time.perf_counter() - started) * (runs - done) / done
                 if left > 60:
-                    log(f"{tasks[0].scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
+                    log(f"{desc or first.scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
             bar.update(result.runs)
-            yield index, result
+            yield j, i, result
 
     with bar:
-        for result in in_run_order(arrived(results)):
-            yield result.checked()
+        for j, _, result in in_job_order(arrived(_arrivals(jobs, backend))):
+            yield j, result.checked()
+
+
+def state_space_grid(
+    scheme: str, plant: Plant, features: tuple[int, int] = (0, 1)
+) -> StateSpaceGrid | None:
+    """The empty grid of a job whose agent asks for accuracy (REVERB), over two features of a
+    plant that has two; None for the others."""
+    if get_scheme(scheme).requests_accuracy and state_dim(plant) >= 2:
+        return StateSpaceGrid.over(plant, features)
+    return None
 
 
 def run_monte_carlo(
@@ -429,9 +467,7 @@ def run_monte_carlo(
         runs, config, chunk_runs, keep_columns=on_chunk is None, workers=workers, shadow=shadow
     )
     plant = TwinEngine(config, scheme, n_episodes=1).plant  # also refuses a bad scheme or config
-    grid = None
-    if get_scheme(scheme).requests_accuracy and state_dim(plant) >= 2:
-        grid = StateSpaceGrid.over(plant, state_space)
+    grid = state_space_grid(scheme, plant, state_space)
     tasks = chunk_tasks(
         scheme,
         controller if backend is None else portable(controller),
@@ -444,17 +480,16 @@ def run_monte_carlo(
         None if grid is None else grid.features,
         shadow,
     )
+    result = MonteCarloResult(scheme, {}, {}, grid)
     kept: list[ChunkResult] = []
-    trajectories: dict[int, dict[str, np.ndarray]] = {}
-    for chunk in monte_carlo_chunks(tasks, backend, progress, log):
+    for _, chunk in stream_jobs([tasks], backend, progress, log):
         if on_chunk is None:
             kept.append(chunk)
         else:
             on_chunk(chunk.columns)
-        trajectories |= chunk.trajectories
-        if grid is not None and chunk.state_space is not None:
-            grid.merge(chunk.state_space)
-    return MonteCarloResult(scheme, joined_columns(kept), trajectories, grid)
+        result.add(chunk)
+    result.columns = joined_columns(kept)
+    return result
 
 
 def _run_chunk(

@@ -7,9 +7,10 @@ the study trains. A run keeps its own random stream by run index, so its episode
 whichever policy drives it. The report gives per-seed figures and their across-seed IQM.
 
 Results are written scheme by scheme, each file atomically, under the folder's lock (one writer
-per folder). A scheme's Monte Carlo chunks may run on any backend; its episodes stream into
-``episodes/<scheme>.parquet`` chunk by chunk in run order, so memory holds one chunk whatever the
-number of runs. For each finished scheme the manifest records its rows, run indices, controller,
+per folder). The Monte Carlo chunks of all schemes go to the backend at once, so no worker
+idles while one scheme's last chunk runs; each scheme's episodes stream into
+``episodes/<scheme>.parquet`` chunk by chunk in run order, so memory holds a few chunks whatever
+the number of runs, and the schemes are recorded in their order as they finish. For each finished scheme the manifest records its rows, run indices, controller,
 the sha256 of every file it wrote and, per training seed, the runs its policy drove and the
 policy file's sha256 (:class:`~reverb_twin.results.records.SeedPart`), so ``resume=True`` keeps
 exactly the schemes whose data prove them complete and whose runs were driven by this run's
@@ -26,10 +27,11 @@ Algorithm 1, which thus measures the scheduler alone under REVERB's policy.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import shutil
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,7 +40,12 @@ import numpy as np
 from reverb_twin.agents import load_policy, shipped_seeds
 from reverb_twin.agents.base import Controller
 from reverb_twin.agents.policy_file import PolicyError, shipped_seed_path
-from reverb_twin.agents.resolver import ControllerSource, resolve_controller, source_named
+from reverb_twin.agents.resolver import (
+    ControllerSource,
+    portable,
+    resolve_controller,
+    source_named,
+)
 from reverb_twin.agents.training_extra import require_training
 from reverb_twin.core.config.checks import LEGACY_SEED, ConfigError, check_integer
 from reverb_twin.core.config.schema import Config
@@ -55,11 +62,14 @@ from reverb_twin.results.lifecycle import Previous, open_results
 from reverb_twin.results.records import SeedPart
 from reverb_twin.simulation.backends import Backend
 from reverb_twin.simulation.montecarlo import (
+    ChunkTask,
     MonteCarloResult,
     check_memory,
     check_runs,
+    chunk_tasks,
     default_shadow,
-    run_monte_carlo,
+    state_space_grid,
+    stream_jobs,
 )
 from reverb_twin.stats.columns import SHADOW_SCHEMES
 
@@ -231,57 +241,81 @@ def _train_plan(
     plan.controller, plan.sha256 = policy, trained[key]
 
 
-def _run_scheme(
-    out: Path,
+def _scheme_tasks(
     scheme: str,
     plans: Sequence[SeedPlan],
     config: Config,
     seed: int,
     backend: Backend | None,
-    progress: bool,
-    log: Callable[[str], None],
-) -> list[Path]:
-    """Run one scheme's Monte Carlo, each policy its own runs, the episodes streamed to one
-    table in run order, then write its trajectories and state-space grid (over all its runs);
-    returns the paths of the files written.
-
-    REVERB's runs are also scored against optimal and energy on its own QIs
-    (:func:`default_shadow`), and keep the first :data:`GAP_RUNS` runs' trajectories."""
-    path = summaries.episodes_path(out, scheme)
+) -> list[ChunkTask]:
+    """The chunks of one scheme's runs, each policy its own runs, in run order. REVERB's runs
+    are also scored against optimal and energy on its own QIs (:func:`default_shadow`), and
+    keep the first :data:`GAP_RUNS` runs' trajectories."""
     shadow = default_shadow(scheme)
     record = range(GAP_RUNS) if shadow else (0,)
-    results = []
-    with storage.episode_writer(path) as writer:
-        for plan in plans:
-            assert plan.controller is not None
-            first, stop = plan.runs
-            results.append(
-                run_monte_carlo(
-                    scheme,
-                    plan.controller,
-                    config,
-                    stop - first,
-                    seed=seed,
-                    record=[r for r in record if first <= r < stop],
-                    progress=progress,
-                    run_offset=first,
-                    log=log,
-                    backend=backend,
-                    on_chunk=writer.write,
-                    shadow=shadow,
-                )
-            )
-    return [path, *_save_extras(out, _joined(results), config)]
+    plant = make_plant(config.plant.name, config.plant.process_noise_cov)
+    grid = state_space_grid(scheme, plant)
+    tasks = []
+    for plan in plans:
+        assert plan.controller is not None
+        first, stop = plan.runs
+        tasks += chunk_tasks(
+            scheme,
+            plan.controller if backend is None else portable(plan.controller),
+            config,
+            stop - first,
+            seed,
+            record,
+            first,
+            state_space=None if grid is None else grid.features,
+            shadow=shadow,
+        )
+    return tasks
 
 
-def _joined(results: Sequence[MonteCarloResult]) -> MonteCarloResult:
-    """The trajectories and state-space grids of one scheme's consecutive runs, joined."""
-    joined = MonteCarloResult(results[0].scheme, {}, {}, results[0].state_space)
-    for result in results:
-        joined.trajectories |= result.trajectories
-        if result is not results[0] and result.state_space is not None:
-            joined.state_space.merge(result.state_space)
-    return joined
+def _run_schemes(
+    out: Path,
+    schemes: Sequence[str],
+    plans: Mapping[str, Sequence[SeedPlan]],
+    config: Config,
+    seed: int,
+    backend: Backend | None,
+    progress: bool,
+    log: Callable[[str], None],
+) -> Iterator[tuple[str, list[Path]]]:
+    """Run the schemes' Monte Carlo chunks all at once, so that every worker stays busy, each
+    scheme's episodes streamed to its table in run order; as a scheme's last chunk arrives,
+    write its trajectories and state-space grid (over all its runs). Yields ``(scheme, the
+    paths of the files written)`` in the order of ``schemes``, so that the manifest and every
+    table list them in that order whatever the backend."""
+    if not schemes:
+        return
+    jobs = [_scheme_tasks(s, plans[s], config, seed, backend) for s in schemes]
+    plant = make_plant(config.plant.name, config.plant.process_noise_cov)
+    results = [MonteCarloResult(s, {}, {}, state_space_grid(s, plant)) for s in schemes]
+    left = [len(job) for job in jobs]
+    finished: dict[int, list[Path]] = {}
+    following = 0
+    desc = schemes[0] if len(schemes) == 1 else f"{len(schemes)} schemes"
+    with contextlib.ExitStack() as stack:
+        tables = [contextlib.ExitStack() for _ in schemes]
+        writers = [
+            table.enter_context(storage.episode_writer(summaries.episodes_path(out, s)))
+            for table, s in zip(tables, schemes, strict=True)
+        ]
+        for table in tables:  # on an error, the tables not yet closed are discarded
+            stack.enter_context(table)
+        for j, chunk in stream_jobs(jobs, backend, progress, log, desc):
+            writers[j].write(chunk.columns)
+            results[j].add(chunk)
+            left[j] -= 1
+            if left[j] == 0:
+                tables[j].close()
+                path = summaries.episodes_path(out, schemes[j])
+                finished[j] = [path, *_save_extras(out, results[j], config)]
+                while following in finished:
+                    yield schemes[following], finished.pop(following)
+                    following += 1
 
 
 def _save_extras(out: Path, result: MonteCarloResult, config: Config) -> list[Path]:
@@ -447,13 +481,13 @@ def reproduce(
         manifest["trained_policies"] = trained
         storage.write_manifest(out, manifest)
         started = time.perf_counter()
-        for scheme in schemes:
-            if scheme in done:
-                continue
+        pending = [s for s in schemes if s not in done]
+        for scheme in pending:
             for plan in plans[scheme]:
                 if plan.controller is None:
                     _train_plan(plan, scheme, config, out, trained, log, progress)
-            files = _run_scheme(out, scheme, plans[scheme], config, seed, backend, progress, log)
+        ran = _run_schemes(out, pending, plans, config, seed, backend, progress, log)
+        for scheme, files in ran:
             parts = [p.part() for p in plans[scheme]]
             described = "; ".join(dict.fromkeys(p.controller for p in parts))
             manifest = storage.record_scheme(
