@@ -84,8 +84,17 @@ def three_feature_network(rng: np.random.Generator) -> SensorNetwork:
     return SensorNetwork(H=H, noise_cov=net.noise_cov, distance=net.distance)
 
 
+def shared_network(rng: np.random.Generator) -> SensorNetwork:
+    """8 scalar SAs that each measure both features, in 3 noise levels: a pick for one feature
+    takes an SA from the other's ranking too, and any C >= 8 takes them all."""
+    H = np.concatenate([np.ones((8, 1, 1)), rng.choice([-1.0, 0.5, 2.0], (8, 1, 1))], axis=2)
+    var = rng.choice([1e-3, 4e-3, 1e-2], 8)
+    return SensorNetwork(H=H, noise_cov=var[:, None, None], distance=rng.uniform(1, 20, 8))
+
+
 NETWORKS = {
     "default": lambda rng: random_network(load_config()),
+    "shared": shared_network,
     "ties": tie_network,
     "mixed": lambda rng: mixed_network(),
     "two_row": lambda rng: correlated_network(rng, 6, k=2, d=2),

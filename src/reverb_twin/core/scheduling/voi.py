@@ -28,6 +28,31 @@ def _first_argmax(a: np.ndarray) -> np.ndarray:
     return index
 
 
+def _least_variance_available(
+    ranked: np.ndarray,
+    k_star: np.ndarray,
+    next_rank: np.ndarray,
+    mask: np.ndarray,
+    rows: np.ndarray,
+    live: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each live episode, the SA of least error variance for its k* among those not chosen
+    (``mask``), ties to the lower index, and the pointers moved past it. A live episode's k* has
+    an available SA, so its walk ends within ranked[k*]'s SAs that measure k*; stopped episodes
+    do not move. A pointer never passes more SAs than its episode has chosen, fewer than M in
+    any round that runs, so every rank indexes ranked."""
+    at = np.arange(len(rows))
+    rank = next_rank[at, k_star]
+    sa = ranked[k_star, rank]
+    taken = mask[rows, sa] & live
+    while taken.any():  # chosen earlier for another feature that it measures too
+        rank = rank + taken
+        sa = ranked[k_star, rank]
+        taken = mask[rows, sa] & live
+    next_rank[at, k_star] = rank + live  # past the SA chosen; a stopped episode's stays
+    return sa, next_rank
+
+
 def voi_schedule(
     prior_cov: np.ndarray,
     network: SensorNetwork,
@@ -48,7 +73,10 @@ def voi_schedule(
     check_inputs(prior_cov, network, xi2_bar, max_sensors)
     b, m = len(prior_cov), network.n_sensors
     measures = network.measures.astype(np.int64)  # (M, K)
-    variance_by_feature = network.feature_variance.T  # (K, M); inf where SA m misses feature k
+    # ranked[k]: the SAs by error variance for feature k, ties to the lower index, those that
+    # miss k (variance inf) last. The least-variance available SA for k* is then the first not
+    # yet chosen at or after a per-episode pointer, which a gather finds without scoring all M.
+    ranked = np.argsort(network.feature_variance.T, axis=1, kind="stable")  # (K, M)
     H_t, R_t = ekf.batch_last(network.H), ekf.batch_last(network.noise_cov)
     no_H, no_R = np.zeros_like(H_t[..., :1]), np.eye(network.H.shape[1])[..., None]
     mask = np.zeros((b, m), dtype=bool)
@@ -61,6 +89,8 @@ def voi_schedule(
     rows = np.flatnonzero(_any_feature(ratio > 1.0))
     cov, ratio, xi2_bar = posterior.take(rows, axis=-1), ratio[rows], xi2_bar[rows]
     available = np.tile(measures.sum(axis=0), (len(rows), 1))  # |{m in P : m -> k}|
+    # Every SA before next_rank[e, k] in ranked[k] is chosen already, in episode e.
+    next_rank = np.zeros((len(rows), len(ranked)), dtype=np.intp)
     live = np.ones(len(rows), dtype=bool)
     for i in range(max_sensors):
         measurable = available > 0
@@ -70,10 +100,10 @@ def voi_schedule(
         if live.mean() < 0.75:  # drop the stopped episodes once a quarter have stopped
             posterior[..., rows] = cov
             rows, cov, ratio, xi2_bar = rows[live], cov[..., live], ratio[live], xi2_bar[live]
-            available, measurable, live = available[live], measurable[live], live[live]
+            available, measurable, next_rank = available[live], measurable[live], next_rank[live]
+            live = live[live]
         k_star = _first_argmax(np.where(measurable, ratio, -np.inf))
-        score = np.where(mask[rows], np.inf, variance_by_feature[k_star])
-        m_star = np.argmin(score, axis=1)  # least error variance for k*, ties to lower index
+        m_star, next_rank = _least_variance_available(ranked, k_star, next_rank, mask, rows, live)
         chosen = rows[live]
         mask[chosen, m_star[live]] = True
         order[chosen, i] = m_star[live]
