@@ -1,4 +1,7 @@
-"""Sphinx configuration of the reverb-twin site: ``sphinx-build -W -b html docs docs/_build/html``."""
+"""Sphinx configuration of the reverb-twin site.
+
+sphinx-build -W -b html docs docs/_build/html
+"""
 
 from pathlib import Path
 
@@ -6,7 +9,7 @@ import reverb_twin
 
 project = "reverb-twin"
 author = "The reverb-twin developers"
-copyright = "the reverb-twin developers, MIT licence"  # noqa: A001 (Sphinx's name)
+copyright = "the reverb-twin developers, MIT licence"
 release = reverb_twin.__version__
 version = release
 

@@ -308,6 +308,32 @@ def test_stream_jobs_gives_each_job_its_chunks_in_run_order_as_they_come(config)
             assert np.array_equal(joined[name], column), name
 
 
+class _Timed:
+    """A two-worker backend whose chunks each say they took ``seconds``, at once."""
+
+    workers = 2
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+
+    def run_unordered(self, fn, tasks):
+        for i, t in enumerate(tasks):
+            yield i, montecarlo.ChunkResult(t.first, t.runs, {}, {}, None, seconds=self.seconds)
+
+
+def test_the_time_left_is_told_from_the_first_chunk_s_own_seconds(config):
+    """Not from the time since the start, which holds the workers' start-up: here nothing."""
+    controller = EnergyPumpingController("cost", config)
+    tasks = chunk_tasks("cost", controller, config, 100, chunk_runs=10, state_space=None)
+    said: list[str] = []
+    list(stream_jobs([tasks], _Timed(30.0), progress=False, log=said.append))
+    # 90 runs at 3 s on 2 workers: 135 s; said once, though the bar (disabled) counts nothing
+    assert said == ["cost: 100 runs, about 2 min to go"]
+    said.clear()
+    list(stream_jobs([tasks], _Timed(10.0), progress=False, log=said.append))
+    assert said == []  # 45 s: not worth a line
+
+
 def test_a_chunk_s_error_comes_back_as_its_result(config, monkeypatch):
     """A calibration goes on past a run that is not finite: the chunk returns the error,
     joined_columns raises it."""

@@ -397,18 +397,19 @@ def stream_jobs(
         dynamic_ncols=True,
         mininterval=1.0,
     )
-    started = time.perf_counter()
 
     def arrived(
         triples: Iterable[tuple[int, int, ChunkResult]],
     ) -> Iterator[tuple[int, int, ChunkResult]]:
+        first_to_arrive = True  # not bar.n, which a disabled bar (--quiet) leaves at 0
         for j, i, result in triples:
-            if log is not None and bar.n == 0 and result.runs < runs:
-                # Every worker has about one chunk done by now.
-                done = min(runs, workers * result.runs)
-                left = (time.perf_counter() - started) * (runs - done) / done
+            if log is not None and first_to_arrive and result.runs < runs:
+                # From the chunk's own seconds: the time since the start holds the workers'
+                # start-up, which does not recur (in a fresh venv, many seconds of compiling).
+                left = result.seconds * (runs - result.runs) / result.runs / workers
                 if left > 60:
                     log(f"{desc or first.scheme}: {runs:,} runs, about {left / 60:.0f} min to go")
+            first_to_arrive = False
             bar.update(result.runs)
             yield j, i, result
 

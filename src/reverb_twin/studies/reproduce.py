@@ -10,11 +10,12 @@ Results are written scheme by scheme, each file atomically, under the folder's l
 per folder). The Monte Carlo chunks of all schemes go to the backend at once, so no worker
 idles while one scheme's last chunk runs; each scheme's episodes stream into
 ``episodes/<scheme>.parquet`` chunk by chunk in run order, so memory holds a few chunks whatever
-the number of runs, and the schemes are recorded in their order as they finish. For each finished scheme the manifest records its rows, run indices, controller,
-the sha256 of every file it wrote and, per training seed, the runs its policy drove and the
-policy file's sha256 (:class:`~reverb_twin.results.records.SeedPart`), so ``resume=True`` keeps
-exactly the schemes whose data prove them complete and whose runs were driven by this run's
-policies, and reruns the rest, saying why. The folder follows the rule of every
+the number of runs, and the schemes are recorded in their order as they finish. For each
+finished scheme the manifest records its rows, run indices, controller, the sha256 of every
+file it wrote and, per training seed, the runs its policy drove and the policy file's sha256
+(:class:`~reverb_twin.results.records.SeedPart`), so ``resume=True`` keeps exactly the schemes
+whose data prove them complete and whose runs were driven by this run's policies, and reruns
+the rest, saying why. The folder follows the rule of every
 results folder (:mod:`reverb_twin.results.lifecycle`): a folder that holds results is refused
 unless ``resume`` or ``force``, one of another experiment (config, runs, seed or controller)
 unless ``force``, and one of another command always.
