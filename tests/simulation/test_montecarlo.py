@@ -35,6 +35,24 @@ def _run(config, scheme="reverb", runs=8, **kwargs):
     return run_monte_carlo(scheme, controller, config, runs, progress=False, **kwargs)
 
 
+def test_a_shipped_policy_s_run_is_the_same_alone_as_beside_others(config):
+    """Run 130 of seed 0 took 449 steps among 200 runs and 447 alone while the actor's float32
+    products took their rounding from the batch's size. The twin's float64 products still do,
+    within round-off (its metrics to 1e-12), which changes no step, as for the heuristic."""
+    from reverb_twin.agents import load_policy, shipped_policy_path
+
+    policy = load_policy(shipped_policy_path("reverb"), config, "reverb")
+    batch = run_monte_carlo("reverb", policy, config, 200, seed=0, record=(), progress=False)
+    alone = run_monte_carlo(
+        "reverb", policy, config, 1, seed=0, run_offset=130, record=(), progress=False
+    )
+    for name, column in alone.columns.items():
+        if column.dtype.kind == "f":
+            assert column[0] == pytest.approx(batch.columns[name][130], rel=1e-12), name
+        else:
+            assert column[0] == batch.columns[name][130], name
+
+
 def test_a_run_is_reproducible_by_its_index(config):
     batch = _run(config, runs=8, seed=3)
     alone = _run(config, runs=1, seed=3, run_offset=5, record=(5,))
