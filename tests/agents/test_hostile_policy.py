@@ -29,6 +29,7 @@ from reverb_twin.agents.ppo import train
 from reverb_twin.cli import main
 from reverb_twin.core.loading import load_config
 from reverb_twin.results import storage
+from reverb_twin.simulation import montecarlo
 
 reproduce_module = importlib.import_module("reverb_twin.studies.reproduce")
 
@@ -273,12 +274,12 @@ def test_a_checkpoint_swapped_for_a_hostile_file(tmp_path, sentinel, capsys):
 def interrupted_once(tmp_path_factory) -> tuple[Path, dict]:
     """A ``reproduce --train`` folder killed while evaluating reverb: perfect is complete, and
     reverb's policy is trained, saved and recorded, but its runs are not written."""
-    real = reproduce_module.run_monte_carlo
+    real = montecarlo.run_chunk
 
-    def killed_at_reverb(scheme, *args, **kwargs):
-        if scheme == "reverb":
+    def killed_at_reverb(task):  # in this process, the chunks run scheme by scheme
+        if task.scheme == "reverb":
             raise KeyboardInterrupt
-        return real(scheme, *args, **kwargs)
+        return real(task)
 
     out = tmp_path_factory.mktemp("interrupted") / "results"
     kwargs = {
@@ -291,7 +292,7 @@ def interrupted_once(tmp_path_factory) -> tuple[Path, dict]:
         "log": lambda line: None,
     }
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(reproduce_module, "run_monte_carlo", killed_at_reverb)
+        patch.setattr(montecarlo, "run_chunk", killed_at_reverb)
         with pytest.raises(KeyboardInterrupt):
             reproduce_module.reproduce(out, **kwargs)
     assert (out / "policies" / "reverb" / "seed0.zip").is_file()

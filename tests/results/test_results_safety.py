@@ -207,22 +207,21 @@ def test_plot_refuses_an_unfinished_run(folder, capsys):
 # --- one run, one controller ------------------------------------------------------------------
 @pytest.mark.slow
 def test_resume_refuses_a_change_of_controller(tmp_path, monkeypatch, capsys):
-    real, calls = montecarlo.run_monte_carlo, []
+    real, schemes = montecarlo.run_chunk, []
 
-    def killed_after_three(scheme, *args, **kwargs):
-        calls.append(scheme)
-        if len(calls) == 4:
+    def killed_after_three(task):  # in this process, the chunks run scheme by scheme
+        if task.scheme not in schemes:
+            schemes.append(task.scheme)
+        if len(schemes) == 4:
             raise KeyboardInterrupt
-        return real(scheme, *args, **kwargs)
+        return real(task)
 
-    from reverb_twin.studies import reproduce
-
-    monkeypatch.setattr(reproduce, "run_monte_carlo", killed_after_three)
+    monkeypatch.setattr(montecarlo, "run_chunk", killed_after_three)
     out = tmp_path / "mixed"
     assert _reproduce(out, "--schemes", *SCHEMES, "traditional") == 130
     assert len(read_manifest(out)["completed"]) == 3
     capsys.readouterr()
-    monkeypatch.setattr(reproduce, "run_monte_carlo", real)
+    monkeypatch.setattr(montecarlo, "run_chunk", real)
     shipped = ["reproduce", "--runs", str(RUNS), "--seed", "3", "--quiet", "--out", str(out)]
     shipped += ["--schemes", *SCHEMES, "traditional"]
     assert cli.main([*shipped, "--resume"]) == 2
@@ -256,13 +255,13 @@ HELD_RUN = """
 import sys, time
 from pathlib import Path
 from reverb_twin import cli
-from reverb_twin.studies import reproduce
-real = reproduce.run_monte_carlo
-def waiting(*args, **kwargs):
+from reverb_twin.simulation import montecarlo
+real = montecarlo.run_chunk
+def waiting(task):
     while not Path(sys.argv[1]).exists():
         time.sleep(0.01)
-    return real(*args, **kwargs)
-reproduce.run_monte_carlo = waiting
+    return real(task)
+montecarlo.run_chunk = waiting
 sys.exit(cli.main(sys.argv[2:]))
 """
 
@@ -275,6 +274,7 @@ def test_two_processes_one_folder(tmp_path):
     """The probe as written: a long run, then a forced run of another config into its folder."""
     out, go = tmp_path / "shared", tmp_path / "go"
     args = ["reproduce", "--runs", "300", "--heuristic", "--quiet", "--out", str(out)]
+    args += ["--workers", "1"]  # the chunks in the process whose run_chunk waits
     first = subprocess.Popen(
         [sys.executable, "-c", HELD_RUN, str(go), *args, "--schemes", "perfect", "error"],
         stdout=subprocess.PIPE,
