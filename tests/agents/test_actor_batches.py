@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reverb_twin.agents.numpy_actor import BLOCK_ROWS
 from reverb_twin.agents.policy_file import SHIPPED_POLICIES, load_policy
+from reverb_twin.core.row_products import BLOCK_ROWS
 
 SHIPPED = sorted(SHIPPED_POLICIES.rglob("*.zip"))
 

@@ -36,9 +36,9 @@ def _run(config, scheme="reverb", runs=8, **kwargs):
 
 
 def test_a_shipped_policy_s_run_is_the_same_alone_as_beside_others(config):
-    """Run 130 of seed 0 took 449 steps among 200 runs and 447 alone while the actor's float32
-    products took their rounding from the batch's size. The twin's float64 products still do,
-    within round-off (its metrics to 1e-12), which changes no step, as for the heuristic."""
+    """Bit for bit. Run 130 of seed 0 took 449 steps among 200 runs and 447 alone while the
+    actor's float32 products took their rounding from the batch's size, and its RMSE moved by
+    an ulp while the twin's float64 products did."""
     from reverb_twin.agents import load_policy, shipped_policy_path
 
     policy = load_policy(shipped_policy_path("reverb"), config, "reverb")
@@ -47,10 +47,7 @@ def test_a_shipped_policy_s_run_is_the_same_alone_as_beside_others(config):
         "reverb", policy, config, 1, seed=0, run_offset=130, record=(), progress=False
     )
     for name, column in alone.columns.items():
-        if column.dtype.kind == "f":
-            assert column[0] == pytest.approx(batch.columns[name][130], rel=1e-12), name
-        else:
-            assert column[0] == batch.columns[name][130], name
+        assert column[0] == batch.columns[name][130], name
 
 
 def test_a_run_is_reproducible_by_its_index(config):
@@ -59,8 +56,7 @@ def test_a_run_is_reproducible_by_its_index(config):
     a, b = batch.rows[5], alone.rows[0]
     assert a["run"] == b["run"] == 5
     assert a["steps"] == b["steps"] and a["success"] == b["success"]
-    for key in ("power_sum_w", "rmse_position", "rmse_velocity", "env_return"):
-        assert a[key] == pytest.approx(b[key], rel=1e-12, abs=1e-15)
+    assert a == b  # every column, bit for bit (row_products)
 
 
 def test_same_seed_same_rows_and_other_seed_differs(config):

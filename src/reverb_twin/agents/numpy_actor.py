@@ -24,13 +24,11 @@ products sum in another order), so this actor agrees with SB3's ``predict`` with
 Float64 layers would be no closer to SB3 and cost 5x the time (2.2 against 0.4 us per
 observation at B = 1000, one BLAS thread), a third of a REVERB Monte Carlo's per-QI cost.
 
-The layers run on blocks of exactly :data:`BLOCK_ROWS` observations (the last padded with
-zeros), as one stacked product per layer. BLAS chooses its kernel, and so the order in which
-a product's terms are summed, by the shape of the product: computed in the batch it came in,
-a row's float32 action changed with the batch's size (by up to 3e-6), and the closed loop
-turned that into another episode (run 130 of 200 took 449 steps beside the others, 447 alone).
-With one shape for every product, an observation's action is the same in any batch, as a
-run's numbers must be (they depend on its index alone).
+The layers run on blocks of 64 observations (:mod:`reverb_twin.core.row_products`), so an
+observation's action is the same in any batch. Computed in the batch it came in, a row's
+float32 action changed with the batch's size (by up to 3e-6), and the closed loop turned that
+into another episode (run 130 of 200 took 449 steps beside the others, 447 alone). A lone
+observation costs 29 instead of 13 us, a batch of 1000 275 instead of 539 us (one BLAS thread).
 """
 
 from __future__ import annotations
@@ -41,13 +39,10 @@ from typing import Any
 
 import numpy as np
 
+from reverb_twin.core.row_products import from_blocks, to_blocks
+
 ACTION_BOUND = 1.0
 """Every action lies in [-1, 1] (:func:`reverb_twin.envs.spaces.action_space`)."""
-BLOCK_ROWS = 64
-"""Observations per product in the actor's layers (module doc): one shape for every product, so
-that no action depends on the batch it is computed in. A lone observation pays for 64 (29
-against 13 us here), a batch of 1000 half what one product of all its rows cost (275 against
-539 us, one BLAS thread)."""
 
 
 def hidden_widths(net_arch: list[int] | dict[str, list[int]]) -> dict[str, list[int]]:
@@ -129,18 +124,13 @@ class NumpyActor:
 
     def mean_action(self, observation: np.ndarray) -> np.ndarray:
         """The unclipped ``mu`` (B, action_dim) of raw observations (B, obs_dim), computed in
-        float32 on blocks of :data:`BLOCK_ROWS` rows and returned as float64."""
+        float32 on blocks of rows (module doc) and returned as float64."""
         x = self.normalize(observation)
-        b = len(x)
-        blocks = -(-b // BLOCK_ROWS)
-        h = np.zeros((blocks * BLOCK_ROWS, x.shape[1]), dtype=np.float32)
-        h[:b] = x
-        h = h.reshape(blocks, BLOCK_ROWS, x.shape[1])  # a stack of equal products per layer
+        h = to_blocks(x)  # every layer one stack of equal products
         for weight, bias in self.hidden:
             h = np.tanh(h @ weight.T + bias)
         weight, bias = self.head
-        mu = (h @ weight.T + bias).reshape(blocks * BLOCK_ROWS, len(bias))
-        return mu[:b].astype(np.float64)
+        return from_blocks(h @ weight.T + bias, len(x)).astype(np.float64)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         """Deterministic actions ``a = clip(mu, -1, 1)`` (B, action_dim) for raw observations

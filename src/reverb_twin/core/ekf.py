@@ -29,6 +29,7 @@ from reverb_twin.core.config.checks import (
 from reverb_twin.core.plants import Plant
 from reverb_twin.core.plants.base import action_dim, state_dim, wrap_residual
 from reverb_twin.core.random_streams import symmetrize
+from reverb_twin.core.row_products import row_matmul
 
 
 def predict(
@@ -225,11 +226,11 @@ def update_mean(
         weight = np.linalg.solve(R, H).swapaxes(1, 2)
     weight = check_all_finite("weight", check_shape(weight, "weight", (m, k, d), "(M, K, D)"))
     # The M readings of D values side by side: (B, M D) innovations against (M D, K) matrices.
-    innovation = z.reshape(len(z), m * d) - mean @ H.reshape(m * d, k).T
+    innovation = z.reshape(len(z), m * d) - row_matmul(mean, H.reshape(m * d, k).T)
     if wrapped is not None:
         if np.shape(wrapped) != (m, d):
             raise ValueError(f"wrapped must have shape (M, D) = {(m, d)}, got {np.shape(wrapped)}")
         innovation = wrap_residual(innovation, np.asarray(wrapped).reshape(m * d))
     innovation = np.where(np.repeat(mask, d, axis=1), innovation, 0.0)
-    info = innovation @ weight.swapaxes(1, 2).reshape(m * d, k)
+    info = row_matmul(innovation, weight.swapaxes(1, 2).reshape(m * d, k))
     return mean + (posterior_cov @ info[:, :, None])[:, :, 0]

@@ -19,6 +19,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from reverb_twin.core.random_streams import RandomSource, psd_factor, standard_normal
+from reverb_twin.core.row_products import row_matmul
 
 
 @dataclass(frozen=True)
@@ -200,5 +201,7 @@ def noisy_step(
     The clip keeps the noisy state inside the plant's bounds, as the real process would.
     """
     mean = plant.step(state, action)
-    noise = standard_normal(rng, len(mean), mean.shape[1:]) @ psd_factor(plant.process_noise_cov).T
+    noise = row_matmul(
+        standard_normal(rng, len(mean), mean.shape[1:]), psd_factor(plant.process_noise_cov).T
+    )
     return plant.clip(mean + noise)

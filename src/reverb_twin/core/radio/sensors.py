@@ -16,6 +16,7 @@ from reverb_twin.core.config.checks import ConfigError, check_batch, check_covar
 from reverb_twin.core.config.schema import Config
 from reverb_twin.core.radio.channel import required_power
 from reverb_twin.core.random_streams import RandomSource, psd_factor, standard_normal
+from reverb_twin.core.row_products import row_matmul
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,7 @@ class SensorNetwork:
         b = len(true_state)
         if np.shape(mask) != (b, m):
             raise ValueError(f"mask must have shape (B, M) = {(b, m)}, got {np.shape(mask)}")
-        clean = (true_state @ self.H.reshape(m * d, k).T).reshape(b, m, d)
+        clean = row_matmul(true_state, self.H.reshape(m * d, k).T).reshape(b, m, d)
         white = standard_normal(rng, b, (m, d))
         if d == 1:  # scalar readings: the factor of C_w_m is the noise std
             noise = white * self._noise_factor[:, :, 0]
