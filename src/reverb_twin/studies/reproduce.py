@@ -73,6 +73,7 @@ from reverb_twin.simulation.montecarlo import (
     stream_jobs,
 )
 from reverb_twin.stats.columns import SHADOW_SCHEMES
+from reverb_twin.stats.state_space import StateSpaceGrid
 
 CONTROLLERS = ("shipped", "train", "heuristic")
 """How every scheme acts (controller sources, :mod:`reverb_twin.agents.resolver`); a scheme given
@@ -248,14 +249,14 @@ def _scheme_tasks(
     config: Config,
     seed: int,
     backend: Backend | None,
+    grid: StateSpaceGrid | None,
 ) -> list[ChunkTask]:
-    """The chunks of one scheme's runs, each policy its own runs, in run order. REVERB's runs
-    are also scored against optimal and energy on its own QIs (:func:`default_shadow`), and
-    keep the first :data:`GAP_RUNS` runs' trajectories."""
+    """The chunks of one scheme's runs, each policy its own runs, in run order, binning over
+    ``grid``'s features if it has one. REVERB's runs are also scored against optimal and energy
+    on its own QIs (:func:`default_shadow`), and keep the first :data:`GAP_RUNS` runs'
+    trajectories."""
     shadow = default_shadow(scheme)
     record = range(GAP_RUNS) if shadow else (0,)
-    plant = make_plant(config.plant.name, config.plant.process_noise_cov)
-    grid = state_space_grid(scheme, plant)
     tasks = []
     for plan in plans:
         assert plan.controller is not None
@@ -291,9 +292,12 @@ def _run_schemes(
     table list them in that order whatever the backend."""
     if not schemes:
         return
-    jobs = [_scheme_tasks(s, plans[s], config, seed, backend) for s in schemes]
     plant = make_plant(config.plant.name, config.plant.process_noise_cov)
     results = [MonteCarloResult(s, {}, {}, state_space_grid(s, plant)) for s in schemes]
+    jobs = [
+        _scheme_tasks(r.scheme, plans[r.scheme], config, seed, backend, r.state_space)
+        for r in results
+    ]
     left = [len(job) for job in jobs]
     finished: dict[int, list[Path]] = {}
     following = 0
