@@ -364,10 +364,11 @@ def in_job_order(
     for j, i, result in arrivals:
         mine = waiting.setdefault(j, {})
         mine[i] = result
-        while following.get(j, 0) in mine:
-            k = following.get(j, 0)
+        k = following.get(j, 0)
+        while k in mine:
             yield j, k, mine.pop(k)
-            following[j] = k + 1
+            k += 1
+        following[j] = k
 
 
 def stream_jobs(
